@@ -1,0 +1,238 @@
+"""Configuration dataclasses for COMPAS.
+
+One dataclass per component, and :class:`COMPASConfig` on top with the presets
+:meth:`COMPASConfig.paper_pong`, :meth:`COMPASConfig.paper_trifinger` and :meth:`COMPASConfig.tiny`.
+Every dataclass checks itself in ``__post_init__``: an invalid combination raises ``ValueError`` at
+construction, not ten minutes into training.
+
+The paper presets follow Tables 5-7 of Kirilenko et al. (COMPAS). The paper does not give the
+number of slots; our choice per preset is documented on the constructors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+
+def _check_positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+            raise ValueError(
+                f"{type(obj).__name__}.{name} must be a positive int; got {value!r}."
+            )
+
+
+@dataclass
+class TokenizerConfig:
+    """dVAE tokenizer (paper Tables 5 and 6).
+
+    Attributes:
+        image_size: side of the square input frame ``H = W``; must be divisible by 4 (the encoder's
+            4x4 stride-4 convolution and the decoder's two PixelShuffle x2 stages).
+        channels: image channels (3 for RGB).
+        vocab_size: number of discrete tokens ``V``.
+        hidden: width of the encoder and decoder convolutions.
+        tau_start: Gumbel-softmax temperature at the start of training.
+        tau_end: temperature after ``tau_steps`` steps of cosine annealing.
+        tau_steps: annealing length in optimiser steps.
+    """
+
+    image_size: int = 64
+    channels: int = 3
+    vocab_size: int = 512
+    hidden: int = 64
+    tau_start: float = 1.0
+    tau_end: float = 0.1
+    tau_steps: int = 30_000
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "image_size", "channels", "vocab_size", "hidden", "tau_steps")
+        if self.image_size % 4 != 0:
+            raise ValueError(
+                f"TokenizerConfig.image_size must be divisible by 4 (the dVAE downsamples by 4); "
+                f"got image_size={self.image_size}. Resize frames to e.g. "
+                f"{max(4, self.image_size // 4 * 4)} or {self.image_size // 4 * 4 + 4}."
+            )
+        if not (self.tau_start > 0 and self.tau_end > 0):
+            raise ValueError(
+                f"Gumbel temperatures must be > 0; got tau_start={self.tau_start}, "
+                f"tau_end={self.tau_end}."
+            )
+
+    @property
+    def grid_size(self) -> int:
+        """Side of the token grid, ``image_size // 4``."""
+        return self.image_size // 4
+
+    @property
+    def num_tokens(self) -> int:
+        """Tokens per frame ``N = (H / 4) * (W / 4)``."""
+        return self.grid_size**2
+
+
+@dataclass
+class SlotEncoderConfig:
+    """Slot encoder: token embedding + positions, LayerNorm + MLP, slot attention.
+
+    Attributes:
+        num_slots: number of slots ``K``.
+        slot_dim: slot width ``D`` (paper: 64).
+        iterations: slot-attention iterations (paper: 5).
+        embed_dim: width of the token embedding fed to slot attention.
+        mlp_hidden: hidden width of the input MLP and of the slot update MLP.
+        epsilon: added to the attention before the weighted mean over inputs.
+    """
+
+    num_slots: int = 5
+    slot_dim: int = 64
+    iterations: int = 5
+    embed_dim: int = 128
+    mlp_hidden: int = 128
+    epsilon: float = 1e-8
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "num_slots", "slot_dim", "iterations", "embed_dim", "mlp_hidden")
+
+
+@dataclass
+class TransformerConfig:
+    """Action-slot transformer decoder (paper Table 7).
+
+    Attributes:
+        layers: number of pre-LN decoder blocks (paper: 6).
+        heads: attention heads (paper: 4); must divide ``width``.
+        width: model width (paper: 128).
+        mlp_ratio: hidden width of each block's MLP as a multiple of ``width``.
+        dropout: dropout on attention outputs and MLPs (0 in the paper presets).
+    """
+
+    layers: int = 6
+    heads: int = 4
+    width: int = 128
+    mlp_ratio: int = 4
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "layers", "heads", "width", "mlp_ratio")
+        if self.width % self.heads != 0:
+            raise ValueError(
+                f"TransformerConfig.width must be divisible by heads; got width={self.width}, "
+                f"heads={self.heads}. Pick e.g. width={self.width // self.heads * self.heads or self.heads}."
+            )
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"TransformerConfig.dropout must be in [0, 1); got {self.dropout}.")
+
+
+@dataclass
+class RewardHeadConfig:
+    """Permutation-invariant reward head over slots (not in the paper; TorchRL needs one).
+
+    Attributes:
+        hidden: width of the attention pooling and of the MLP.
+    """
+
+    hidden: int = 128
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "hidden")
+
+
+@dataclass
+class COMPASConfig:
+    """Full COMPAS configuration.
+
+    Attributes:
+        tokenizer: the dVAE.
+        slots: the slot encoder.
+        transformer: the action-slot transformer.
+        reward: the reward head.
+        seed: default seed for scripts built on this config.
+
+    Examples:
+        >>> cfg = COMPASConfig.paper_pong()
+        >>> cfg.tokenizer.num_tokens
+        256
+        >>> COMPASConfig.tiny().slots.num_slots
+        3
+    """
+
+    tokenizer: TokenizerConfig = field(default_factory=TokenizerConfig)
+    slots: SlotEncoderConfig = field(default_factory=SlotEncoderConfig)
+    transformer: TransformerConfig = field(default_factory=TransformerConfig)
+    reward: RewardHeadConfig = field(default_factory=RewardHeadConfig)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for f, cls in (
+            ("tokenizer", TokenizerConfig),
+            ("slots", SlotEncoderConfig),
+            ("transformer", TransformerConfig),
+            ("reward", RewardHeadConfig),
+        ):
+            value = getattr(self, f)
+            if isinstance(value, dict):
+                setattr(self, f, cls(**value))
+            elif not isinstance(value, cls):
+                raise ValueError(
+                    f"COMPASConfig.{f} must be a {cls.__name__} or a dict of its fields; "
+                    f"got {type(value).__name__}."
+                )
+
+    @property
+    def num_tokens(self) -> int:
+        """Tokens per frame ``N``."""
+        return self.tokenizer.num_tokens
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (JSON/YAML friendly); ``COMPASConfig.from_dict`` inverts it."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> COMPASConfig:
+        """Build a config from :meth:`to_dict`'s output; unknown fields raise ``ValueError``."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(
+                f"Unknown COMPASConfig field(s) {sorted(unknown)}; expected a subset of {sorted(known)}."
+            )
+        return cls(**data)
+
+    @classmethod
+    def paper_pong(cls, num_slots: int = 5) -> COMPASConfig:
+        """Paper preset for Atari Pong: 64x64 frames, 256 tokens, vocabulary 512.
+
+        ``num_slots=5``: the cropped Pong frame (rows 35:190, no score) holds the two paddles, the
+        ball and the background; one spare slot lets slot attention split the background without
+        merging two objects.
+        """
+        return cls(
+            tokenizer=TokenizerConfig(image_size=64),
+            slots=SlotEncoderConfig(num_slots=num_slots),
+        )
+
+    @classmethod
+    def paper_trifinger(cls, num_slots: int = 6) -> COMPASConfig:
+        """Paper preset for TriFinger (CausalWorld) Push/Stack: 96x96 frames, 576 tokens.
+
+        ``num_slots=6``: three fingertips, up to two cubes (Stack) and the arena; Push leaves one
+        spare slot for the background.
+        """
+        return cls(
+            tokenizer=TokenizerConfig(image_size=96),
+            slots=SlotEncoderConfig(num_slots=num_slots),
+        )
+
+    @classmethod
+    def tiny(cls) -> COMPASConfig:
+        """A few-thousand-parameter model on 16x16 frames (16 tokens) for tests and smoke runs."""
+        return cls(
+            tokenizer=TokenizerConfig(image_size=16, vocab_size=32, hidden=16),
+            slots=SlotEncoderConfig(
+                num_slots=3, slot_dim=16, iterations=3, embed_dim=16, mlp_hidden=32
+            ),
+            transformer=TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2),
+            reward=RewardHeadConfig(hidden=16),
+        )

@@ -1,0 +1,115 @@
+"""Discrete VAE tokenizer (paper Tables 5 and 6).
+
+Dimensions: B batch, C = 3 channels, H = W image side, h = w = H / 4 token grid, N = h * w tokens,
+V vocabulary.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from torchrl_compas.config import TokenizerConfig
+
+
+def _conv_stack(c_in: int, c_hidden: int, c_out: int, first_kernel: int, first_stride: int = 1):
+    """``first_kernel`` conv, three 1x1 convs, all ReLU, then a 1x1 conv to ``c_out`` (ReLU-free)."""
+    return [
+        nn.Conv2d(c_in, c_hidden, first_kernel, first_stride, padding=(first_kernel - first_stride) // 2),
+        nn.ReLU(),
+        nn.Conv2d(c_hidden, c_hidden, 1),
+        nn.ReLU(),
+        nn.Conv2d(c_hidden, c_hidden, 1),
+        nn.ReLU(),
+        nn.Conv2d(c_hidden, c_out, 1),
+    ]
+
+
+class DVAE(nn.Module):
+    """dVAE that maps frames to a grid of discrete tokens and back.
+
+    Encoder (Table 5): Conv 4x4 stride 4, four 1x1 convs (ReLU), 1x1 conv to ``V`` logits. The
+    table lists a ReLU after the logit layer; we leave the logits linear (as SLATE does), since a
+    ReLU there only clips the negative half of every logit.
+    Decoder (Table 6): [Conv 3x3, 1x1, 1x1, 1x1 to 4C (ReLU), PixelShuffle x2] twice, then 1x1 to
+    RGB.
+
+    Args:
+        cfg: the tokenizer configuration.
+
+    Examples:
+        >>> dvae = DVAE(TokenizerConfig(image_size=16, vocab_size=32, hidden=16))
+        >>> logits = dvae.encode(torch.rand(2, 3, 16, 16))   # [B, V, h, w]
+        >>> tuple(logits.shape)
+        (2, 32, 4, 4)
+        >>> tuple(dvae.decode_tokens(logits.argmax(1).flatten(1)).shape)
+        (2, 3, 16, 16)
+    """
+
+    def __init__(self, cfg: TokenizerConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        c, v, hid = cfg.hidden, cfg.vocab_size, cfg.hidden
+        self.encoder = nn.Sequential(
+            nn.Conv2d(cfg.channels, c, 4, 4),
+            nn.ReLU(),
+            *[m for _ in range(4) for m in (nn.Conv2d(c, c, 1), nn.ReLU())],
+            nn.Conv2d(c, v, 1),
+        )
+        self.decoder = nn.Sequential(
+            *_conv_stack(v, hid, hid * 4, 3),
+            nn.ReLU(),
+            nn.PixelShuffle(2),
+            *_conv_stack(hid, hid, hid * 4, 3),
+            nn.ReLU(),
+            nn.PixelShuffle(2),
+            nn.Conv2d(hid, cfg.channels, 1),
+        )
+
+    def encode(self, pixels: torch.Tensor) -> torch.Tensor:
+        """Log-probabilities over the vocabulary.
+
+        Args:
+            pixels: ``[B, C, H, W]`` float in ``[0, 1]``.
+
+        Returns:
+            ``[B, V, h, w]`` log-softmax logits.
+        """
+        return F.log_softmax(self.encoder(pixels), dim=1)
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """Reconstruct frames from (relaxed) one-hot codes.
+
+        Args:
+            z: ``[B, V, h, w]`` one-hot or Gumbel-softmax codes.
+
+        Returns:
+            ``[B, C, H, W]`` reconstruction (not clamped).
+        """
+        return self.decoder(z)
+
+    def relaxed_codes(self, log_probs: torch.Tensor, tau: float) -> torch.Tensor:
+        """Gumbel-softmax sample ``[B, V, h, w]`` at temperature ``tau`` (differentiable)."""
+        return F.gumbel_softmax(log_probs, tau=tau, hard=False, dim=1)
+
+    def tokens_from_log_probs(self, log_probs: torch.Tensor) -> torch.Tensor:
+        """Hard token indices ``int64 [B, N]`` (row-major over the grid), carrying no gradient."""
+        return log_probs.detach().argmax(dim=1).flatten(1)
+
+    def codes_from_tokens(self, tokens: torch.Tensor, dtype: torch.dtype | None = None) -> torch.Tensor:
+        """One-hot codes ``[B, V, h, w]`` for token indices ``[B, N]``."""
+        b, n = tokens.shape
+        g = self.cfg.grid_size
+        if n != g * g:
+            raise ValueError(
+                f"tokens must have N={g * g} entries per frame for image_size={self.cfg.image_size}; "
+                f"got shape {list(tokens.shape)}."
+            )
+        dtype = dtype or self.decoder[0].weight.dtype
+        one_hot = F.one_hot(tokens, self.cfg.vocab_size).to(dtype)  # [B, N, V]
+        return one_hot.transpose(1, 2).reshape(b, self.cfg.vocab_size, g, g)
+
+    def decode_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
+        """Decode hard tokens ``[B, N]`` into frames ``[B, C, H, W]`` clamped to ``[0, 1]``."""
+        return self.decode(self.codes_from_tokens(tokens)).clamp(0.0, 1.0)

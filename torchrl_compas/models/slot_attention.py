@@ -1,0 +1,184 @@
+"""Slot attention (Locatello et al., 2020) over dVAE tokens.
+
+Dimensions: B batch, N inputs (tokens), E input width, K slots, D slot width, V vocabulary.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from torchrl_compas.config import SlotEncoderConfig
+
+
+class SlotAttention(nn.Module):
+    """Iterative slot attention with a learned diagonal Gaussian initialisation.
+
+    Attention is a softmax over slots (slots compete for inputs), renormalised over inputs into a
+    weighted mean; slots are updated by a GRU and a residual MLP. Only the last iteration carries
+    gradient (the first ``iterations - 1`` run on detached slots, Chang et al. 2022), which keeps
+    the backward pass as cheap as one iteration and stabilises training.
+
+    The output is invariant to a permutation of the inputs, and equivariant to a permutation of the
+    initial slots.
+
+    Args:
+        input_dim: input width ``E``.
+        slot_dim: slot width ``D``.
+        num_slots: number of slots ``K``.
+        iterations: number of attention iterations.
+        mlp_hidden: hidden width of the residual update MLP.
+        epsilon: added to the attention before renormalising over inputs.
+    """
+
+    def __init__(
+        self,
+        input_dim: int,
+        slot_dim: int,
+        num_slots: int,
+        iterations: int = 5,
+        mlp_hidden: int = 128,
+        epsilon: float = 1e-8,
+    ) -> None:
+        super().__init__()
+        self.num_slots = num_slots
+        self.slot_dim = slot_dim
+        self.iterations = iterations
+        self.epsilon = epsilon
+        self.scale = slot_dim**-0.5
+        self.slots_mu = nn.Parameter(torch.zeros(1, 1, slot_dim))
+        self.slots_log_sigma = nn.Parameter(torch.zeros(1, 1, slot_dim))
+        nn.init.xavier_uniform_(self.slots_mu)
+        nn.init.xavier_uniform_(self.slots_log_sigma)
+        self.norm_inputs = nn.LayerNorm(input_dim)
+        self.to_k = nn.Linear(input_dim, slot_dim, bias=False)
+        self.to_v = nn.Linear(input_dim, slot_dim, bias=False)
+        self.norm_slots = nn.LayerNorm(slot_dim)
+        self.to_q = nn.Linear(slot_dim, slot_dim, bias=False)
+        self.gru = nn.GRUCell(slot_dim, slot_dim)
+        self.norm_mlp = nn.LayerNorm(slot_dim)
+        self.mlp = nn.Sequential(
+            nn.Linear(slot_dim, mlp_hidden), nn.ReLU(), nn.Linear(mlp_hidden, slot_dim)
+        )
+
+    def initial_slots(
+        self, batch: int, generator: torch.Generator | None = None, *, device=None, dtype=None
+    ) -> torch.Tensor:
+        """Draw ``[B, K, D]`` initial slots from ``N(mu, diag(sigma^2))``.
+
+        Args:
+            batch: ``B``.
+            generator: makes the draw reproducible when given (it must live on ``device``).
+        """
+        device = device or self.slots_mu.device
+        dtype = dtype or self.slots_mu.dtype
+        noise = torch.randn(
+            batch, self.num_slots, self.slot_dim, generator=generator, device=device, dtype=dtype
+        )
+        return self.slots_mu + self.slots_log_sigma.exp() * noise
+
+    def step(
+        self, slots: torch.Tensor, k: torch.Tensor, v: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One iteration.
+
+        Args:
+            slots: ``[B, K, D]``.
+            k: ``[B, N, D]`` keys of the inputs.
+            v: ``[B, N, D]`` values of the inputs.
+
+        Returns:
+            new slots ``[B, K, D]`` and attention ``[B, K, N]`` (softmax over slots).
+        """
+        b, k_slots, d = slots.shape
+        q = self.to_q(self.norm_slots(slots)) * self.scale  # [B, K, D]
+        logits = torch.bmm(q, k.transpose(1, 2))  # [B, K, N]
+        attn = logits.softmax(dim=1)  # compete over slots
+        weights = attn + self.epsilon
+        weights = weights / weights.sum(dim=-1, keepdim=True)  # weighted mean over inputs
+        updates = torch.bmm(weights, v)  # [B, K, D]
+        slots = self.gru(updates.reshape(-1, d), slots.reshape(-1, d)).reshape(b, k_slots, d)
+        slots = slots + self.mlp(self.norm_mlp(slots))
+        return slots, attn
+
+    def forward(
+        self,
+        inputs: torch.Tensor,
+        generator: torch.Generator | None = None,
+        slots: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Group ``inputs`` into slots.
+
+        Args:
+            inputs: ``[B, N, E]``.
+            generator: seeds the initial slots (ignored when ``slots`` is given).
+            slots: optional initial slots ``[B, K, D]`` (e.g. the previous frame's slots).
+
+        Returns:
+            slots ``[B, K, D]`` and attention ``[B, K, N]`` of the last iteration.
+        """
+        inputs = self.norm_inputs(inputs)
+        k, v = self.to_k(inputs), self.to_v(inputs)
+        if slots is None:
+            slots = self.initial_slots(
+                inputs.shape[0], generator, device=inputs.device, dtype=inputs.dtype
+            )
+        with torch.no_grad():
+            for _ in range(self.iterations - 1):
+                slots, _ = self.step(slots, k, v)
+        return self.step(slots.detach(), k, v)
+
+
+class SlotEncoder(nn.Module):
+    """Tokens to slots: token embedding + learned positions, LayerNorm + MLP, slot attention.
+
+    Args:
+        cfg: the slot encoder configuration.
+        vocab_size: ``V``.
+        num_tokens: ``N``.
+
+    Examples:
+        >>> enc = SlotEncoder(SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=16), 32, 16)
+        >>> slots, attn = enc(torch.randint(0, 32, (2, 16)))
+        >>> tuple(slots.shape), tuple(attn.shape)
+        ((2, 3, 16), (2, 3, 16))
+    """
+
+    def __init__(self, cfg: SlotEncoderConfig, vocab_size: int, num_tokens: int) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.vocab_size = vocab_size
+        self.num_tokens = num_tokens
+        e = cfg.embed_dim
+        self.token_embedding = nn.Embedding(vocab_size, e)
+        self.position_embedding = nn.Parameter(torch.zeros(1, num_tokens, e))
+        nn.init.trunc_normal_(self.position_embedding, std=0.02)
+        self.mlp = nn.Sequential(
+            nn.LayerNorm(e), nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, e)
+        )
+        self.slot_attention = SlotAttention(
+            e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon
+        )
+
+    def embed(self, tokens: torch.Tensor) -> torch.Tensor:
+        """``[B, N]`` token indices to slot-attention inputs ``[B, N, E]``."""
+        x = self.token_embedding(tokens) + self.position_embedding
+        return self.mlp(x)
+
+    def forward(
+        self,
+        tokens: torch.Tensor,
+        generator: torch.Generator | None = None,
+        slots: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Encode token indices.
+
+        Args:
+            tokens: ``int64 [B, N]``.
+            generator: seeds the initial slots.
+            slots: optional initial slots ``[B, K, D]``.
+
+        Returns:
+            slots ``[B, K, D]`` and attention masks ``[B, K, N]``.
+        """
+        return self.slot_attention(self.embed(tokens), generator=generator, slots=slots)

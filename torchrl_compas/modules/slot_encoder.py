@@ -1,0 +1,86 @@
+"""TensorDict wrapper of the slot encoder."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from torchrl_compas import keys as K
+from torchrl_compas._checks import check_tokens, fold, get_key, unfold
+from torchrl_compas.models.slot_attention import SlotEncoder
+
+
+class SlotEncoderModule(TensorDictModuleBase):
+    """dVAE tokens to slots.
+
+    Reads ``tokens int64 [*, N]`` and writes ``slots [*, K, D]`` and ``slot_attention [*, K, N]``
+    (softmax over slots, the object masks on the token grid).
+
+    The initial slots are random. For reproducible encodings pass a generator to :meth:`encode`,
+    or set :attr:`generator` (used by ``forward``, e.g. inside a world-model rollout).
+
+    Any module with the same keys can take this one's place in
+    :func:`~torchrl_compas.make_compas_world_model`.
+
+    Args:
+        encoder: the network.
+        tokens_key: input tokens.
+        slots_key: output slots.
+        attention_key: output attention masks (None: not written).
+        generator: default generator for the initial slots.
+
+    Examples:
+        >>> from torchrl_compas.config import SlotEncoderConfig
+        >>> from tensordict import TensorDict
+        >>> enc = SlotEncoderModule(SlotEncoder(SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=16), 32, 16))
+        >>> td = enc(TensorDict(tokens=torch.randint(0, 32, (4, 16)), batch_size=[4]))
+        >>> td["slots"].shape, td["slot_attention"].shape
+        (torch.Size([4, 3, 16]), torch.Size([4, 3, 16]))
+    """
+
+    def __init__(
+        self,
+        encoder: SlotEncoder,
+        *,
+        tokens_key: NestedKey = K.TOKENS,
+        slots_key: NestedKey = K.SLOTS,
+        attention_key: NestedKey | None = K.SLOT_ATTENTION,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.tokens_key = tokens_key
+        self.slots_key = slots_key
+        self.attention_key = attention_key
+        self.generator = generator
+        self.in_keys = [tokens_key]
+        self.out_keys = [slots_key] + ([attention_key] if attention_key is not None else [])
+
+    def encode(
+        self,
+        tokens: torch.Tensor,
+        generator: torch.Generator | None = None,
+        slots: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``tokens [*, N]`` -> ``(slots [*, K, D], attention [*, K, N])``.
+
+        Args:
+            tokens: token indices.
+            generator: seeds the initial slots (default: :attr:`generator`).
+            slots: optional initial slots ``[*, K, D]``.
+        """
+        tokens = check_tokens(tokens, self.encoder.num_tokens, self.encoder.vocab_size)
+        flat, lead = fold(tokens, 1)
+        init = fold(slots, 2)[0] if slots is not None else None
+        out, attn = self.encoder(flat, generator=generator or self.generator, slots=init)
+        return unfold(out, lead), unfold(attn, lead)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tokens = get_key(tensordict, self.tokens_key, "dVAE tokens [*, N]")
+        slots, attn = self.encode(tokens)
+        tensordict.set(self.slots_key, slots)
+        if self.attention_key is not None:
+            tensordict.set(self.attention_key, attn)
+        return tensordict

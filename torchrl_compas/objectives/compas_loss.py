@@ -1,0 +1,178 @@
+"""The COMPAS training objective as a TorchRL ``LossModule``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+
+from torchrl_compas import keys as K
+from torchrl_compas._checks import check_action, get_key
+from torchrl_compas.modules.transition import next_key
+from torchrl_compas.modules.world_model import COMPASWorldModel
+
+
+class COMPASLoss(LossModule):
+    """``L_rec + 0.2 L_t + 0.8 L_t+1`` (paper eq. 12) over a batch of transitions.
+
+    - ``loss_reconstruction`` = ``reconstruction_coef`` x MSE of the dVAE reconstruction of frame t
+      (Gumbel-softmax codes in training mode). Frame t+1 is only tokenised: every frame of a
+      dataset is frame t of some pair, so reconstructing both would double the decoder cost for
+      no new data.
+    - ``loss_current_tokens`` = ``current_tokens_coef`` x cross-entropy of the tokens of frame t
+      predicted from the slots of frame t and the learned no-op token.
+    - ``loss_next_tokens`` = ``next_tokens_coef`` x cross-entropy of the tokens of frame t+1
+      predicted from the slots of **frame t** and the action a_t (the public code used the slots
+      of frame t+1 here, which never trains the transition it evaluates).
+
+    Tokens are hard dVAE indices, so the token losses send no gradient into the dVAE and the
+    reconstruction loss reaches only the dVAE. Detached diagnostics ride along:
+    ``reconstruction_mse``, ``ce_current_tokens``, ``ce_next_tokens``, ``accuracy_current_tokens``,
+    ``accuracy_next_tokens``, ``tau``.
+
+    Args:
+        world_model: built by :func:`~torchrl_compas.make_compas_world_model`.
+        reconstruction_coef: weight of L_rec (1.0).
+        current_tokens_coef: weight of L_t (0.2).
+        next_tokens_coef: weight of L_t+1 (0.8).
+
+    Input keys (defaults; change with :meth:`set_keys`, which the constructor first aligns with the
+    world model's keys): ``pixels [*, 3, H, W]``, ``action [*, A]``, ``("next", "pixels")``.
+
+    Examples:
+        >>> from torchrl.data import OneHot
+        >>> from torchrl_compas import COMPASConfig, make_compas_world_model
+        >>> wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+        >>> loss_fn = COMPASLoss(wm)
+        >>> px = torch.randint(0, 256, (4, 3, 16, 16), dtype=torch.uint8)
+        >>> td = TensorDict({"pixels": px, "action": torch.eye(6)[:4], ("next", "pixels"): px}, batch_size=[4])
+        >>> sorted(k for k in loss_fn(td).keys() if k.startswith("loss_"))
+        ['loss_current_tokens', 'loss_next_tokens', 'loss_reconstruction']
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable keys (``set_keys(pixels=..., ...)``).
+
+        Attributes:
+            pixels: frame t, ``[*, 3, H, W]``; frame t+1 is read at ``("next", pixels)``.
+            action: a_t, ``[*, A]``.
+            tokens: where the tokens of frame t are written for the slot encoder to read.
+            slots: where the slot encoder writes the slots of frame t.
+        """
+
+        pixels: NestedKey = K.PIXELS
+        action: NestedKey = K.ACTION
+        tokens: NestedKey = K.TOKENS
+        slots: NestedKey = K.SLOTS
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+
+    def __init__(
+        self,
+        world_model: COMPASWorldModel,
+        *,
+        reconstruction_coef: float = 1.0,
+        current_tokens_coef: float = 0.2,
+        next_tokens_coef: float = 0.8,
+    ) -> None:
+        if not isinstance(world_model, COMPASWorldModel):
+            raise ValueError(
+                f"COMPASLoss needs a COMPASWorldModel (from make_compas_world_model); got "
+                f"{type(world_model).__name__}."
+            )
+        super().__init__()
+        self.world_model = world_model
+        for name, value in (
+            ("reconstruction_coef", reconstruction_coef),
+            ("current_tokens_coef", current_tokens_coef),
+            ("next_tokens_coef", next_tokens_coef),
+        ):
+            if not value >= 0:
+                raise ValueError(f"{name} must be >= 0; got {value}.")
+            self.register_buffer(name, torch.tensor(float(value)))
+        k = world_model.compas_keys
+        self.set_keys(pixels=k.pixels, action=k.action, tokens=k.tokens, slots=k.slots)
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        keys = self.tensor_keys
+        return [keys.pixels, keys.action, next_key(keys.pixels)]
+
+    @property
+    def out_keys(self) -> list[str]:
+        return [
+            "loss_reconstruction",
+            "loss_current_tokens",
+            "loss_next_tokens",
+            "reconstruction_mse",
+            "ce_current_tokens",
+            "ce_next_tokens",
+            "accuracy_current_tokens",
+            "accuracy_next_tokens",
+            "tau",
+        ]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Compute the three weighted losses and the diagnostics.
+
+        Args:
+            tensordict: ``[*]`` transitions with ``pixels``, ``action`` and ``("next", "pixels")``.
+
+        Returns:
+            a tensordict of scalars.
+        """
+        keys = self.tensor_keys
+        wm = self.world_model
+        pixels = get_key(tensordict, keys.pixels, "frame t [*, 3, H, W]")
+        next_pixels = get_key(tensordict, next_key(keys.pixels), "frame t+1 [*, 3, H, W]")
+        action = get_key(tensordict, keys.action, "action a_t [*, A]")
+        if next_pixels.shape != pixels.shape:
+            raise ValueError(
+                f"frame t+1 {list(next_pixels.shape)} must have the shape of frame t {list(pixels.shape)}."
+            )
+
+        # dVAE: reconstruction of frame t, hard tokens of frames t and t+1.
+        tokenizer = wm.tokenizer
+        recon, tokens, target = tokenizer.reconstruct(pixels)
+        next_tokens = tokenizer.encode(next_pixels)
+        lead = tokens.shape[:-1]
+        action = check_action(action, wm.action_size, lead)
+        mse = F.mse_loss(recon.float(), target.float())
+
+        # Slots of frame t through the slot encoder's keys (it may be any module).
+        td = tensordict.copy()
+        td.set(keys.tokens, tokens)
+        slots = get_key(wm.slot_encoder(td), keys.slots, "slots written by the slot encoder")
+
+        # Both branches, one batched pass: (slots_t, no-op) -> tokens_t; (slots_t, a_t) -> tokens_t+1.
+        logits_t, logits_next = wm.transformer.paired_logits(slots, action, tokens, next_tokens)
+        v = logits_t.shape[-1]
+        ce_t = F.cross_entropy(logits_t.reshape(-1, v).float(), tokens.reshape(-1))
+        ce_next = F.cross_entropy(logits_next.reshape(-1, v).float(), next_tokens.reshape(-1))
+        with torch.no_grad():
+            acc_t = (logits_t.argmax(-1) == tokens).float().mean()
+            acc_next = (logits_next.argmax(-1) == next_tokens).float().mean()
+        out = TensorDict(
+            {
+                "loss_reconstruction": self.reconstruction_coef * mse,
+                "loss_current_tokens": self.current_tokens_coef * ce_t,
+                "loss_next_tokens": self.next_tokens_coef * ce_next,
+                "reconstruction_mse": mse.detach(),
+                "ce_current_tokens": ce_t.detach(),
+                "ce_next_tokens": ce_next.detach(),
+                "accuracy_current_tokens": acc_t,
+                "accuracy_next_tokens": acc_next,
+                "tau": tokenizer.tau.detach().clone(),
+            },
+            batch_size=[],
+        )
+        return out
