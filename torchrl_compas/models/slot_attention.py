@@ -16,8 +16,9 @@ class SlotAttention(nn.Module):
 
     Attention is a softmax over slots (slots compete for inputs), renormalised over inputs into a
     weighted mean; slots are updated by a GRU and a residual MLP. Only the last iteration carries
-    gradient (the first ``iterations - 1`` run on detached slots, Chang et al. 2022), which keeps
-    the backward pass as cheap as one iteration and stabilises training.
+    gradient (the first ``iterations - 1`` run without a graph, Chang et al. 2022), which keeps
+    the backward pass as cheap as one iteration and stabilises training; a straight-through term
+    lets the learned initialisation still receive gradient.
 
     The output is invariant to a permutation of the inputs, and equivariant to a permutation of the
     initial slots.
@@ -123,10 +124,15 @@ class SlotAttention(nn.Module):
             slots = self.initial_slots(
                 inputs.shape[0], generator, device=inputs.device, dtype=inputs.dtype
             )
+        init = slots
         with torch.no_grad():
             for _ in range(self.iterations - 1):
                 slots, _ = self.step(slots, k, v)
-        return self.step(slots.detach(), k, v)
+        # Straight-through to the initialisation (Jia et al., 2023): the value is the detached
+        # fixed-point iterate, the gradient also reaches mu and sigma as if the iterations were
+        # the identity.
+        slots = slots.detach() + init - init.detach()
+        return self.step(slots, k, v)
 
 
 class SlotEncoder(nn.Module):

@@ -15,27 +15,45 @@ from torch import nn
 from torchrl_compas.config import TransformerConfig
 
 
-class KVCache:
-    """Preallocated self-attention keys/values of one layer, ``[B, H, N, W / H]`` each.
+def attention(
+    q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, *, dropout_p: float = 0.0, is_causal: bool = False
+) -> torch.Tensor:
+    """``scaled_dot_product_attention`` on ``[B, H, L, hd]``; on CPU, bf16/fp16 run in fp32.
 
-    Position ``i`` is written in place (no ``torch.cat`` per step); the buffers are allocated on the
-    first write with the dtype of the keys (so that autocast works).
+    PyTorch's CPU flash-attention backward is 1.5x (causal, L = 256) to 10x (cross-attention to a
+    6-entry memory) slower in bf16 than in fp32 on our benchmark machine, so under CPU autocast
+    the attention core is upcast; on GPU the native low-precision kernels are kept.
+    """
+    if q.device.type == "cpu" and (
+        q.dtype in (torch.bfloat16, torch.float16) or torch.is_autocast_enabled("cpu")
+    ):
+        with torch.autocast("cpu", enabled=False):  # CPU autocast would cast SDPA back to bf16
+            out = F.scaled_dot_product_attention(
+                q.float(), k.float(), v.float(), dropout_p=dropout_p, is_causal=is_causal
+            )
+        return out.to(q.dtype)
+    return F.scaled_dot_product_attention(q, k, v, dropout_p=dropout_p, is_causal=is_causal)
+
+
+class KVCache:
+    """Preallocated self-attention keys and values of one layer, ``[B, 2, H, N, W / H]``.
+
+    Position ``i`` is written in place with one copy (no ``torch.cat`` per step, which spent 83%
+    of generation time in a prototype); the buffer is allocated on the first write with the dtype
+    of the keys, so that autocast works.
     """
 
     def __init__(self, max_len: int) -> None:
         self.max_len = max_len
-        self.k: torch.Tensor | None = None
-        self.v: torch.Tensor | None = None
+        self.kv: torch.Tensor | None = None
 
-    def append(self, pos: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Write ``k, v`` ``[B, H, 1, hd]`` at ``pos``; return the keys/values of ``[0, pos]``."""
-        if self.k is None:
-            b, h, _, hd = k.shape
-            self.k = k.new_empty(b, h, self.max_len, hd)
-            self.v = v.new_empty(b, h, self.max_len, hd)
-        self.k[:, :, pos : pos + 1] = k
-        self.v[:, :, pos : pos + 1] = v
-        return self.k[:, :, : pos + 1], self.v[:, :, : pos + 1]
+    def append(self, pos: int, kv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Write ``kv: [B, 2, H, 1, hd]`` at ``pos``; return keys and values of ``[0, pos]``."""
+        if self.kv is None:
+            b, two, h, _, hd = kv.shape
+            self.kv = kv.new_empty(b, two, h, self.max_len, hd)
+        self.kv[:, :, :, pos : pos + 1] = kv
+        return self.kv[:, 0, :, : pos + 1], self.kv[:, 1, :, : pos + 1]
 
 
 class CausalSelfAttention(nn.Module):
@@ -61,13 +79,14 @@ class CausalSelfAttention(nn.Module):
         """``x: [B, L, W]`` -> ``[B, L, W]``; position i attends to positions ``<= i``."""
         q, k, v = self._split(x)
         p = self.dropout if self.training else 0.0
-        return self._merge(F.scaled_dot_product_attention(q, k, v, dropout_p=p, is_causal=True))
+        return self._merge(attention(q, k, v, dropout_p=p, is_causal=True))
 
     def step(self, x: torch.Tensor, pos: int, cache: KVCache) -> torch.Tensor:
         """One new position ``x: [B, 1, W]`` at index ``pos``, attending to the cached prefix."""
-        q, k, v = self._split(x)
-        k, v = cache.append(pos, k, v)
-        return self._merge(F.scaled_dot_product_attention(q, k, v))
+        b, _, w = x.shape
+        qkv = self.qkv(x).view(b, 3, self.heads, 1, w // self.heads)  # L = 1: no permute needed
+        k, v = cache.append(pos, qkv[:, 1:])
+        return self._merge(attention(qkv[:, 0], k, v))
 
 
 class CrossAttention(nn.Module):
@@ -87,12 +106,41 @@ class CrossAttention(nn.Module):
         k, v = self.kv(memory).view(b, m, 2, self.heads, w // self.heads).permute(2, 0, 3, 1, 4)
         return k, v
 
+    def folded_memory(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Fold the query and output projections into the memory, for one-position decoding.
+
+        With ``q_h = x Wq_h^T + bq_h``, the scores of head h are ``x (s Wq_h^T k_h^T) + s bq_h k_h^T``
+        and the output is ``sum_h attn_h (v_h Wp_h^T) + bp``: per step that is two ``bmm`` and a
+        softmax instead of two linears and an attention call.
+
+        Returns:
+            ``score_weight [B, W, H * M]``, ``score_bias [B, 1, H * M]``, ``values [B, H * M, W]``.
+        """
+        b, m, w = memory.shape
+        h, hd = self.heads, w // self.heads
+        k, v = self.memory_kv(memory)  # [B, H, M, hd]
+        scale = hd**-0.5
+        wq = self.q.weight.view(h, hd, w)  # [H, hd, W]
+        score_weight = torch.einsum("hdw,bhmd->bwhm", wq, k).reshape(b, w, h * m) * scale
+        score_bias = torch.einsum("hd,bhmd->bhm", self.q.bias.view(h, hd), k).reshape(b, 1, h * m) * scale
+        wp = self.proj.weight.view(w, h, hd)  # [W, H, hd]
+        values = torch.einsum("bhmd,whd->bhmw", v, wp).reshape(b, h * m, w)
+        return score_weight, score_bias, values
+
+    def step(self, x: torch.Tensor, folded: tuple[torch.Tensor, torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        """One position ``x: [B, 1, W]`` with :meth:`folded_memory` -> ``[B, 1, W]``."""
+        score_weight, score_bias, values = folded
+        b, _, w = x.shape
+        scores = torch.baddbmm(score_bias, x, score_weight).view(b, self.heads, -1)
+        attn = scores.softmax(dim=-1).view(b, 1, -1)
+        return torch.baddbmm(self.proj.bias, attn, values)
+
     def forward(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         """``x: [B, L, W]``, ``kv`` from :meth:`memory_kv` -> ``[B, L, W]``."""
         b, length, w = x.shape
         q = self.q(x).view(b, length, self.heads, w // self.heads).transpose(1, 2)
         p = self.dropout if self.training else 0.0
-        y = F.scaled_dot_product_attention(q, kv[0], kv[1], dropout_p=p)
+        y = attention(q, kv[0], kv[1], dropout_p=p)
         return self.proj(y.transpose(1, 2).reshape(b, length, w))
 
 
@@ -119,11 +167,10 @@ class Block(nn.Module):
         x = x + self.cross_attn(self.norm_cross(x), kv)
         return x + self.mlp(self.norm_mlp(x))
 
-    def step(
-        self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor], pos: int, cache: KVCache
-    ) -> torch.Tensor:
+    def step(self, x: torch.Tensor, folded: tuple, pos: int, cache: KVCache) -> torch.Tensor:
+        """Decode one position ``x: [B, 1, W]`` (``folded`` from ``cross_attn.folded_memory``)."""
         x = x + self.self_attn.step(self.norm_self(x), pos, cache)
-        x = x + self.cross_attn(self.norm_cross(x), kv)
+        x = x + self.cross_attn.step(self.norm_cross(x), folded)
         return x + self.mlp(self.norm_mlp(x))
 
 
@@ -286,7 +333,7 @@ class ActionSlotTransformer(nn.Module):
         tokens = torch.empty(b, n, dtype=torch.long, device=memory.device)
         all_logits = [] if return_logits else None
         if use_cache:
-            kvs = self._memory_kv(memory)
+            kvs = [block.cross_attn.folded_memory(memory) for block in self.blocks]
             caches = [KVCache(n) for _ in self.blocks]
             next_input = torch.full((b, 1), self.bos, dtype=torch.long, device=memory.device)
             for i in range(n):
