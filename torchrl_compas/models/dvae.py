@@ -66,17 +66,25 @@ class DVAE(nn.Module):
             nn.PixelShuffle(2),
             nn.Conv2d(hid, cfg.channels, 1),
         )
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                # He init with zero biases (as SLATE): PyTorch's default shrinks the signal ~3x
+                # per layer, so that at init every frame maps to the same token.
+                nn.init.kaiming_uniform_(m.weight, nonlinearity="relu")
+                nn.init.zeros_(m.bias)
 
     def encode(self, pixels: torch.Tensor) -> torch.Tensor:
         """Log-probabilities over the vocabulary.
 
         Args:
-            pixels: ``[B, C, H, W]`` float in ``[0, 1]``.
+            pixels: ``[B, C, H, W]`` float in ``[0, 1]`` (centred to ``[-1, 1]`` inside).
 
         Returns:
             ``[B, V, h, w]`` log-softmax logits.
         """
-        return F.log_softmax(self.encoder(pixels), dim=1)
+        # Centred input: with [0, 1] input the zero-bias ReLU encoder is positively homogeneous
+        # (a frame and a darker copy get the same tokens) and uses few tokens at init.
+        return F.log_softmax(self.encoder(pixels * 2.0 - 1.0), dim=1)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """Reconstruct frames from (relaxed) one-hot codes.

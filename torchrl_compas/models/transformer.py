@@ -297,7 +297,7 @@ class ActionSlotTransformer(nn.Module):
         if greedy:
             return logits.argmax(dim=-1)
         u = torch.rand(logits.shape, generator=generator, device=logits.device, dtype=torch.float32)
-        gumbel = -torch.log(-torch.log(u.clamp_min(1e-20)).clamp_min(1e-20))
+        gumbel = -torch.log(-torch.log(u.clamp(1e-10, 1.0 - 1e-7)))
         return (logits.float() / temperature + gumbel).argmax(dim=-1)
 
     @torch.no_grad()

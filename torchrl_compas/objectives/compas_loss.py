@@ -135,15 +135,15 @@ class COMPASLoss(LossModule):
         pixels = get_key(tensordict, keys.pixels, "frame t [*, 3, H, W]")
         next_pixels = get_key(tensordict, next_key(keys.pixels), "frame t+1 [*, 3, H, W]")
         action = get_key(tensordict, keys.action, "action a_t [*, A]")
-        if next_pixels.shape != pixels.shape:
-            raise ValueError(
-                f"frame t+1 {list(next_pixels.shape)} must have the shape of frame t {list(pixels.shape)}."
-            )
 
         # dVAE: reconstruction of frame t, hard tokens of frames t and t+1.
         tokenizer = wm.tokenizer
         recon, tokens, target = tokenizer.reconstruct(pixels)
         next_tokens = tokenizer.encode(next_pixels)
+        if next_tokens.shape != tokens.shape:
+            raise ValueError(
+                f"frame t+1 {list(next_pixels.shape)} must have the shape of frame t {list(pixels.shape)}."
+            )
         lead = tokens.shape[:-1]
         action = check_action(action, wm.action_size, lead)
         mse = F.mse_loss(recon.float(), target.float())

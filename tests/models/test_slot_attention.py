@@ -1,0 +1,78 @@
+from __future__ import annotations
+
+import torch
+
+from torchrl_compas.config import SlotEncoderConfig
+from torchrl_compas.models import SlotAttention, SlotEncoder
+
+
+def test_shapes_and_attention_normalised_over_slots():
+    sa = SlotAttention(input_dim=8, slot_dim=16, num_slots=4, iterations=3, mlp_hidden=32)
+    slots, attn = sa(torch.randn(2, 10, 8))
+    assert slots.shape == (2, 4, 16) and attn.shape == (2, 4, 10)
+    assert torch.allclose(attn.sum(1), torch.ones(2, 10), atol=1e-5)
+
+
+def test_deterministic_under_a_seed():
+    sa = SlotAttention(8, 16, 4, iterations=3)
+    x = torch.randn(2, 10, 8)
+    a, _ = sa(x, generator=torch.Generator().manual_seed(3))
+    b, _ = sa(x, generator=torch.Generator().manual_seed(3))
+    c, _ = sa(x, generator=torch.Generator().manual_seed(4))
+    assert torch.equal(a, b)
+    assert not torch.allclose(a, c)
+
+
+def test_invariant_to_input_permutation():
+    sa = SlotAttention(8, 16, 4, iterations=3)
+    x = torch.randn(2, 10, 8)
+    perm = torch.randperm(10)
+    a, attn_a = sa(x, generator=torch.Generator().manual_seed(0))
+    b, attn_b = sa(x[:, perm], generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(a, b, atol=1e-5)
+    assert torch.allclose(attn_a[:, :, perm], attn_b, atol=1e-5)
+
+
+def test_equivariant_to_initial_slot_permutation():
+    sa = SlotAttention(8, 16, 4, iterations=3)
+    x = torch.randn(2, 10, 8)
+    init = torch.randn(2, 4, 16)
+    perm = torch.tensor([2, 0, 3, 1])
+    a, _ = sa(x, slots=init)
+    b, _ = sa(x, slots=init[:, perm])
+    assert torch.allclose(a[:, perm], b, atol=1e-5)
+
+
+def test_gradient_reaches_every_parameter_including_the_initialisation():
+    sa = SlotAttention(8, 16, 4, iterations=3)
+    slots, _ = sa(torch.randn(2, 10, 8))
+    slots.pow(2).sum().backward()
+    for name, p in sa.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+def test_only_last_iteration_has_a_graph():
+    """Gradient through the last iteration only: d slots / d inputs equals that of one iteration
+    started from the (detached) result of the first iterations."""
+    torch.manual_seed(0)
+    sa = SlotAttention(8, 16, 4, iterations=3)
+    x = torch.randn(1, 10, 8, requires_grad=True)
+    init = torch.randn(1, 4, 16)
+    out, _ = sa(x, slots=init)
+    (g_full,) = torch.autograd.grad(out.sum(), x)
+    inputs = sa.norm_inputs(x)
+    k, v = sa.to_k(inputs), sa.to_v(inputs)
+    with torch.no_grad():
+        s = init
+        for _ in range(2):
+            s, _ = sa.step(s, k, v)
+    ref, _ = sa.step(s, k, v)
+    (g_ref,) = torch.autograd.grad(ref.sum(), x)
+    assert torch.allclose(out, ref, atol=1e-6)
+    assert torch.allclose(g_full, g_ref, atol=1e-6)
+
+
+def test_slot_encoder_shapes():
+    enc = SlotEncoder(SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=16, iterations=2), 32, 16)
+    slots, attn = enc(torch.randint(0, 32, (5, 16)))
+    assert slots.shape == (5, 3, 16) and attn.shape == (5, 3, 16)

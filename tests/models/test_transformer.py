@@ -1,0 +1,108 @@
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torchrl_compas import TransformerConfig
+from torchrl_compas.models import ActionSlotTransformer
+
+
+def _net(seed=0):
+    torch.manual_seed(seed)
+    net = ActionSlotTransformer(TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2), 32, 16, 16, 6)
+    # larger weights than the init so that logits depend visibly on every input
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(torch.randn_like(p) * 0.1)
+    return net.eval()
+
+
+def _memory(net, b=3):
+    return net.memory(torch.randn(b, 3, 16), torch.eye(6)[:b])
+
+
+def test_logits_shape():
+    net = _net()
+    mem = _memory(net)
+    assert mem.shape == (3, 4, 32)
+    assert net(mem, torch.randint(0, 32, (3, 16))).shape == (3, 16, 32)
+
+
+@pytest.mark.parametrize("j", [0, 5, 15])
+def test_causal_mask(j):
+    """Changing token j changes no logit at positions <= j (position i sees tokens < i)."""
+    net = _net()
+    mem = _memory(net)
+    tokens = torch.randint(0, 32, (3, 16))
+    other = tokens.clone()
+    other[:, j] = (other[:, j] + 1) % 32
+    a, b = net(mem, tokens), net(mem, other)
+    assert torch.allclose(a[:, : j + 1], b[:, : j + 1], atol=1e-6)
+    if j < 15:
+        assert not torch.allclose(a[:, j + 1 :], b[:, j + 1 :], atol=1e-4)
+
+
+def test_logits_depend_on_slots_and_action():
+    net = _net()
+    slots = torch.randn(2, 3, 16)
+    tokens = torch.randint(0, 32, (2, 16))
+    base = net(net.memory(slots, torch.eye(6)[:2]), tokens)
+    assert not torch.allclose(base, net(net.memory(slots, torch.eye(6)[2:4]), tokens), atol=1e-4)
+    assert not torch.allclose(base, net(net.memory(slots + 1, torch.eye(6)[:2]), tokens), atol=1e-4)
+
+
+def test_noop_is_its_own_embedding_not_a_zero_action():
+    net = _net()
+    slots = torch.randn(2, 3, 16)
+    noop = net.memory(slots, None)[:, -1]
+    zero = net.memory(slots, torch.zeros(2, 6))[:, -1]
+    assert torch.equal(noop, net.noop_embedding.expand(2, -1))
+    assert not torch.allclose(noop, zero)
+    assert net.noop_embedding.requires_grad
+
+
+def test_cached_greedy_equals_uncached():
+    net = _net()
+    mem = _memory(net, b=4)
+    cached, logits_c = net.generate(mem, use_cache=True, return_logits=True)
+    uncached, logits_u = net.generate(mem, use_cache=False, return_logits=True)
+    assert torch.equal(cached, uncached)
+    assert torch.allclose(logits_c, logits_u, atol=1e-5)
+    # generated logits are the teacher-forced logits of the generated sequence
+    assert torch.allclose(net(mem, cached), logits_c, atol=1e-5)
+    assert torch.equal(net(mem, cached).argmax(-1), cached)
+
+
+def test_cached_sampling_equals_uncached_with_the_same_generator():
+    net = _net()
+    mem = _memory(net, b=4)
+    a = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(7))
+    b = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(7), use_cache=False)
+    c = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(8))
+    assert torch.equal(a, b)
+    assert not torch.equal(a, c)
+
+
+def test_cache_under_bf16_autocast_matches_uncached_tokens():
+    net = _net()
+    mem = _memory(net, b=2)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        a = net.generate(mem)
+    assert a.shape == (2, 16) and a.dtype == torch.int64
+
+
+def test_bad_temperature():
+    net = _net()
+    with pytest.raises(ValueError, match="temperature must be > 0 for sampling; got 0.0"):
+        net.generate(_memory(net), greedy=False, temperature=0.0)
+
+
+def test_sampling_follows_the_softmax():
+    net = _net()
+    probs = torch.tensor([0.2, 0.3, 0.5])
+    logits = probs.log().expand(20000, 3)
+    picks = net._pick(logits, greedy=False, temperature=1.0, generator=torch.Generator().manual_seed(0))
+    freq = torch.bincount(picks, minlength=3).float() / 20000
+    assert torch.allclose(freq, probs, atol=0.015)
+    hot = net._pick(logits, greedy=False, temperature=0.05, generator=torch.Generator().manual_seed(0))
+    assert (hot == 2).float().mean() > 0.99

@@ -1,0 +1,156 @@
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torchrl.data import OneHot
+
+from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
+
+from tests.conftest import make_batch, sharpen
+
+
+def _grads(loss, params):
+    grads = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
+    return [torch.zeros_like(p) if g is None else g for p, g in zip(params, grads)]
+
+
+def test_output_keys(world_model, cfg):
+    out = COMPASLoss(world_model)(make_batch(cfg))
+    assert set(out.keys()) == set(COMPASLoss(world_model).out_keys)
+    for key in out.keys():
+        assert out[key].shape == () and torch.isfinite(out[key])
+        if not key.startswith("loss_"):
+            assert not out[key].requires_grad, key
+
+
+def test_gradient_isolation(world_model, cfg):
+    loss_fn = COMPASLoss(world_model)
+    out = loss_fn(make_batch(cfg))
+    dvae = list(world_model.tokenizer.parameters())
+    slot = list(world_model.slot_encoder.parameters())
+    trans = list(world_model.transformer.parameters())
+    rec = out["loss_reconstruction"]
+    assert all(g.abs().sum() > 0 for g in _grads(rec, dvae))
+    assert all(g.abs().sum() == 0 for g in _grads(rec, slot + trans))
+    for key in ("loss_current_tokens", "loss_next_tokens"):
+        assert all(g.abs().sum() == 0 for g in _grads(out[key], dvae)), key
+        assert sum(g.abs().sum() for g in _grads(out[key], slot)) > 0, key
+        assert sum(g.abs().sum() for g in _grads(out[key], trans)) > 0, key
+    tokens_loss = out["loss_current_tokens"] + out["loss_next_tokens"]
+    named = list(world_model.slot_encoder.named_parameters()) + list(world_model.transformer.named_parameters())
+    for (name, _), g in zip(named, _grads(tokens_loss, slot + trans)):
+        assert g.abs().sum() > 0, name
+    # the no-op token trains only through L_t, the action projection only through L_t+1
+    net = world_model.transformer.transformer
+    assert _grads(out["loss_next_tokens"], [net.noop_embedding])[0].abs().sum() == 0
+    assert _grads(out["loss_current_tokens"], [net.action_proj[0].weight])[0].abs().sum() == 0
+
+
+def test_weights_and_sum_formula(world_model, cfg):
+    td = make_batch(cfg)
+    torch.manual_seed(1)
+    out = COMPASLoss(world_model)(td)
+    assert torch.allclose(out["loss_reconstruction"], out["reconstruction_mse"])
+    assert torch.allclose(out["loss_current_tokens"], 0.2 * out["ce_current_tokens"])
+    assert torch.allclose(out["loss_next_tokens"], 0.8 * out["ce_next_tokens"])
+    total = sum(v for k, v in out.items() if k.startswith("loss_"))
+    expected = out["reconstruction_mse"] + 0.2 * out["ce_current_tokens"] + 0.8 * out["ce_next_tokens"]
+    assert torch.allclose(total, expected)
+
+    torch.manual_seed(1)
+    custom = COMPASLoss(world_model, reconstruction_coef=0.5, current_tokens_coef=0.0, next_tokens_coef=2.0)(td)
+    assert custom["loss_current_tokens"] == 0
+    assert torch.allclose(custom["loss_reconstruction"], 0.5 * out["reconstruction_mse"])
+    assert torch.allclose(custom["loss_next_tokens"], 2.0 * out["ce_next_tokens"])
+    assert torch.allclose(custom["ce_current_tokens"], out["ce_current_tokens"])
+
+
+def test_coefficients_are_buffers(world_model):
+    loss_fn = COMPASLoss(world_model, next_tokens_coef=0.7)
+    buffers = dict(loss_fn.named_buffers())
+    assert float(buffers["next_tokens_coef"]) == pytest.approx(0.7)
+    with pytest.raises(ValueError, match="current_tokens_coef must be >= 0; got -1"):
+        COMPASLoss(world_model, current_tokens_coef=-1)
+
+
+def test_next_frame_term_uses_the_slots_of_frame_t(world_model, cfg):
+    """Known answer: L_t+1 equals the cross-entropy of tokens_t+1 given slots_t (not slots_t+1)."""
+    world_model.eval()  # hard dVAE codes: no Gumbel noise
+    sharpen(world_model)
+    td = make_batch(cfg)
+    enc = world_model.slot_encoder
+    enc.generator = torch.Generator().manual_seed(5)
+    out = COMPASLoss(world_model)(td)
+
+    tokens = world_model.tokenizer.encode(td["pixels"])
+    next_tokens = world_model.tokenizer.encode(td["next", "pixels"])
+    assert not torch.equal(tokens, next_tokens)
+
+    def ce(slots, action, target):
+        logits = world_model.transformer.logits(slots, action, target)
+        return F.cross_entropy(logits.flatten(0, -2), target.flatten())
+
+    slots_t = enc.encode(tokens, generator=torch.Generator().manual_seed(5))[0]
+    slots_next = enc.encode(next_tokens, generator=torch.Generator().manual_seed(5))[0]
+    expected = ce(slots_t, td["action"], next_tokens)
+    assert torch.allclose(out["ce_next_tokens"], expected, atol=1e-5)
+    assert not torch.allclose(out["ce_next_tokens"], ce(slots_next, td["action"], next_tokens), atol=1e-4)
+    assert torch.allclose(out["ce_current_tokens"], ce(slots_t, None, tokens), atol=1e-5)
+
+
+def test_reconstruction_known_answer_in_eval_mode(world_model, cfg):
+    world_model.eval()
+    td = make_batch(cfg)
+    out = COMPASLoss(world_model)(td)
+    dvae = world_model.tokenizer.dvae
+    tokens = world_model.tokenizer.encode(td["pixels"])
+    recon = dvae.decode(dvae.codes_from_tokens(tokens))
+    assert torch.allclose(out["reconstruction_mse"], F.mse_loss(recon, td["pixels"].float() / 255), atol=1e-6)
+
+
+def test_set_keys(world_model, cfg):
+    loss_fn = COMPASLoss(world_model)
+    with pytest.raises(ValueError, match="pixelz is not an accepted tensordict key"):
+        loss_fn.set_keys(pixelz="frame")
+    loss_fn.set_keys(pixels="frame", action="act")
+    assert loss_fn.in_keys == ["frame", "act", ("next", "frame")]
+    td = make_batch(cfg)
+    td.rename_key_("pixels", "frame")
+    td.rename_key_(("next", "pixels"), ("next", "frame"))
+    td.rename_key_("action", "act")
+    out = loss_fn(td)
+    assert torch.isfinite(out["loss_next_tokens"])
+
+
+@pytest.mark.parametrize("batch_shape", [(), (3,), (2, 3)])
+def test_leading_dims(world_model, cfg, batch_shape):
+    out = COMPASLoss(world_model)(make_batch(cfg, batch_shape))
+    assert all(torch.isfinite(v) for v in out.values())
+
+
+def test_continuous_actions(cfg, continuous_spec):
+    wm = make_compas_world_model(cfg, continuous_spec)
+    assert not wm.discrete and wm.action_size == 9
+    out = COMPASLoss(wm)(make_batch(cfg, action_size=9, discrete=False))
+    out["loss_next_tokens"].backward()
+    assert wm.transformer.transformer.action_proj[0].weight.grad.abs().sum() > 0
+
+
+def test_tiny_model_overfits_one_batch():
+    torch.manual_seed(0)
+    cfg = COMPASConfig.tiny()
+    wm = make_compas_world_model(cfg, OneHot(6))
+    loss_fn = COMPASLoss(wm)
+    opt = torch.optim.Adam(loss_fn.parameters(), lr=2e-3)
+    td = make_batch(cfg, (4,))
+    totals = []
+    for _ in range(300):
+        out = loss_fn(td)
+        loss = out["loss_reconstruction"] + out["loss_current_tokens"] + out["loss_next_tokens"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        totals.append(loss.item())
+    first, last = sum(totals[:5]) / 5, sum(totals[-5:]) / 5
+    assert last < 0.5 * first, (first, last)
