@@ -33,6 +33,8 @@ class COMPASTransition(TensorDictModuleBase):
         greedy: argmax decoding (default) or sampling at ``temperature``.
         temperature: sampling temperature.
         generator: seeds sampling.
+        use_cache: decode with the key/value cache (default); ``False`` recomputes the prefix at
+            every position (the slow reference).
     """
 
     def __init__(
@@ -46,6 +48,7 @@ class COMPASTransition(TensorDictModuleBase):
         greedy: bool = True,
         temperature: float = 1.0,
         generator: torch.Generator | None = None,
+        use_cache: bool = True,
     ) -> None:
         super().__init__()
         self.transformer = transformer
@@ -56,6 +59,7 @@ class COMPASTransition(TensorDictModuleBase):
         self.greedy = greedy
         self.temperature = temperature
         self.generator = generator
+        self.use_cache = use_cache
         self.in_keys = [slots_key, action_key]
         self.out_keys = [next_key(tokens_key), next_key(slots_key)]
 
@@ -73,6 +77,7 @@ class COMPASTransition(TensorDictModuleBase):
             greedy=self.greedy,
             temperature=self.temperature,
             generator=self.generator,
+            use_cache=self.use_cache,
         )
         tensordict.set(next_key(self.tokens_key), tokens)
         tensordict.set(next_key(self.slots_key), self.encode_tokens(tokens))
