@@ -94,12 +94,25 @@ def bench_prediction(cfg, batch: int, use_cache: bool, reps: int) -> dict:
     return {"batch": batch, "median_s": med, "frames_per_s": batch / med, "times_s": times}
 
 
+class _GlobalOnly:
+    parents = {"Global"}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
 def training_flops_per_sample(cfg, batch: int = 4) -> float:
     torch.manual_seed(0)
     wm = make_compas_world_model(cfg, OneHot(6))
     loss_fn = COMPASLoss(wm)
     td = make_batch(cfg, batch)
-    with FlopCounterMode(display=False) as counter:
+    counter = FlopCounterMode(display=False)
+    # Global totals only: the per-module tracker trips over slot attention's no-grad iterations.
+    counter.mod_tracker = _GlobalOnly()
+    with counter:
         out = loss_fn(td)
         (out["loss_reconstruction"] + out["loss_current_tokens"] + out["loss_next_tokens"]).backward()
     return counter.get_total_flops() / batch

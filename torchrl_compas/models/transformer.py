@@ -82,11 +82,16 @@ class CausalSelfAttention(nn.Module):
         return self._merge(attention(q, k, v, dropout_p=p, is_causal=True))
 
     def step(self, x: torch.Tensor, pos: int, cache: KVCache) -> torch.Tensor:
-        """One new position ``x: [B, 1, W]`` at index ``pos``, attending to the cached prefix."""
-        b, _, w = x.shape
-        qkv = self.qkv(x).view(b, 3, self.heads, 1, w // self.heads)  # L = 1: no permute needed
+        """One new position ``x: [B, W]`` at index ``pos``, attending to the cached prefix.
+
+        Functional calls throughout: at one position per call, Python and dispatch overhead is
+        most of the cost of decoding.
+        """
+        b, w = x.shape
+        qkv = F.linear(x, self.qkv.weight, self.qkv.bias).view(b, 3, self.heads, 1, w // self.heads)
         k, v = cache.append(pos, qkv[:, 1:])
-        return self._merge(attention(qkv[:, 0], k, v))
+        y = attention(qkv[:, 0], k, v)  # [B, H, 1, hd]
+        return F.linear(y.reshape(b, w), self.proj.weight, self.proj.bias)
 
 
 class CrossAttention(nn.Module):
@@ -128,12 +133,12 @@ class CrossAttention(nn.Module):
         return score_weight, score_bias, values
 
     def step(self, x: torch.Tensor, folded: tuple[torch.Tensor, torch.Tensor, torch.Tensor]) -> torch.Tensor:
-        """One position ``x: [B, 1, W]`` with :meth:`folded_memory` -> ``[B, 1, W]``."""
+        """One position ``x: [B, W]`` with :meth:`folded_memory` -> ``[B, W]``."""
         score_weight, score_bias, values = folded
-        b, _, w = x.shape
-        scores = torch.baddbmm(score_bias, x, score_weight).view(b, self.heads, -1)
+        b = x.shape[0]
+        scores = torch.baddbmm(score_bias, x.unsqueeze(1), score_weight).view(b, self.heads, -1)
         attn = scores.softmax(dim=-1).view(b, 1, -1)
-        return torch.baddbmm(self.proj.bias, attn, values)
+        return torch.baddbmm(self.proj.bias, attn, values).view(b, -1)
 
     def forward(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         """``x: [B, L, W]``, ``kv`` from :meth:`memory_kv` -> ``[B, L, W]``."""
@@ -168,10 +173,14 @@ class Block(nn.Module):
         return x + self.mlp(self.norm_mlp(x))
 
     def step(self, x: torch.Tensor, folded: tuple, pos: int, cache: KVCache) -> torch.Tensor:
-        """Decode one position ``x: [B, 1, W]`` (``folded`` from ``cross_attn.folded_memory``)."""
-        x = x + self.self_attn.step(self.norm_self(x), pos, cache)
-        x = x + self.cross_attn.step(self.norm_cross(x), folded)
-        return x + self.mlp(self.norm_mlp(x))
+        """Decode one position ``x: [B, W]`` (``folded`` from ``cross_attn.folded_memory``)."""
+        shape = x.shape[-1:]
+        n1, n2, n3 = self.norm_self, self.norm_cross, self.norm_mlp
+        x = x + self.self_attn.step(F.layer_norm(x, shape, n1.weight, n1.bias, n1.eps), pos, cache)
+        x = x + self.cross_attn.step(F.layer_norm(x, shape, n2.weight, n2.bias, n2.eps), folded)
+        fc, proj = self.mlp[0], self.mlp[2]
+        h = F.gelu(F.linear(F.layer_norm(x, shape, n3.weight, n3.bias, n3.eps), fc.weight, fc.bias))
+        return x + F.linear(h, proj.weight, proj.bias)
 
 
 class ActionSlotTransformer(nn.Module):
@@ -335,15 +344,16 @@ class ActionSlotTransformer(nn.Module):
         if use_cache:
             kvs = [block.cross_attn.folded_memory(memory) for block in self.blocks]
             caches = [KVCache(n) for _ in self.blocks]
-            next_input = torch.full((b, 1), self.bos, dtype=torch.long, device=memory.device)
+            emb, pos_emb = self.token_embedding.weight, self.position_embedding[0]
+            norm, head = self.norm, self.head.weight
+            token = torch.full((b,), self.bos, dtype=torch.long, device=memory.device)
             for i in range(n):
-                x = self.token_embedding(next_input) + self.position_embedding[:, i : i + 1]
+                x = F.embedding(token, emb) + pos_emb[i]  # [B, W]
                 for block, kv, cache in zip(self.blocks, kvs, caches):
                     x = block.step(x, kv, i, cache)
-                logits = self.head(self.norm(x[:, 0]))  # [B, V]
-                token = self._pick(logits, greedy, temperature, generator)
+                logits = F.linear(F.layer_norm(x, x.shape[-1:], norm.weight, norm.bias, norm.eps), head)
+                token = self._pick(logits, greedy, temperature, generator)  # [B]
                 tokens[:, i] = token
-                next_input = token.unsqueeze(1)
                 if all_logits is not None:
                     all_logits.append(logits)
         else:
