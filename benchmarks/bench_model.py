@@ -78,20 +78,36 @@ def bench_training(cfg, batch: int, bf16: bool, reps: int, compile_model: bool) 
     return {"batch": batch, "median_s": med, "samples_per_s": batch / med, "times_s": times}
 
 
-def bench_prediction(cfg, batch: int, use_cache: bool, reps: int) -> dict:
+def bench_prediction(cfg, batch: int, reps: int, uncached_reps: int) -> dict:
+    """One-step prediction (next tokens + re-encoded slots) with and without the cache, on the
+    same model and inputs; uncached runs are interleaved with cached ones so that machine noise
+    hits both."""
     torch.manual_seed(0)
     wm = make_compas_world_model(cfg, OneHot(6)).eval()
-    wm.transition.use_cache = use_cache
     td = wm.encode(make_batch(cfg, batch).select("pixels", "action"))
     step_td = td.select("slots", "action")
 
-    def predict():
+    def predict(use_cache: bool):
+        wm.transition.use_cache = use_cache
         with torch.no_grad():
-            wm(step_td.copy())
+            return wm(step_td.copy())
 
-    times = timed(predict, warmup=1, reps=reps)
-    med = statistics.median(times)
-    return {"batch": batch, "median_s": med, "frames_per_s": batch / med, "times_s": times}
+    predict(True)  # warm-up
+    cached, uncached = [], []
+    for r in range(max(reps, uncached_reps)):
+        if r < reps:
+            cached.extend(timed(lambda: predict(True), warmup=0, reps=1))
+        if r < uncached_reps:
+            uncached.extend(timed(lambda: predict(False), warmup=0, reps=1))
+    out = {"cached": {"batch": batch, "median_s": statistics.median(cached), "times_s": cached}}
+    out["cached"]["frames_per_s"] = batch / out["cached"]["median_s"]
+    if uncached:
+        out["uncached"] = {"batch": batch, "median_s": statistics.median(uncached), "times_s": uncached}
+        out["uncached"]["frames_per_s"] = batch / out["uncached"]["median_s"]
+        out["cache_speedup"] = out["uncached"]["median_s"] / out["cached"]["median_s"]
+        same = predict(True)["next", "tokens"].equal(predict(False)["next", "tokens"])
+        out["cached_equals_uncached"] = bool(same)
+    return out
 
 
 class _GlobalOnly:
@@ -124,7 +140,7 @@ def main() -> None:
     parser.add_argument("--train-batch", type=int, default=32)
     parser.add_argument("--predict-batch", type=int, default=16)
     parser.add_argument("--reps", type=int, default=7, help="timed repetitions per training figure")
-    parser.add_argument("--predict-reps", type=int, default=5)
+    parser.add_argument("--predict-reps", type=int, default=7)
     parser.add_argument("--uncached-reps", type=int, default=3)
     parser.add_argument("--skip-uncached", action="store_true")
     parser.add_argument("--compile", action="store_true", help="also time torch.compile'd training")
@@ -144,10 +160,14 @@ def main() -> None:
     results["train_bf16"] = bench_training(cfg, args.train_batch, True, args.reps, False)
     if args.compile:
         results["train_bf16_compiled"] = bench_training(cfg, args.train_batch, True, args.reps, True)
-    results["predict_cached"] = bench_prediction(cfg, args.predict_batch, True, args.predict_reps)
+    pred = bench_prediction(
+        cfg, args.predict_batch, args.predict_reps, 0 if args.skip_uncached else args.uncached_reps
+    )
+    results["predict_cached"] = pred["cached"]
     if not args.skip_uncached:
-        results["predict_uncached"] = bench_prediction(cfg, args.predict_batch, False, args.uncached_reps)
-        results["cache_speedup"] = results["predict_uncached"]["median_s"] / results["predict_cached"]["median_s"]
+        results["predict_uncached"] = pred["uncached"]
+        results["cache_speedup"] = pred["cache_speedup"]
+        results["cached_equals_uncached"] = pred["cached_equals_uncached"]
     results["train_gflop_per_sample"] = training_flops_per_sample(cfg) / 1e9
     results["load_average_after"] = os.getloadavg()
 
@@ -160,7 +180,8 @@ def main() -> None:
     rows.append(("1-step prediction, cache", f"{results['predict_cached']['frames_per_s']:.1f} frames/s", f"batch {args.predict_batch}"))
     if not args.skip_uncached:
         rows.append(("1-step prediction, no cache", f"{results['predict_uncached']['frames_per_s']:.2f} frames/s", f"batch {args.predict_batch}"))
-        rows.append(("cache speed-up", f"{results['cache_speedup']:.1f}x", ""))
+        same = "same tokens" if results["cached_equals_uncached"] else "TOKENS DIFFER"
+        rows.append(("cache speed-up", f"{results['cache_speedup']:.1f}x", same))
     rows.append(("training FLOPs", f"{results['train_gflop_per_sample']:.2f} GFLOP/sample", "fwd + bwd"))
     width = max(len(r[0]) for r in rows)
     print(f"COMPAS {args.preset} on CPU ({results['threads']} threads, torch {results['torch']})")

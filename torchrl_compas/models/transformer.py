@@ -7,6 +7,7 @@ action token), N tokens per frame, L <= N decoded positions, W width, H heads, V
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -36,24 +37,27 @@ def attention(
 
 
 class KVCache:
-    """Preallocated self-attention keys and values of one layer, ``[B, 2, H, N, W / H]``.
+    """Preallocated self-attention keys and values of one layer, ``[B, H, N, W / H]`` each.
 
-    Position ``i`` is written in place with one copy (no ``torch.cat`` per step, which spent 83%
-    of generation time in a prototype); the buffer is allocated on the first write with the dtype
-    of the keys, so that autocast works.
+    Position ``i`` is written in place (no ``torch.cat`` per step, which spent 83% of generation
+    time in a prototype); the buffers are allocated on the first write with the dtype of the
+    keys, so that autocast works.
     """
 
     def __init__(self, max_len: int) -> None:
         self.max_len = max_len
-        self.kv: torch.Tensor | None = None
+        self.k: torch.Tensor | None = None
+        self.v: torch.Tensor | None = None
 
-    def append(self, pos: int, kv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Write ``kv: [B, 2, H, 1, hd]`` at ``pos``; return keys and values of ``[0, pos]``."""
-        if self.kv is None:
-            b, two, h, _, hd = kv.shape
-            self.kv = kv.new_empty(b, two, h, self.max_len, hd)
-        self.kv[:, :, :, pos : pos + 1] = kv
-        return self.kv[:, 0, :, : pos + 1], self.kv[:, 1, :, : pos + 1]
+    def append(self, pos: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Write ``k, v: [B, H, 1, hd]`` at ``pos``; return the keys and values of ``[0, pos]``."""
+        if self.k is None:
+            b, h, _, hd = k.shape
+            self.k = k.new_empty(b, h, self.max_len, hd)
+            self.v = v.new_empty(b, h, self.max_len, hd)
+        self.k[:, :, pos : pos + 1] = k
+        self.v[:, :, pos : pos + 1] = v
+        return self.k[:, :, : pos + 1], self.v[:, :, : pos + 1]
 
 
 class CausalSelfAttention(nn.Module):
@@ -80,18 +84,6 @@ class CausalSelfAttention(nn.Module):
         q, k, v = self._split(x)
         p = self.dropout if self.training else 0.0
         return self._merge(attention(q, k, v, dropout_p=p, is_causal=True))
-
-    def step(self, x: torch.Tensor, pos: int, cache: KVCache) -> torch.Tensor:
-        """One new position ``x: [B, W]`` at index ``pos``, attending to the cached prefix.
-
-        Functional calls throughout: at one position per call, Python and dispatch overhead is
-        most of the cost of decoding.
-        """
-        b, w = x.shape
-        qkv = F.linear(x, self.qkv.weight, self.qkv.bias).view(b, 3, self.heads, 1, w // self.heads)
-        k, v = cache.append(pos, qkv[:, 1:])
-        y = attention(qkv[:, 0], k, v)  # [B, H, 1, hd]
-        return F.linear(y.reshape(b, w), self.proj.weight, self.proj.bias)
 
 
 class CrossAttention(nn.Module):
@@ -132,14 +124,6 @@ class CrossAttention(nn.Module):
         values = torch.einsum("bhmd,whd->bhmw", v, wp).reshape(b, h * m, w)
         return score_weight, score_bias, values
 
-    def step(self, x: torch.Tensor, folded: tuple[torch.Tensor, torch.Tensor, torch.Tensor]) -> torch.Tensor:
-        """One position ``x: [B, W]`` with :meth:`folded_memory` -> ``[B, W]``."""
-        score_weight, score_bias, values = folded
-        b = x.shape[0]
-        scores = torch.baddbmm(score_bias, x.unsqueeze(1), score_weight).view(b, self.heads, -1)
-        attn = scores.softmax(dim=-1).view(b, 1, -1)
-        return torch.baddbmm(self.proj.bias, attn, values).view(b, -1)
-
     def forward(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         """``x: [B, L, W]``, ``kv`` from :meth:`memory_kv` -> ``[B, L, W]``."""
         b, length, w = x.shape
@@ -172,15 +156,71 @@ class Block(nn.Module):
         x = x + self.cross_attn(self.norm_cross(x), kv)
         return x + self.mlp(self.norm_mlp(x))
 
-    def step(self, x: torch.Tensor, folded: tuple, pos: int, cache: KVCache) -> torch.Tensor:
-        """Decode one position ``x: [B, W]`` (``folded`` from ``cross_attn.folded_memory``)."""
-        shape = x.shape[-1:]
-        n1, n2, n3 = self.norm_self, self.norm_cross, self.norm_mlp
-        x = x + self.self_attn.step(F.layer_norm(x, shape, n1.weight, n1.bias, n1.eps), pos, cache)
-        x = x + self.cross_attn.step(F.layer_norm(x, shape, n2.weight, n2.bias, n2.eps), folded)
-        fc, proj = self.mlp[0], self.mlp[2]
-        h = F.gelu(F.linear(F.layer_norm(x, shape, n3.weight, n3.bias, n3.eps), fc.weight, fc.bias))
-        return x + F.linear(h, proj.weight, proj.bias)
+    def decode_layer(self, memory: torch.Tensor) -> DecodeLayer:
+        """This block's parameters laid out for :func:`decode_position`, for one ``memory``."""
+        sa, ca = self.self_attn, self.cross_attn
+        score_weight, score_bias, values = ca.folded_memory(memory)
+        return DecodeLayer(
+            self.norm_self.weight, self.norm_self.bias,
+            sa.qkv.weight.t().contiguous(), sa.qkv.bias,
+            sa.proj.weight.t().contiguous(), sa.proj.bias,
+            self.norm_cross.weight, self.norm_cross.bias,
+            score_weight, score_bias, values, ca.proj.bias,
+            self.norm_mlp.weight, self.norm_mlp.bias,
+            self.mlp[0].weight.t().contiguous(), self.mlp[0].bias,
+            self.mlp[2].weight.t().contiguous(), self.mlp[2].bias,
+            sa.heads, self.norm_self.eps,
+        )  # fmt: skip
+
+
+class DecodeLayer(NamedTuple):
+    """One block's tensors for single-position decoding: dense weights transposed for ``addmm``
+    (~25% faster than ``linear`` at B = 16), the cross-attention folded into the memory
+    (:meth:`CrossAttention.folded_memory`), plain attributes instead of module lookups."""
+
+    ln1_w: torch.Tensor
+    ln1_b: torch.Tensor
+    qkv_t: torch.Tensor
+    qkv_b: torch.Tensor
+    proj_t: torch.Tensor
+    proj_b: torch.Tensor
+    ln2_w: torch.Tensor
+    ln2_b: torch.Tensor
+    score_weight: torch.Tensor
+    score_bias: torch.Tensor
+    values: torch.Tensor
+    cross_b: torch.Tensor
+    ln3_w: torch.Tensor
+    ln3_b: torch.Tensor
+    fc_t: torch.Tensor
+    fc_b: torch.Tensor
+    fc2_t: torch.Tensor
+    fc2_b: torch.Tensor
+    heads: int
+    eps: float
+
+
+def decode_position(x: torch.Tensor, pos: int, cache: KVCache, p: DecodeLayer) -> torch.Tensor:
+    """One block on one new position ``x: [B, W]`` at index ``pos`` -> ``[B, W]``.
+
+    Same function as :meth:`Block.forward` at that position, with the keys/values of positions
+    ``< pos`` read from ``cache`` and those of ``pos`` written into it. At one position per call,
+    dispatch and attribute lookups are most of the cost, hence a flat function on plain tensors.
+    """
+    b, w = x.shape
+    shape = (w,)
+    h = F.layer_norm(x, shape, p.ln1_w, p.ln1_b, p.eps)
+    qkv = torch.addmm(p.qkv_b, h, p.qkv_t).view(b, 3, p.heads, 1, w // p.heads)
+    k, v = cache.append(pos, qkv[:, 1], qkv[:, 2])
+    y = attention(qkv[:, 0], k, v)  # [B, H, 1, hd]
+    x = torch.addmm(p.proj_b, y.reshape(b, w), p.proj_t).add_(x)
+    h = F.layer_norm(x, shape, p.ln2_w, p.ln2_b, p.eps)
+    scores = torch.baddbmm(p.score_bias, h.unsqueeze(1), p.score_weight).view(b, p.heads, -1)
+    attn = scores.softmax(dim=-1).view(b, 1, -1)
+    x = torch.baddbmm(p.cross_b, attn, p.values).view(b, w).add_(x)
+    h = F.layer_norm(x, shape, p.ln3_w, p.ln3_b, p.eps)
+    h = F.gelu(torch.addmm(p.fc_b, h, p.fc_t))
+    return torch.addmm(p.fc2_b, h, p.fc2_t).add_(x)
 
 
 class ActionSlotTransformer(nn.Module):
@@ -342,15 +382,15 @@ class ActionSlotTransformer(nn.Module):
         tokens = torch.empty(b, n, dtype=torch.long, device=memory.device)
         all_logits = [] if return_logits else None
         if use_cache:
-            kvs = [block.cross_attn.folded_memory(memory) for block in self.blocks]
+            layers = [block.decode_layer(memory) for block in self.blocks]
             caches = [KVCache(n) for _ in self.blocks]
             emb, pos_emb = self.token_embedding.weight, self.position_embedding[0]
             norm, head = self.norm, self.head.weight
             token = torch.full((b,), self.bos, dtype=torch.long, device=memory.device)
             for i in range(n):
                 x = F.embedding(token, emb) + pos_emb[i]  # [B, W]
-                for block, kv, cache in zip(self.blocks, kvs, caches):
-                    x = block.step(x, kv, i, cache)
+                for layer, cache in zip(layers, caches):
+                    x = decode_position(x, i, cache, layer)
                 logits = F.linear(F.layer_norm(x, x.shape[-1:], norm.weight, norm.bias, norm.eps), head)
                 token = self._pick(logits, greedy, temperature, generator)  # [B]
                 tokens[:, i] = token
