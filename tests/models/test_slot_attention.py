@@ -76,3 +76,11 @@ def test_slot_encoder_shapes():
     enc = SlotEncoder(SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=16, iterations=2), 32, 16)
     slots, attn = enc(torch.randint(0, 32, (5, 16)))
     assert slots.shape == (5, 3, 16) and attn.shape == (5, 3, 16)
+
+
+def test_int_seed_equals_generator():
+    sa = SlotAttention(8, 16, 4, iterations=2)
+    x = torch.randn(2, 10, 8)
+    a, _ = sa(x, generator=11)
+    b, _ = sa(x, generator=torch.Generator().manual_seed(11))
+    assert torch.equal(a, b)

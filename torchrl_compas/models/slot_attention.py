@@ -63,16 +63,19 @@ class SlotAttention(nn.Module):
         )
 
     def initial_slots(
-        self, batch: int, generator: torch.Generator | None = None, *, device=None, dtype=None
+        self, batch: int, generator: torch.Generator | int | None = None, *, device=None, dtype=None
     ) -> torch.Tensor:
         """Draw ``[B, K, D]`` initial slots from ``N(mu, diag(sigma^2))``.
 
         Args:
             batch: ``B``.
-            generator: makes the draw reproducible when given (it must live on ``device``).
+            generator: makes the draw reproducible when given: a ``torch.Generator`` on ``device``,
+                or an int seed.
         """
         device = device or self.slots_mu.device
         dtype = dtype or self.slots_mu.dtype
+        if isinstance(generator, int) and not isinstance(generator, bool):
+            generator = torch.Generator(device=device).manual_seed(generator)
         noise = torch.randn(
             batch, self.num_slots, self.slot_dim, generator=generator, device=device, dtype=dtype
         )
@@ -105,14 +108,15 @@ class SlotAttention(nn.Module):
     def forward(
         self,
         inputs: torch.Tensor,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | int | None = None,
         slots: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Group ``inputs`` into slots.
 
         Args:
             inputs: ``[B, N, E]``.
-            generator: seeds the initial slots (ignored when ``slots`` is given).
+            generator: a generator or an int seed for the initial slots (ignored when ``slots``
+                is given).
             slots: optional initial slots ``[B, K, D]`` (e.g. the previous frame's slots).
 
         Returns:
@@ -174,14 +178,14 @@ class SlotEncoder(nn.Module):
     def forward(
         self,
         tokens: torch.Tensor,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | int | None = None,
         slots: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Encode token indices.
 
         Args:
             tokens: ``int64 [B, N]``.
-            generator: seeds the initial slots.
+            generator: a generator or an int seed for the initial slots.
             slots: optional initial slots ``[B, K, D]``.
 
         Returns:

@@ -61,20 +61,23 @@ class SlotEncoderModule(TensorDictModuleBase):
     def encode(
         self,
         tokens: torch.Tensor,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | int | None = None,
         slots: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``tokens [*, N]`` -> ``(slots [*, K, D], attention [*, K, N])``.
 
         Args:
             tokens: token indices.
-            generator: seeds the initial slots (default: :attr:`generator`).
+            generator: a generator or an int seed for the initial slots (default:
+                :attr:`generator`).
             slots: optional initial slots ``[*, K, D]``.
         """
         tokens = check_tokens(tokens, self.encoder.num_tokens, self.encoder.vocab_size)
         flat, lead = fold(tokens, 1)
         init = fold(slots, 2)[0] if slots is not None else None
-        out, attn = self.encoder(flat, generator=generator or self.generator, slots=init)
+        out, attn = self.encoder(
+            flat, generator=self.generator if generator is None else generator, slots=init
+        )
         return unfold(out, lead), unfold(attn, lead)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

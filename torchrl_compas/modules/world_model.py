@@ -117,12 +117,12 @@ class COMPASWorldModel(WorldModelWrapper):
         return self.slot_encoder(tensordict)
 
     def encode_pixels(
-        self, pixels: torch.Tensor, generator: torch.Generator | None = None
+        self, pixels: torch.Tensor, generator: torch.Generator | int | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``pixels [*, 3, H, W]`` -> ``(tokens int64 [*, N], slots [*, K, D])``.
 
-        ``generator`` seeds the slot initialisation (only for the default slot encoder; others
-        use their own randomness).
+        ``generator`` (a generator or an int seed) makes the slot initialisation reproducible
+        (only for the default slot encoder; others use their own randomness).
         """
         tokens = self.tokenizer.encode(pixels)
         if isinstance(self.slot_encoder, SlotEncoderModule):
