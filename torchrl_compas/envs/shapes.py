@@ -1,0 +1,127 @@
+"""2D Shapes (Kipf et al., 2020, C-SWM): five objects on a 5x5 grid, moved one cell per action.
+
+A cheap, deterministic benchmark: a good world model should rank almost perfectly on it.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_compas import keys as K
+
+NUM_OBJECTS = 5
+GRID = 5
+DIRECTIONS = torch.tensor([[-1, 0], [0, 1], [1, 0], [0, -1]])  # up, right, down, left (row, col)
+COLORS = torch.tensor(
+    [[230, 25, 75], [60, 180, 75], [0, 130, 200], [255, 225, 25], [240, 50, 230]], dtype=torch.uint8
+)
+"""Red, green, blue, yellow, magenta: one colour per object."""
+SHAPES = ("square", "circle", "triangle", "cross", "diamond")
+
+
+def _shape_masks(cell: int) -> torch.Tensor:
+    """``bool [5, cell, cell]`` masks of the five shapes."""
+    c = (cell - 1) / 2
+    y, x = torch.meshgrid(torch.arange(cell) - c, torch.arange(cell) - c, indexing="ij")
+    r = cell / 2
+    square = (y.abs() <= r * 0.8) & (x.abs() <= r * 0.8)
+    circle = (x**2 + y**2) <= (r * 0.9) ** 2
+    triangle = (y <= r * 0.8) & (y >= -r * 0.8) & (x.abs() <= (y + r * 0.8) * 0.55)
+    cross = ((x.abs() <= r * 0.3) | (y.abs() <= r * 0.3)) & (x.abs() <= r * 0.9) & (y.abs() <= r * 0.9)
+    diamond = (x.abs() + y.abs()) <= r * 0.95
+    return torch.stack([square, circle, triangle, cross, diamond])
+
+
+class Shapes2DEnv(EnvBase):
+    """C-SWM's 2D Shapes grid world as a TorchRL env (batch size ``[]``).
+
+    Observation: ``pixels uint8 [3, image_size, image_size]`` (a black 5x5 grid, each object a
+    coloured shape in its cell) and ``positions int64 [5, 2]`` (row, col of every object). Action:
+    one-hot of 20 = object x direction (up, right, down, left); a move into a wall or another
+    object leaves the scene unchanged. Reward 0, never done (cap episodes with ``max_steps`` or a
+    ``StepCounter``).
+
+    Args:
+        image_size: frame side; a multiple of 4 and at least 20 (64 for the paper splits).
+        max_steps: truncate episodes after this many steps (None: never).
+        seed: seeds the random initial placements.
+    """
+
+    def __init__(self, image_size: int = 64, max_steps: int | None = None, seed: int | None = None) -> None:
+        if not isinstance(image_size, int) or image_size % 4 or image_size < 20:
+            raise ValueError(
+                f"image_size must be a multiple of 4 and at least 20 (5 cells of 4+ pixels); got {image_size!r}."
+            )
+        super().__init__(batch_size=torch.Size([]))
+        self.image_size = image_size
+        self.max_steps = max_steps
+        self.cell = image_size // GRID
+        self.offset = (image_size - self.cell * GRID) // 2
+        self._masks = _shape_masks(self.cell)
+        self._rng = torch.Generator()
+        self.positions = torch.zeros(NUM_OBJECTS, 2, dtype=torch.long)
+        self.steps = 0
+        self.observation_spec = Composite(
+            pixels=Bounded(0, 255, shape=(3, image_size, image_size), dtype=torch.uint8),
+            positions=Bounded(0, GRID - 1, shape=(NUM_OBJECTS, 2), dtype=torch.int64),
+        )
+        self.action_spec = OneHot(NUM_OBJECTS * 4)
+        self.reward_spec = Unbounded(shape=(1,))
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(1,), dtype=torch.bool),
+            terminated=Categorical(2, shape=(1,), dtype=torch.bool),
+            truncated=Categorical(2, shape=(1,), dtype=torch.bool),
+        )
+        self._set_seed(seed)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng.manual_seed(int(torch.randint(0, 2**62, ()).item()) if seed is None else seed)
+
+    def render_positions(self, positions: torch.Tensor) -> torch.Tensor:
+        """``int64 [5, 2]`` grid positions -> ``uint8 [3, H, W]`` frame."""
+        img = torch.zeros(3, self.image_size, self.image_size, dtype=torch.uint8)
+        c, o = self.cell, self.offset
+        for i, (row, col) in enumerate(positions.tolist()):
+            patch = img[:, o + row * c : o + (row + 1) * c, o + col * c : o + (col + 1) * c]
+            patch[:, self._masks[i]] = COLORS[i].unsqueeze(1)
+        return img
+
+    def _obs(self) -> dict:
+        return {K.PIXELS: self.render_positions(self.positions), "positions": self.positions.clone()}
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        cells = torch.randperm(GRID * GRID, generator=self._rng)[:NUM_OBJECTS]
+        self.positions = torch.stack([cells // GRID, cells % GRID], dim=1)
+        self.steps = 0
+        false = torch.zeros(1, dtype=torch.bool)
+        return TensorDict({**self._obs(), "done": false, "terminated": false, "truncated": false.clone()}, batch_size=[])
+
+    def move(self, positions: torch.Tensor, action: int) -> torch.Tensor:
+        """Positions after action index ``action`` (object ``action // 4``, direction ``action % 4``)."""
+        obj, direction = divmod(int(action), 4)
+        target = positions[obj] + DIRECTIONS[direction]
+        inside = bool(((target >= 0) & (target < GRID)).all())
+        free = not bool((positions == target).all(dim=1).any())
+        if inside and free:
+            positions = positions.clone()
+            positions[obj] = target
+        return positions
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = int(tensordict.get(K.ACTION).to(torch.uint8).argmax())
+        self.positions = self.move(self.positions, action)
+        self.steps += 1
+        truncated = torch.tensor([self.max_steps is not None and self.steps >= self.max_steps])
+        return TensorDict(
+            {
+                **self._obs(),
+                "reward": torch.zeros(1),
+                "done": truncated.clone(),
+                "terminated": torch.zeros(1, dtype=torch.bool),
+                "truncated": truncated,
+            },
+            batch_size=[],
+        )
