@@ -1,11 +1,15 @@
 from __future__ import annotations
 
-import pytest
-import torch
-from tensordict import TensorDict
-from torchrl.data import Bounded, OneHot
+import os
 
-from torchrl_compas import COMPASConfig, make_compas_world_model
+os.environ.setdefault("MUJOCO_GL", "egl")  # before torchrl imports mujoco
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
+from torchrl.data import Bounded, OneHot  # noqa: E402
+
+from torchrl_compas import COMPASConfig, make_compas_world_model  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

@@ -1,0 +1,39 @@
+"""TorchRL environments with ``pixels uint8 [3, H, W]``: Pong, TriFinger Push/Stack, 2D Shapes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from torchrl.envs import EnvBase
+
+ENV_NAMES = ("pong", "trifinger_push", "trifinger_stack", "shapes")
+DEFAULT_IMAGE_SIZE = {"pong": 64, "trifinger_push": 96, "trifinger_stack": 96, "shapes": 64}
+
+
+def make_env(name: str, image_size: int | None = None, *, seed: int | None = None, **kwargs: Any) -> EnvBase:
+    """Build one of the paper's environments by name.
+
+    Args:
+        name: ``"pong"``, ``"trifinger_push"``, ``"trifinger_stack"`` or ``"shapes"``.
+        image_size: frame side (default: 64 for Pong and Shapes, 96 for TriFinger).
+        seed: seeds the env when given.
+        **kwargs: passed to :func:`make_pong_env`, :func:`make_trifinger_env` or
+            :class:`Shapes2DEnv`.
+    """
+    if name not in ENV_NAMES:
+        raise ValueError(f"Unknown env {name!r}; expected one of {ENV_NAMES}.")
+    size = DEFAULT_IMAGE_SIZE[name] if image_size is None else image_size
+    if name == "pong":
+        from torchrl_compas.envs.pong import make_pong_env
+
+        return make_pong_env(size, seed=seed, **kwargs)
+    if name == "shapes":
+        from torchrl_compas.envs.shapes import Shapes2DEnv
+
+        return Shapes2DEnv(size, seed=seed, **kwargs)
+    from torchrl_compas.envs.trifinger import make_trifinger_env
+
+    return make_trifinger_env(name.split("_")[1], size, seed=seed, **kwargs)
+
+
+__all__ = ["DEFAULT_IMAGE_SIZE", "ENV_NAMES", "make_env"]
