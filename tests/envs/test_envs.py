@@ -44,14 +44,14 @@ def test_pong_pixels_equal_slicing_plus_interpolate():
     td = env.reset()
     for _ in range(5):
         td = env.rand_step(td)
-        raw = torch.from_numpy(env.base_env._env.unwrapped.ale.getScreenRGB())  # [210, 160, 3]
+        raw = torch.from_numpy(env._env.unwrapped.ale.getScreenRGB())  # [210, 160, 3]
         x = raw[35:190].permute(2, 0, 1)[None].float()
         ref = F.interpolate(x, size=(64, 64), mode="bicubic", align_corners=False, antialias=True)
         ref = ref.round().clamp(0, 255).to(torch.uint8)[0]
         assert torch.equal(td["next", "pixels"], ref)
         td = td["next"]
-    assert env.base_env._env.unwrapped._frameskip == 8
-    assert env.base_env._env.unwrapped.ale.getFloat("repeat_action_probability") == 0.0
+    assert env._env.unwrapped._frameskip == 8
+    assert env._env.unwrapped.ale.getFloat("repeat_action_probability") == 0.0
 
 
 def test_pong_bad_options():

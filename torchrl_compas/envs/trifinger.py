@@ -314,8 +314,8 @@ def make_trifinger_env(
         image_size: camera resolution.
         seed: seeds resets when given.
         device: env device.
-        **kwargs: passed to :class:`TriFingerEnv` (``action_mode``, ``fixed_reset``,
-            ``stack_probability``, ``goal``, ``labels``, ...).
+        **kwargs: passed to ``gymnasium.make`` (``max_episode_steps``) and :class:`TriFingerEnv`
+            (``action_mode``, ``fixed_reset``, ``stack_probability``, ``goal``, ``labels``, ...).
     """
     if task not in TASKS:
         raise ValueError(f"Unknown TriFinger task {task!r}; expected one of {TASKS}.")
