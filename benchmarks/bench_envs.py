@@ -46,6 +46,8 @@ def bench_collect(env: str, frames: int, workers: int, steps: int = 100) -> dict
             "seconds_total": seconds,
             "seconds_collecting": meta["seconds"],
             "frames_per_s": n / meta["seconds"],
+            # steady state: without the worker start-up that ends with the first batch
+            "frames_per_s_steady": (n - meta["first_batch_frames"]) / max(meta["seconds"] - meta["first_batch_seconds"], 1e-9),
             "disk_bytes_per_1000_frames": folder_bytes(path / "storage") / n * 1000,
         }
     finally:
@@ -71,19 +73,22 @@ def bench_trifinger_render(task: str, labels: bool, steps: int = 300, reps: int 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--envs", nargs="+", choices=ENV_NAMES, default=list(ENV_NAMES))
-    parser.add_argument("--frames", type=int, default=5000, help="frames per measurement")
+    parser.add_argument("--frames", type=int, default=10000, help="frames per measurement")
     parser.add_argument("--workers", nargs="+", type=int, default=[1, 2])
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "bench_envs.json")
     args = parser.parse_args()
 
     results: dict = {"load_average_before": os.getloadavg(), "date": time.strftime("%Y-%m-%d %H:%M:%S"), "envs": {}}
-    print(f"{'env':<16} {'workers':>7} {'frames/s':>10} {'MB / 1000 frames':>17}")
+    print(f"{'env':<16} {'workers':>7} {'frames/s':>10} {'steady':>8} {'MB / 1000 frames':>17}")
     for env in args.envs:
         rows = []
         for w in args.workers:
             r = bench_collect(env, args.frames, w)
             rows.append(r)
-            print(f"{env:<16} {w:>7} {r['frames_per_s']:>10.0f} {r['disk_bytes_per_1000_frames'] / 1e6:>17.1f}")
+            print(
+                f"{env:<16} {w:>7} {r['frames_per_s']:>10.0f} {r['frames_per_s_steady']:>8.0f} "
+                f"{r['disk_bytes_per_1000_frames'] / 1e6:>17.1f}"
+            )
         results["envs"][env] = {"collect": rows}
         if env.startswith("trifinger"):
             task = env.split("_")[1]
