@@ -1,0 +1,149 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from torchrl_compas.data import collect_dataset, load_dataset
+from torchrl_compas.envs.shapes import Shapes2DEnv
+
+pytest.importorskip("ale_py")
+pytest.importorskip("mujoco")
+
+
+@pytest.fixture(scope="module")
+def shapes_ds(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "shapes"
+    collect_dataset("shapes", path, episodes=6, steps=12, seed=0, image_size=32, progress=False)
+    return path
+
+
+def test_writes_exactly_episodes_times_steps(shapes_ds):
+    ds = load_dataset(shapes_ds, horizon=1, batch_size=4)
+    assert len(ds) == 72 and ds.data.shape[0] == 72
+    assert torch.equal(ds.data["episode"], torch.arange(6).repeat_interleave(12))
+    assert torch.equal(ds.data["step"], torch.arange(12).repeat(6))
+    assert ds.data["pixels"].dtype == torch.uint8 and ds.data["pixels"].shape[1:] == (3, 32, 32)
+    meta = json.loads((shapes_ds / "metadata.json").read_text())
+    assert meta["complete"] and meta["episodes"] == 6 and meta["steps"] == 12 and meta["env"] == "shapes"
+    assert meta["seed"] == 0 and "torchrl" in meta["versions"] and meta["dropped_episodes"] == 0
+
+
+def test_rows_follow_the_env_dynamics(shapes_ds):
+    """pixels[t + 1] is the frame after action[t] (so ("next", "pixels")[t] == pixels[t + 1])."""
+    ds = load_dataset(shapes_ds)
+    env = Shapes2DEnv(32)
+    for e in range(3):
+        ep = ds.episode(e)
+        for t in range(11):
+            moved = env.move(ep["positions"][t], int(ep["action"][t].float().argmax()))
+            assert torch.equal(moved, ep["positions"][t + 1])
+            assert torch.equal(env.render_positions(ep["positions"][t + 1]), ep["pixels"][t + 1])
+
+
+def test_slices_never_cross_episodes(shapes_ds):
+    ds = load_dataset(shapes_ds, horizon=4, batch_size=16)
+    for _ in range(20):
+        s = ds.sample()
+        assert s.batch_size == (16, 5)
+        assert (s["episode"] == s["episode"][:, :1]).all()
+        assert (s["step"][:, 1:] - s["step"][:, :-1] == 1).all()
+    tr = ds.sample_transitions()
+    assert tr.batch_size == (16, 4)
+    assert torch.equal(tr["next", "pixels"][:, :-1], tr["pixels"][:, 1:])
+    for b in range(16):
+        ep, st = int(tr["episode"][b, 0]), int(tr["step"][b, 0])
+        assert torch.equal(tr["next", "pixels"][b, 0], ds.episode(ep)["pixels"][st + 1])
+
+
+def test_same_seed_same_dataset(tmp_path, shapes_ds):
+    again = collect_dataset("shapes", tmp_path / "again", episodes=6, steps=12, seed=0, image_size=32, progress=False)
+    other = collect_dataset("shapes", tmp_path / "other", episodes=6, steps=12, seed=1, image_size=32, progress=False)
+    a, b, c = (load_dataset(p).data for p in (shapes_ds, again, other))
+    assert torch.equal(a["pixels"], b["pixels"]) and torch.equal(a["action"], b["action"])
+    assert not torch.equal(a["pixels"], c["pixels"])
+
+
+def test_trifinger_rows_carry_labels_and_poses(tmp_path):
+    path = collect_dataset("trifinger_stack", tmp_path / "tf", episodes=2, steps=5, seed=0, progress=False)
+    ep = load_dataset(path).episode(1)
+    assert ep["labels"].shape == (5, 96, 96) and ep["object_poses"].shape == (5, 2, 7)
+    assert ep["fingertip_positions"].shape == (5, 3, 3) and ep["action"].shape == (5, 9)
+
+
+def test_two_workers(tmp_path):
+    path = collect_dataset("shapes", tmp_path / "mw", episodes=4, steps=10, seed=0, image_size=32, workers=2, progress=False)
+    ds = load_dataset(path)
+    assert torch.equal(ds.data["step"], torch.arange(10).repeat(4))
+    env = Shapes2DEnv(32)
+    for e in range(4):
+        ep = ds.episode(e)
+        for t in range(9):
+            assert torch.equal(env.move(ep["positions"][t], int(ep["action"][t].float().argmax())), ep["positions"][t + 1])
+
+
+def test_never_overwrites_without_asking(tmp_path, shapes_ds):
+    with pytest.raises(FileExistsError, match=r"already holds data; pass overwrite=True"):
+        collect_dataset("shapes", shapes_ds, episodes=1, steps=5, progress=False)
+    path = collect_dataset("shapes", tmp_path / "x", episodes=1, steps=5, progress=False, image_size=32)
+    collect_dataset("shapes", path, episodes=2, steps=5, progress=False, image_size=32, overwrite=True)
+    assert len(load_dataset(path)) == 10
+
+
+def test_bad_input(tmp_path, shapes_ds):
+    with pytest.raises(ValueError, match=r"Unknown env 'pacman'"):
+        collect_dataset("pacman", tmp_path / "p", episodes=1)
+    with pytest.raises(ValueError, match=r"image_size must be a multiple of 4 and at least 20.*got 30"):
+        collect_dataset("shapes", tmp_path / "s", episodes=1, steps=5, image_size=30, progress=False)
+    with pytest.raises(FileNotFoundError, match=r"No dataset at .*collect_dataset"):
+        load_dataset(tmp_path / "nothing")
+    with pytest.raises(ValueError, match=r"collected on 'shapes', not 'pong'"):
+        load_dataset(shapes_ds, env="pong")
+    with pytest.raises(ValueError, match=r"do not fit in episodes of 12 steps"):
+        load_dataset(shapes_ds, horizon=12)
+
+
+def test_incomplete_and_corrupt_folders(tmp_path):
+    path = collect_dataset("shapes", tmp_path / "c", episodes=2, steps=5, progress=False, image_size=32)
+    meta = json.loads((path / "metadata.json").read_text())
+    (path / "metadata.json").write_text(json.dumps({**meta, "complete": False}))
+    with pytest.raises(ValueError, match=r"is incomplete .*overwrite=True"):
+        load_dataset(path)
+    (path / "metadata.json").write_text("{not json")
+    with pytest.raises(ValueError, match=r"Corrupt .*metadata.json"):
+        load_dataset(path)
+    (path / "metadata.json").write_text(json.dumps(meta))
+    for f in (path / "storage").glob("pixels*"):
+        f.unlink()
+    with pytest.raises(ValueError, match=r"Corrupt storage"):
+        load_dataset(path)
+
+
+class _DiesSometimes(Shapes2DEnv):
+    """Shapes whose episodes terminate when object 0 reaches the top row (a random walk)."""
+
+    def _step(self, tensordict):
+        out = super()._step(tensordict)
+        if int(out["positions"][0, 0]) == 0:
+            out["terminated"] = torch.ones(1, dtype=torch.bool)
+            out["done"] = torch.ones(1, dtype=torch.bool)
+        return out
+
+
+def _dies_sometimes():
+    return _DiesSometimes(32, seed=0)
+
+
+def test_any_env_and_short_episodes_are_dropped(tmp_path):
+    path = collect_dataset(_dies_sometimes, tmp_path / "d", episodes=5, steps=15, seed=0, progress=False)
+    ds = load_dataset(path, env="_dies_sometimes")
+    meta = ds.metadata
+    assert meta["dropped_episodes"] > 0 and meta["episodes"] == 5
+    assert not ds.data["next", "terminated"].any()  # every stored episode ran its full length
+    assert torch.equal(ds.data["step"], torch.arange(15).repeat(5))
+    for e in range(5):
+        ep = ds.episode(e)
+        for t in range(14):
+            moved = Shapes2DEnv(32).move(ep["positions"][t], int(ep["action"][t].float().argmax()))
+            assert torch.equal(moved, ep["positions"][t + 1])

@@ -1,0 +1,147 @@
+"""Load a dataset folder written by :func:`~torchrl_compas.data.collect_dataset`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import SliceSampler, TensorDictReplayBuffer, TensorStorage
+
+from torchrl_compas import keys as K
+from torchrl_compas.data.collect import FORMAT_VERSION, METADATA, STORAGE
+
+
+class COMPASDataset:
+    """A collected dataset: a replay buffer of consecutive-step slices, and whole episodes.
+
+    Args:
+        data: the stored rows ``[episodes * steps]`` (memory-mapped).
+        metadata: the folder's ``metadata.json``.
+        horizon: slices hold ``horizon + 1`` consecutive steps of one episode.
+        batch_size: slices per :meth:`sample`.
+
+    Attributes:
+        buffer: ``TensorDictReplayBuffer`` over the rows with a ``SliceSampler`` (``traj_key``
+            ``"episode"``, strict length: slices never cross an episode boundary).
+    """
+
+    def __init__(self, data: TensorDictBase, metadata: dict[str, Any], horizon: int = 1, batch_size: int = 32) -> None:
+        if not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be an int >= 1; got {horizon!r}.")
+        if horizon + 1 > metadata["steps"]:
+            raise ValueError(
+                f"horizon + 1 = {horizon + 1} steps do not fit in episodes of {metadata['steps']} steps."
+            )
+        self.data = data
+        self.metadata = metadata
+        self.horizon = horizon
+        self.batch_size = batch_size
+        self.steps = int(metadata["steps"])
+        self.num_episodes = int(metadata["episodes"])
+        sampler = SliceSampler(slice_len=horizon + 1, traj_key="episode", strict_length=True)
+        self.buffer = TensorDictReplayBuffer(
+            storage=TensorStorage(data), sampler=sampler, batch_size=batch_size * (horizon + 1)
+        )
+
+    @property
+    def env(self) -> str:
+        return self.metadata["env"]
+
+    def __len__(self) -> int:
+        return self.num_episodes * self.steps
+
+    def episode(self, i: int) -> TensorDictBase:
+        """Rows of episode ``i`` as a tensordict ``[steps]``."""
+        if not 0 <= i < self.num_episodes:
+            raise IndexError(f"episode {i} out of range [0, {self.num_episodes}).")
+        return self.data[i * self.steps : (i + 1) * self.steps]
+
+    def episodes(self) -> TensorDictBase:
+        """All episodes as a tensordict ``[episodes, steps]`` (memory-mapped, no copy)."""
+        return self.data.reshape(self.num_episodes, self.steps)
+
+    def sample(self) -> TensorDictBase:
+        """``batch_size`` random slices as a tensordict ``[B, horizon + 1]``."""
+        return self.buffer.sample().reshape(self.batch_size, self.horizon + 1)
+
+    def sample_transitions(self) -> TensorDictBase:
+        """``[B, horizon]`` transitions with ``pixels``, ``action`` and ``("next", "pixels")``
+        (frame t+1 taken from the next row of the same episode), ready for ``COMPASLoss``."""
+        return to_transitions(self.sample())
+
+
+def to_transitions(slices: TensorDictBase) -> TensorDictBase:
+    """Slices ``[*, T + 1]`` of consecutive steps to transitions ``[*, T]``: ``pixels`` and
+    ``action`` of steps 0..T-1, ``("next", "pixels")`` and ``("next", "reward")`` of the same
+    transitions (the frame of steps 1..T)."""
+    pixels = slices.get(K.PIXELS)
+    action = slices.get(K.ACTION)
+    out = TensorDict(
+        {
+            K.PIXELS: pixels[..., :-1, :, :, :],
+            K.ACTION: action[..., :-1, :].float(),
+            (K.NEXT, K.PIXELS): pixels[..., 1:, :, :, :],
+            (K.NEXT, "reward"): slices.get((K.NEXT, "reward"))[..., :-1, :],
+            "episode": slices.get("episode")[..., :-1],
+            "step": slices.get("step")[..., :-1],
+        },
+        batch_size=[*slices.batch_size[:-1], slices.batch_size[-1] - 1],
+    )
+    return out
+
+
+def load_dataset(
+    path: str | Path, horizon: int = 1, *, batch_size: int = 32, env: str | None = None
+) -> COMPASDataset:
+    """Open a dataset folder.
+
+    Args:
+        path: the folder given to :func:`collect_dataset`.
+        horizon: slices of ``horizon + 1`` consecutive steps (1: (t, t+1) pairs).
+        batch_size: slices per sample.
+        env: when given, the env the dataset must come from (e.g. the training config's).
+
+    Raises:
+        FileNotFoundError: no dataset there.
+        ValueError: an incomplete or corrupt folder, or a dataset of another env.
+    """
+    path = Path(path)
+    meta_path = path / METADATA
+    if not meta_path.exists():
+        raise FileNotFoundError(
+            f"No dataset at {str(path)!r} (no {METADATA}). Collect one with "
+            f"collect_dataset(...) or python -m torchrl_compas.data.collect."
+        )
+    try:
+        metadata = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"Corrupt {meta_path}: {err}. Collect the dataset again (overwrite=True).") from err
+    if not metadata.get("complete", False):
+        raise ValueError(
+            f"The dataset at {str(path)!r} is incomplete (its collection did not finish). Collect it "
+            f"again with overwrite=True."
+        )
+    if metadata.get("format_version") != FORMAT_VERSION:
+        raise ValueError(
+            f"The dataset at {str(path)!r} has format version {metadata.get('format_version')!r}; this "
+            f"version of torchrl_compas reads {FORMAT_VERSION}. Collect it again."
+        )
+    if env is not None and metadata["env"] != env:
+        raise ValueError(
+            f"The dataset at {str(path)!r} was collected on {metadata['env']!r}, not {env!r}. Point the "
+            f"config at a {env!r} dataset, or collect one."
+        )
+    try:
+        data = TensorDict.load_memmap(path / STORAGE)
+    except Exception as err:
+        raise ValueError(f"Corrupt storage in {str(path / STORAGE)!r} ({err}). Collect the dataset again.") from err
+    n = int(metadata["episodes"]) * int(metadata["steps"])
+    if data.shape[0] < n or "episode" not in data.keys() or K.PIXELS not in data.keys():
+        raise ValueError(
+            f"Corrupt storage in {str(path / STORAGE)!r}: {data.shape[0]} rows for {n} expected. Collect "
+            f"the dataset again."
+        )
+    return COMPASDataset(data[:n], metadata, horizon=horizon, batch_size=batch_size)
