@@ -83,6 +83,8 @@ class SlotEncoderConfig:
         embed_dim: width of the token embedding fed to slot attention.
         mlp_hidden: hidden width of the input MLP and of the slot update MLP.
         epsilon: added to the attention before the weighted mean over inputs.
+        init: ``"gaussian"`` (the paper: slots drawn from a learned diagonal Gaussian) or
+            ``"learned"`` (K learned starting slots, no randomness, as BO-QSA).
     """
 
     num_slots: int = 5
@@ -91,9 +93,12 @@ class SlotEncoderConfig:
     embed_dim: int = 128
     mlp_hidden: int = 128
     epsilon: float = 1e-8
+    init: str = "gaussian"
 
     def __post_init__(self) -> None:
         _check_positive(self, "num_slots", "slot_dim", "iterations", "embed_dim", "mlp_hidden")
+        if self.init not in ("gaussian", "learned"):
+            raise ValueError(f"SlotEncoderConfig.init must be 'gaussian' or 'learned'; got {self.init!r}.")
 
 
 @dataclass

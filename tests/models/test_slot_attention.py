@@ -84,3 +84,13 @@ def test_int_seed_equals_generator():
     a, _ = sa(x, generator=11)
     b, _ = sa(x, generator=torch.Generator().manual_seed(11))
     assert torch.equal(a, b)
+
+
+def test_learned_init_is_deterministic_and_trained():
+    sa = SlotAttention(8, 16, 4, iterations=2, init="learned")
+    x = torch.randn(2, 10, 8)
+    a, _ = sa(x)
+    b, _ = sa(x)
+    assert torch.equal(a, b)
+    a.sum().backward()
+    assert sa.slots_init.grad.abs().sum() > 0

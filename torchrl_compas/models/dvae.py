@@ -100,12 +100,15 @@ class DVAE(nn.Module):
         """
         return self.decoder(z)
 
-    def relaxed_codes(self, log_probs: torch.Tensor, tau: float) -> torch.Tensor:
+    def relaxed_codes(self, log_probs: torch.Tensor, tau: float, noise: bool = True) -> torch.Tensor:
         """Gumbel-softmax sample ``[B, V, h, w]`` at temperature ``tau`` (differentiable).
 
         Same distribution as ``F.gumbel_softmax(hard=False)``; the noise comes from ``rand`` and
-        two logs, 3x faster on CPU than ``exponential_``.
+        two logs, 3x faster on CPU than ``exponential_``. ``noise=False`` gives the deterministic
+        tempered softmax (for exactly reproducible runs).
         """
+        if not noise:
+            return (log_probs / tau).softmax(dim=1)
         u = torch.rand_like(log_probs, dtype=torch.float32).clamp_(1e-10, 1.0 - 1e-7)
         gumbel = -torch.log(-torch.log(u))
         return ((log_probs + gumbel.to(log_probs.dtype)) / tau).softmax(dim=1)

@@ -30,6 +30,8 @@ class SlotAttention(nn.Module):
         iterations: number of attention iterations.
         mlp_hidden: hidden width of the residual update MLP.
         epsilon: added to the attention before renormalising over inputs.
+        init: ``"gaussian"`` (slots drawn from ``N(mu, diag(sigma^2))``) or ``"learned"`` (K
+            learned starting slots, deterministic).
     """
 
     def __init__(
@@ -40,8 +42,10 @@ class SlotAttention(nn.Module):
         iterations: int = 5,
         mlp_hidden: int = 128,
         epsilon: float = 1e-8,
+        init: str = "gaussian",
     ) -> None:
         super().__init__()
+        self.init = init
         self.num_slots = num_slots
         self.slot_dim = slot_dim
         self.iterations = iterations
@@ -51,6 +55,9 @@ class SlotAttention(nn.Module):
         self.slots_log_sigma = nn.Parameter(torch.zeros(1, 1, slot_dim))
         nn.init.xavier_uniform_(self.slots_mu)
         nn.init.xavier_uniform_(self.slots_log_sigma)
+        if init == "learned":
+            self.slots_init = nn.Parameter(torch.empty(1, num_slots, slot_dim))
+            nn.init.xavier_uniform_(self.slots_init)
         self.norm_inputs = nn.LayerNorm(input_dim)
         self.to_k = nn.Linear(input_dim, slot_dim, bias=False)
         self.to_v = nn.Linear(input_dim, slot_dim, bias=False)
@@ -74,6 +81,8 @@ class SlotAttention(nn.Module):
         """
         device = device or self.slots_mu.device
         dtype = dtype or self.slots_mu.dtype
+        if self.init == "learned":
+            return self.slots_init.expand(batch, -1, -1).to(dtype)
         if isinstance(generator, int) and not isinstance(generator, bool):
             generator = torch.Generator(device=device).manual_seed(generator)
         noise = torch.randn(
@@ -167,7 +176,7 @@ class SlotEncoder(nn.Module):
             nn.LayerNorm(e), nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, e)
         )
         self.slot_attention = SlotAttention(
-            e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon
+            e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon, cfg.init
         )
 
     def embed(self, tokens: torch.Tensor) -> torch.Tensor:

@@ -27,6 +27,8 @@ class TokenizerModule(TensorDictModuleBase):
         reconstruction_key: output reconstruction, or None to skip decoding.
         tau: initial Gumbel temperature (a buffer: the training recipe anneals it with
             :meth:`set_tau`).
+        gumbel_noise: sample Gumbel noise in training mode (False: a deterministic tempered
+            softmax, for exactly reproducible runs).
 
     Examples:
         >>> from torchrl_compas.config import TokenizerConfig
@@ -45,9 +47,11 @@ class TokenizerModule(TensorDictModuleBase):
         tokens_key: NestedKey = K.TOKENS,
         reconstruction_key: NestedKey | None = None,
         tau: float | None = None,
+        gumbel_noise: bool = True,
     ) -> None:
         super().__init__()
         self.dvae = dvae
+        self.gumbel_noise = gumbel_noise
         self.cfg = dvae.cfg
         self.pixels_key = pixels_key
         self.tokens_key = tokens_key
@@ -96,7 +100,7 @@ class TokenizerModule(TensorDictModuleBase):
         log_probs = self.dvae.encode(x)
         tokens = self.dvae.tokens_from_log_probs(log_probs)
         if self.training:
-            z = self.dvae.relaxed_codes(log_probs, float(self.tau))
+            z = self.dvae.relaxed_codes(log_probs, float(self.tau), noise=self.gumbel_noise)
         else:
             z = self.dvae.codes_from_tokens(tokens, dtype=log_probs.dtype)
         recon = self.dvae.decode(z)

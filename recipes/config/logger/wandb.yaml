@@ -1,0 +1,4 @@
+# TorchRL logger: tags train/*, val/*, time/*.
+backend: wandb
+every: 10             # steps between logged training scalars
+project: torchrl_compas   # wandb project

@@ -1,0 +1,17 @@
+# Paper optimisation (Table 7): batch 128, 150 epochs; dVAE lr 3e-4 without warmup, the rest 1e-4
+# with a 30k-step linear warmup; Gumbel temperature cosine 1.0 -> 0.1 over 30k steps.
+# Pong: 1200 x 99 transitions / 128 = 928 steps per epoch, 139k steps in all.
+batch_size: 128       # global batch (split across DDP ranks)
+epochs: 150           # passes over the train transitions
+max_steps: null       # when set, overrides epochs
+dvae_lr: 3.0e-4       # dVAE: no warmup
+lr: 1.0e-4            # slot encoder, transformer, reward head
+warmup_steps: 30000   # linear warmup of lr
+tau_start: 1.0        # Gumbel temperature, cosine-annealed
+tau_end: 0.1
+tau_steps: 30000
+grad_clip: 1.0        # max gradient norm (null: off)
+gumbel_noise: true    # false: deterministic tempered softmax (exact reproducibility)
+reconstruction_coef: 1.0
+current_tokens_coef: 0.2
+next_tokens_coef: 0.8

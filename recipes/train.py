@@ -1,0 +1,240 @@
+"""Train COMPAS on a collected dataset: ``python recipes/train.py [hydra overrides]``.
+
+    python recipes/train.py                                   # quick CPU demo on a small Pong dataset
+    python recipes/train.py experiment=paper env=trifinger_push precision=bf16
+    python recipes/train.py resume=true                       # continue an interrupted run
+    torchrun --nproc_per_node=2 recipes/train.py device=cpu   # data parallel over 2 processes
+
+The config lives next to this script (config/train.yaml and its groups); the run folder gets the
+resolved config.yaml, the TorchRL logs and checkpoint.pt.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import hydra  # noqa: E402
+import torch  # noqa: E402
+from hydra.core.config_store import ConfigStore  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from torchrl.data import Bounded, OneHot  # noqa: E402
+
+from torchrl_compas import COMPASLoss, make_compas_world_model  # noqa: E402
+from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
+from torchrl_compas.training import checkpoint as ckpt  # noqa: E402
+from torchrl_compas.training.config import TrainConfig, check_config, image_size, model_config  # noqa: E402
+from torchrl_compas.training.distributed import (  # noqa: E402
+    average_gradients,
+    broadcast_parameters,
+    cleanup,
+    init_distributed,
+    shard,
+)
+from torchrl_compas.training.helpers import make_logger, make_optimizer, step_seed, validate  # noqa: E402
+from torchrl_compas.training.schedules import cosine_tau  # noqa: E402
+
+ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+
+
+class TrainingDiverged(RuntimeError):
+    """A non-finite loss: the run stops, the last good checkpoint stays."""
+
+
+def dataset_path(cfg: DictConfig, split: str) -> Path:
+    episodes = cfg.env.train_episodes if split == "train" else cfg.env.eval_episodes
+    return Path(cfg.env.data_root) / f"{cfg.env.name}-{image_size(cfg)}px" / f"{split}-{episodes}x{cfg.env.steps}"
+
+
+def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
+    """Load a split, collecting it first (on rank 0) when missing and ``env.collect`` is true."""
+    path = dataset_path(cfg, split)
+    if ctx.is_main and not (path / "metadata.json").exists():
+        if not cfg.env.collect:
+            raise FileNotFoundError(
+                f"No {split} dataset at {str(path)!r} and env.collect=false. Collect it with "
+                f"`python recipes/collect.py --env {cfg.env.name}` or run with env.collect=true."
+            )
+        episodes = cfg.env.train_episodes if split == "train" else cfg.env.eval_episodes
+        collect_dataset(
+            cfg.env.name, path, episodes=episodes, steps=cfg.env.steps, seed=cfg.seed * 2 + (split != "train"),
+            image_size=image_size(cfg), workers=cfg.env.workers, progress=cfg.progress,
+        )  # fmt: skip
+    if ctx.distributed:
+        torch.distributed.barrier()
+    return load_dataset(path, horizon=1, batch_size=batch_size, env=cfg.env.name)
+
+
+def action_spec_of(dataset):
+    a = dataset.data["action"]
+    size = a.shape[-1]
+    discrete = not a.is_floating_point() or dataset.env in ("pong", "shapes")
+    return OneHot(size) if discrete else Bounded(-1.0, 1.0, shape=(size,))
+
+
+def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:
+    mismatched = [k for k in ("env", "model") if saved["config"][k] != OmegaConf.to_container(cfg[k], resolve=True)]
+    if saved["model_config"] != model_cfg.to_dict():
+        mismatched.append("model architecture")
+    if mismatched:
+        raise ValueError(
+            f"The checkpoint in {cfg.run_dir!r} comes from another config ({', '.join(mismatched)} differ). "
+            f"Resume with the run's own config.yaml, or pick a new run_dir."
+        )
+
+
+@hydra.main(version_base="1.3", config_path="config", config_name="train")
+def main(cfg: DictConfig) -> None:
+    check_config(cfg)
+    ctx = init_distributed(cfg.device)
+    run_dir = Path(cfg.run_dir)
+    device = ctx.device
+
+    # Data: (t, t+1) transitions from the train split, held-out episodes for validation.
+    train_ds = get_dataset(cfg, "train", ctx, cfg.optim.batch_size)
+    val_ds = get_dataset(cfg, "eval", ctx, cfg.optim.batch_size) if cfg.validation.every > 0 else None
+
+    # Seeding: one block, after data (collection draws from the RNG). The model init comes from
+    # it; batches and noise are then re-seeded from (seed, step) at every step.
+    torch.manual_seed(cfg.seed)
+
+    # Model, loss, optimiser (two parameter groups), schedules.
+    model_cfg = model_config(cfg)
+    world_model = make_compas_world_model(model_cfg, action_spec_of(train_ds)).to(device)
+    world_model.tokenizer.gumbel_noise = cfg.optim.gumbel_noise
+    o = cfg.optim
+    loss_fn = COMPASLoss(
+        world_model,
+        reconstruction_coef=o.reconstruction_coef,
+        current_tokens_coef=o.current_tokens_coef,
+        next_tokens_coef=o.next_tokens_coef,
+    ).to(device)
+    optimizer, scheduler = make_optimizer(world_model, o)
+    params = [p for p in world_model.parameters() if p.requires_grad]
+    transitions = train_ds.num_episodes * (train_ds.steps - 1)
+    total_steps = int(o.max_steps) if o.max_steps is not None else math.ceil(o.epochs * transitions / o.batch_size)
+
+    # Resume: model, optimiser, scheduler, step and RNG states from the last checkpoint.
+    step = 0
+    ckpt_path = run_dir / ckpt.LATEST
+    if cfg.resume and ckpt_path.exists():
+        saved = ckpt.load_checkpoint(ckpt_path, map_location=device)
+        check_resumable(saved, cfg, model_cfg)
+        world_model.load_state_dict(saved["model"])
+        optimizer.load_state_dict(saved["optimizer"])
+        scheduler.load_state_dict(saved["scheduler"])
+        ckpt.set_rng_state(saved["rng"])
+        step = int(saved["step"])
+    broadcast_parameters(world_model, ctx)
+    if cfg.compile:
+        world_model.transformer.transformer.compile()
+        world_model.tokenizer.dvae.compile()
+
+    logger = None
+    if ctx.is_main:
+        if ctx.distributed:
+            print(f"data parallel: {ctx.world_size} ranks, {len(range(0, o.batch_size, ctx.world_size))} samples per rank")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        logger = make_logger(cfg.logger.backend, str(run_dir), cfg.logger.project)
+
+    def save(at_step: int) -> None:
+        if not ctx.is_main:
+            return
+        state = {
+            "model": world_model.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "step": at_step,
+            "rng": ckpt.rng_state(),
+            "config": OmegaConf.to_container(cfg, resolve=True),
+            "model_config": model_cfg.to_dict(),
+        }
+        ckpt.save_checkpoint(ckpt_path, state)
+
+    bar = None
+    if ctx.is_main and cfg.progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total_steps, initial=step, desc=f"train {cfg.env.name}", dynamic_ncols=True)
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+    last_good = step if ckpt_path.exists() else None
+    world_model.train()
+    t_last, samples = time.perf_counter(), 0
+    history: list[tuple[int, float]] = []  # (step, total loss) as logged
+    try:
+        while step < total_steps:
+            world_model.tokenizer.set_tau(cosine_tau(step, o.tau_start, o.tau_end, o.tau_steps))
+            torch.manual_seed(step_seed(cfg.seed, step))  # the global batch: the same on every rank
+            batch = shard(train_ds.sample_transitions().reshape(-1), ctx).to(device)
+            torch.manual_seed(step_seed(cfg.seed, step, stream=1 + ctx.rank))  # this rank's noise
+            with autocast:
+                out = loss_fn(batch)
+                loss = out["loss_reconstruction"] + out["loss_current_tokens"] + out["loss_next_tokens"]
+            finite = torch.isfinite(loss.detach()).float()
+            if ctx.distributed:
+                torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
+            if finite.item() < 1:
+                where = f"the last good checkpoint (step {last_good}) is kept at {ckpt_path}" if last_good is not None else "no checkpoint had been written yet"
+                raise TrainingDiverged(f"Non-finite loss ({loss.item()}) at step {step}; stopping. {where}.")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            average_gradients(params, ctx)
+            if o.grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(params, o.grad_clip)
+            optimizer.step()
+            scheduler.step()
+            step += 1
+            samples += o.batch_size
+
+            if ctx.is_main and (step % cfg.logger.every == 0 or step == total_steps):
+                now = time.perf_counter()
+                rate = samples / (now - t_last)
+                t_last, samples = now, 0
+                scalars = {f"train/{k}": v.detach().item() for k, v in out.items()}
+                scalars.update({"train/loss": loss.detach().item(), "time/samples_per_s": rate})
+                history.append((step, scalars["train/loss"]))
+                scalars.update({f"train/lr_{g['name']}": g["lr"] for g in optimizer.param_groups})
+                if logger is not None:
+                    for name, value in scalars.items():
+                        logger.log_scalar(name, value, step=step)
+                if bar is not None:
+                    bar.set_postfix(loss=f"{scalars['train/loss']:.3f}", rec=f"{scalars['train/reconstruction_mse']:.4f}",
+                                    ce_next=f"{scalars['train/ce_next_tokens']:.3f}", sps=f"{rate:.1f}")  # fmt: skip
+            if bar is not None:
+                bar.update(1)
+            if val_ds is not None and ctx.is_main and (step % cfg.validation.every == 0 or step == total_steps):
+                val = validate(loss_fn, val_ds, cfg.validation.batches, device, cfg.seed)
+                if logger is not None:
+                    for k, v in val.items():
+                        logger.log_scalar(f"val/{k}", v, step=step)
+                if bar is not None:
+                    bar.write(f"step {step}: val loss {sum(v for k, v in val.items() if k.startswith('loss_')):.4f}, "
+                              f"next-token accuracy {val['accuracy_next_tokens']:.3f}, "
+                              f"reconstruction MSE {val['reconstruction_mse']:.5f}")  # fmt: skip
+            if step % cfg.checkpoint.every == 0 or step == total_steps:
+                save(step)
+                last_good = step
+    except TrainingDiverged as err:
+        if bar is not None:
+            bar.close()
+        print(f"error: {err}", file=sys.stderr)
+        cleanup()
+        sys.exit(1)
+    if bar is not None:
+        bar.close()
+    if ctx.is_main:
+        if len(history) > 1:
+            (s0, l0), (s1, l1) = history[0], history[-1]
+            print(f"loss {l0:.4f} at step {s0} -> {l1:.4f} at step {s1}")
+        print(f"done: {step} steps; run folder {run_dir} (config.yaml, logs/, {ckpt.LATEST})")
+    cleanup()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,135 @@
+"""The training recipe end to end, in subprocesses with tiny overrides (2D Shapes, tiny model)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+pytest.importorskip("hydra")
+
+ROOT = Path(__file__).resolve().parents[2]
+TRAIN = ROOT / "recipes" / "train.py"
+CONFIG = ROOT / "recipes" / "config"
+
+
+def _args(tmp: Path, run: str, *extra: str) -> list[str]:
+    return [
+        "env=shapes",
+        "model=tiny",
+        f"env.data_root={tmp / 'data'}",
+        "env.train_episodes=4",
+        "env.eval_episodes=2",
+        "env.steps=10",
+        "env.workers=1",
+        f"run_dir={tmp / run}",
+        "optim.batch_size=4",
+        "optim.max_steps=6",
+        "validation.every=3",
+        "validation.batches=1",
+        "checkpoint.every=3",
+        "logger.every=1",
+        "progress=false",
+        "device=cpu",
+        *extra,
+    ]
+
+
+def _run(args: list[str], launcher: list[str] | None = None) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
+    cmd = (launcher or [sys.executable]) + [str(TRAIN), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+
+
+def _final_params(run_dir: Path) -> dict[str, torch.Tensor]:
+    return torch.load(run_dir / "checkpoint.pt", weights_only=True)["model"]
+
+
+def test_smoke_run_writes_a_run_folder(tmp_path):
+    res = _run(_args(tmp_path, "run"))
+    assert res.returncode == 0, res.stderr[-3000:]
+    run = tmp_path / "run"
+    assert (run / "config.yaml").exists() and (run / "checkpoint.pt").exists()
+    saved = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert saved["step"] == 6 and saved["config"]["env"]["name"] == "shapes"
+    logs = run / "logs" / "scalars"
+    for tag in ("train/loss_reconstruction", "train/loss_next_tokens", "train/tau", "time/samples_per_s", "val/accuracy_next_tokens"):
+        assert (logs / f"{tag}.csv").exists(), tag
+    assert "loss " in res.stdout and "done: 6 steps" in res.stdout
+
+
+def test_resume_gives_the_same_run(tmp_path):
+    straight = _run(_args(tmp_path, "straight"))
+    assert straight.returncode == 0, straight.stderr[-3000:]
+    first = _run(_args(tmp_path, "resumed", "optim.max_steps=3"))
+    assert first.returncode == 0, first.stderr[-3000:]
+    second = _run(_args(tmp_path, "resumed", "resume=true"))
+    assert second.returncode == 0, second.stderr[-3000:]
+    a, b = _final_params(tmp_path / "straight"), _final_params(tmp_path / "resumed")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
+    res = _run(_args(tmp_path, "nan", "optim.lr=1e30", "optim.dvae_lr=1e30", "checkpoint.every=1", "optim.grad_clip=null"))
+    assert res.returncode == 1
+    assert "Non-finite loss" in res.stderr and "at step" in res.stderr and "last good checkpoint" in res.stderr
+    saved = torch.load(tmp_path / "nan" / "checkpoint.pt", weights_only=True)
+    assert saved["step"] >= 1
+
+
+def test_bad_config_and_missing_data(tmp_path):
+    res = _run(_args(tmp_path, "x", "optim.learning_rate=1"))
+    assert res.returncode != 0 and "learning_rate" in res.stderr
+    res = _run(_args(tmp_path, "x", "env.collect=false", f"env.data_root={tmp_path / 'empty'}"))
+    assert res.returncode != 0 and "env.collect=false" in res.stderr
+    res = _run(_args(tmp_path, "x", "precision=fp8"))
+    assert res.returncode != 0 and "precision='fp8' is not one of" in res.stderr
+
+
+def test_checkpoint_from_another_config(tmp_path):
+    assert _run(_args(tmp_path, "run", "optim.max_steps=3")).returncode == 0
+    res = _run(_args(tmp_path, "run", "resume=true", "model.num_slots=4"))
+    assert res.returncode != 0 and "comes from another config" in res.stderr
+
+
+def test_ddp_two_processes_match_one(tmp_path):
+    deterministic = ["model.slot_init=learned", "optim.gumbel_noise=false", "validation.every=0", "optim.max_steps=3"]
+    single = _run(_args(tmp_path, "single", *deterministic))
+    assert single.returncode == 0, single.stderr[-3000:]
+    launcher = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29533"]
+    ddp = _run(_args(tmp_path, "ddp", *deterministic), launcher=launcher)
+    assert ddp.returncode == 0, ddp.stderr[-3000:]
+    assert "data parallel: 2 ranks, 2 samples per rank" in ddp.stdout
+    a, b = _final_params(tmp_path / "single"), _final_params(tmp_path / "ddp")
+    for k in a:
+        assert torch.allclose(a[k].float(), b[k].float(), atol=1e-5, rtol=1e-4), k
+
+
+def test_every_yaml_composes():
+    from hydra import compose, initialize_config_dir
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    from torchrl_compas.training.config import TrainConfig, check_config
+
+    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    groups = {p.name: sorted(f.stem for f in p.glob("*.yaml")) for p in CONFIG.iterdir() if p.is_dir()}
+    assert set(groups) == {"env", "model", "optim", "logger", "checkpoint", "validation", "experiment"}
+    with initialize_config_dir(config_dir=str(CONFIG), version_base="1.3"):
+        for group, options in groups.items():
+            for option in options:
+                cfg = compose("train", overrides=[f"{group}={option}"])
+                check_config(cfg)
+                OmegaConf.to_container(cfg, resolve=True)
+        paper = compose("train", overrides=["experiment=paper", "env=trifinger_stack"])
+        assert paper.optim.batch_size == 128 and paper.optim.epochs == 150 and paper.env.train_episodes == 1200
+        quick = compose("train")
+        assert quick.env.name == "pong" and quick.optim.max_steps == 240
+        with pytest.raises(Exception, match="nonexistent"):
+            compose("train", overrides=["optim.nonexistent=1"])

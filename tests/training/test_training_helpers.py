@@ -1,0 +1,71 @@
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+import torch
+from torchrl.data import OneHot
+
+from torchrl_compas import COMPASConfig, make_compas_world_model
+from torchrl_compas.training import checkpoint as ckpt
+from torchrl_compas.training.helpers import make_optimizer
+from torchrl_compas.training.schedules import cosine_tau, linear_warmup
+
+
+def test_schedules():
+    assert cosine_tau(0) == 1.0 and cosine_tau(30_000) == pytest.approx(0.1) and cosine_tau(10**6) == pytest.approx(0.1)
+    assert cosine_tau(15_000) == pytest.approx(0.55)
+    taus = [cosine_tau(s, 1.0, 0.1, 100) for s in range(101)]
+    assert all(a >= b for a, b in zip(taus, taus[1:]))
+    assert [linear_warmup(s, 4) for s in range(5)] == [0.25, 0.5, 0.75, 1.0, 1.0]
+
+
+def test_optimizer_groups_and_warmup():
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+
+    class O:
+        dvae_lr, lr, warmup_steps = 3e-4, 1e-4, 10
+
+    opt, sched = make_optimizer(wm, O)
+    dvae, rest = opt.param_groups
+    assert {id(p) for p in dvae["params"]} == {id(p) for p in wm.tokenizer.parameters()}
+    assert len(dvae["params"]) + len(rest["params"]) == len(list(wm.parameters()))
+    assert dvae["lr"] == pytest.approx(3e-4) and rest["lr"] == pytest.approx(1e-5)  # warmup step 0
+    for _ in range(9):
+        opt.step()
+        sched.step()
+    assert dvae["lr"] == pytest.approx(3e-4) and rest["lr"] == pytest.approx(1e-4)
+
+
+def test_checkpoint_round_trip_is_weights_only(tmp_path):
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    random.seed(3)
+    np.random.seed(3)
+    torch.manual_seed(3)
+    state = {"model": wm.state_dict(), "step": 7, "rng": ckpt.rng_state(), "config": {"a": [1, 2.0, None, "x"]}}
+    path = ckpt.save_checkpoint(tmp_path / "c.pt", state)
+    expected = (random.random(), np.random.rand(), torch.rand(1))
+    loaded = torch.load(path, weights_only=True)  # no arbitrary unpickling
+    assert loaded["step"] == 7 and loaded["config"] == {"a": [1, 2.0, None, "x"]}
+    ckpt.set_rng_state(loaded["rng"])
+    assert (random.random(), np.random.rand()) == expected[:2] and torch.equal(torch.rand(1), expected[2])
+    wm2 = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    wm2.load_state_dict(ckpt.load_checkpoint(path)["model"])
+    assert all(torch.equal(a, b) for a, b in zip(wm.state_dict().values(), wm2.state_dict().values()))
+
+
+def test_a_kill_during_a_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+    path = ckpt.save_checkpoint(tmp_path / "c.pt", {"step": 1})
+
+    def dies_half_way(obj, f, *args, **kwargs):
+        with open(f, "wb") as fh:
+            fh.write(b"partial")
+        raise KeyboardInterrupt("killed during the write")
+
+    monkeypatch.setattr(torch, "save", dies_half_way)
+    with pytest.raises(KeyboardInterrupt):
+        ckpt.save_checkpoint(path, {"step": 2})
+    assert ckpt.load_checkpoint(path)["step"] == 1
+    with pytest.raises(FileNotFoundError, match="No checkpoint at"):
+        ckpt.load_checkpoint(tmp_path / "missing.pt")

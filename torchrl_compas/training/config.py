@@ -1,0 +1,138 @@
+"""The training recipe's configuration schema (Hydra structured config: unknown keys fail)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from torchrl_compas.config import COMPASConfig, SlotEncoderConfig, TokenizerConfig
+
+
+@dataclass
+class EnvConfig:
+    name: str = "pong"  # pong | trifinger_push | trifinger_stack | shapes
+    data_root: str = "data"  # datasets live in DATA_ROOT/NAME-SIZE/{train,eval}
+    train_episodes: int = 1200
+    eval_episodes: int = 1000
+    steps: int = 100  # steps per episode
+    collect: bool = True  # collect the dataset when it is missing
+    workers: int = 2  # collector processes
+
+
+@dataclass
+class ModelConfig:
+    preset: str = "paper"  # paper (Tables 5-7) | tiny
+    image_size: Optional[int] = None  # None: the env's paper size (tiny: 32)
+    num_slots: Optional[int] = None  # None: the preset's (Pong 5, TriFinger 6)
+    slot_init: str = "gaussian"  # gaussian (paper) | learned (deterministic)
+
+
+@dataclass
+class OptimConfig:
+    batch_size: int = 128  # global batch (split across DDP ranks)
+    epochs: float = 150.0  # passes over the train transitions
+    max_steps: Optional[int] = None  # when set, overrides epochs
+    dvae_lr: float = 3e-4  # no warmup
+    lr: float = 1e-4  # slot encoder + transformer + reward head, linear warmup
+    warmup_steps: int = 30_000
+    tau_start: float = 1.0
+    tau_end: float = 0.1
+    tau_steps: int = 30_000  # cosine annealing length
+    grad_clip: Optional[float] = 1.0  # max gradient norm; None: off
+    gumbel_noise: bool = True  # False: deterministic tempered softmax (reproducibility tests)
+    reconstruction_coef: float = 1.0
+    current_tokens_coef: float = 0.2
+    next_tokens_coef: float = 0.8
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "csv"  # csv | tensorboard | wandb | none
+    every: int = 10  # steps between logged training scalars
+    project: str = "torchrl_compas"  # wandb project
+
+
+@dataclass
+class CheckpointConfig:
+    every: int = 1000  # steps between checkpoints (and one at the end)
+
+
+@dataclass
+class ValidationConfig:
+    every: int = 1000  # steps between validations (and one at the end); 0: never
+    batches: int = 4  # held-out batches per validation
+
+
+@dataclass
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    precision: str = "fp32"  # fp32 | bf16 (autocast)
+    compile: bool = False  # torch.compile the dVAE and the transformer
+    resume: bool = False  # continue from RUN_DIR/checkpoint.pt
+    run_dir: str = "runs/default"
+    progress: bool = True
+
+
+CHOICES = {
+    "env.name": ("pong", "trifinger_push", "trifinger_stack", "shapes"),
+    "model.preset": ("paper", "tiny"),
+    "model.slot_init": ("gaussian", "learned"),
+    "logger.backend": ("csv", "tensorboard", "wandb", "none"),
+    "precision": ("fp32", "bf16"),
+}
+
+
+def check_config(cfg: Any) -> None:
+    """Raise ``ValueError`` for a choice outside its set (Hydra checks types and unknown keys)."""
+    for dotted, allowed in CHOICES.items():
+        value = cfg
+        for part in dotted.split("."):
+            value = getattr(value, part)
+        if value not in allowed:
+            raise ValueError(f"{dotted}={value!r} is not one of {allowed}.")
+    if cfg.optim.batch_size < 1:
+        raise ValueError(f"optim.batch_size must be >= 1; got {cfg.optim.batch_size}.")
+
+
+def image_size(cfg: Any) -> int:
+    """Frame side of this run: the model's, else the env's paper size (tiny: 32)."""
+    from torchrl_compas.envs import DEFAULT_IMAGE_SIZE
+
+    if cfg.model.image_size is not None:
+        return int(cfg.model.image_size)
+    return 32 if cfg.model.preset == "tiny" else DEFAULT_IMAGE_SIZE[cfg.env.name]
+
+
+def model_config(cfg: Any) -> COMPASConfig:
+    """The :class:`COMPASConfig` of a training config."""
+    size = image_size(cfg)
+    if cfg.model.preset == "tiny":
+        base = COMPASConfig.tiny()
+        base.tokenizer = TokenizerConfig(image_size=size, vocab_size=64, hidden=32)
+    elif cfg.env.name.startswith("trifinger"):
+        base = COMPASConfig.paper_trifinger()
+    else:
+        base = COMPASConfig.paper_pong()
+    if base.tokenizer.image_size != size:
+        t = base.tokenizer
+        base.tokenizer = TokenizerConfig(image_size=size, vocab_size=t.vocab_size, hidden=t.hidden)
+    s = base.slots
+    base.slots = SlotEncoderConfig(
+        num_slots=cfg.model.num_slots or s.num_slots,
+        slot_dim=s.slot_dim,
+        iterations=s.iterations,
+        embed_dim=s.embed_dim,
+        mlp_hidden=s.mlp_hidden,
+        init=cfg.model.slot_init,
+    )
+    o = cfg.optim
+    base.tokenizer.tau_start, base.tokenizer.tau_end, base.tokenizer.tau_steps = o.tau_start, o.tau_end, o.tau_steps
+    base.seed = cfg.seed
+    return base

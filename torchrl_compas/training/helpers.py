@@ -1,0 +1,65 @@
+"""Pieces of the training recipe: optimiser and schedules, logger, validation, step seeding."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch.optim.lr_scheduler import LambdaLR
+
+from torchrl_compas.data import COMPASDataset
+from torchrl_compas.objectives import COMPASLoss
+from torchrl_compas.training.schedules import linear_warmup
+
+
+def make_optimizer(world_model, optim_cfg: Any) -> tuple[torch.optim.Adam, LambdaLR]:
+    """Adam with the paper's two groups: the dVAE at ``dvae_lr`` without warmup, everything
+    else at ``lr`` with a linear warmup over ``warmup_steps``."""
+    dvae = list(world_model.tokenizer.parameters())
+    ids = {id(p) for p in dvae}
+    rest = [p for p in world_model.parameters() if id(p) not in ids]
+    optimizer = torch.optim.Adam(
+        [{"params": dvae, "lr": optim_cfg.dvae_lr, "name": "dvae"}, {"params": rest, "lr": optim_cfg.lr, "name": "rest"}]
+    )
+    warmup = int(optim_cfg.warmup_steps)
+    scheduler = LambdaLR(optimizer, [lambda s: 1.0, lambda s: linear_warmup(s, warmup)])
+    return optimizer, scheduler
+
+
+def step_seed(seed: int, step: int, stream: int = 0) -> int:
+    """A seed for one (step, stream): batches and noise are a function of the step, so that a
+    resumed run draws exactly what an uninterrupted one would."""
+    return (seed * 1_000_003 + step * 7_919 + stream * 104_729) % (2**62)
+
+
+def make_logger(backend: str, run_dir: str, project: str):
+    """A TorchRL logger writing under ``run_dir`` (None for ``"none"``)."""
+    if backend == "none":
+        return None
+    from torchrl.record.loggers import get_logger
+
+    kwargs: dict[str, Any] = {}
+    if backend == "wandb":
+        kwargs["project"] = project
+    return get_logger(backend, logger_name=run_dir, experiment_name="logs", **kwargs)
+
+
+@torch.no_grad()
+def validate(loss_fn: COMPASLoss, dataset: COMPASDataset, batches: int, device: torch.device, seed: int) -> dict[str, float]:
+    """Mean loss diagnostics (token accuracy, CE, reconstruction MSE) over held-out batches, in
+    eval mode (hard dVAE codes), with seeded sampling."""
+    model = loss_fn.world_model
+    was_training = model.training
+    model.eval()
+    totals: dict[str, float] = {}
+    rng_state = torch.get_rng_state()
+    try:
+        for b in range(batches):
+            torch.manual_seed(step_seed(seed, b, stream=99))
+            out = loss_fn(dataset.sample_transitions().reshape(-1).to(device))
+            for key, value in out.items():
+                totals[key] = totals.get(key, 0.0) + float(value) / batches
+    finally:
+        torch.set_rng_state(rng_state)
+        model.train(was_training)
+    return totals
