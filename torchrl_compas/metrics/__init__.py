@@ -1,0 +1,20 @@
+"""Evaluation metrics, defined once (DESIGN section 5): matched slot distances, ranking, pixels."""
+
+from __future__ import annotations
+
+from torchrl_compas.metrics.matching import assignment, hungarian_match, pairwise_cost, slot_distance_matrix
+from torchrl_compas.metrics.pixels import fg_ari, mse, psnr
+from torchrl_compas.metrics.ranking import hits_at_k, mean_reciprocal_rank, ranks
+
+__all__ = [
+    "assignment",
+    "fg_ari",
+    "hits_at_k",
+    "hungarian_match",
+    "mean_reciprocal_rank",
+    "mse",
+    "pairwise_cost",
+    "psnr",
+    "ranks",
+    "slot_distance_matrix",
+]
