@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from torchrl_compas.metrics.evaluate import draw_starts, evaluate
 from torchrl_compas.metrics.matching import assignment, hungarian_match, pairwise_cost, slot_distance_matrix
 from torchrl_compas.metrics.pixels import fg_ari, mse, psnr
 from torchrl_compas.metrics.ranking import hits_at_k, mean_reciprocal_rank, ranks
 
 __all__ = [
     "assignment",
+    "draw_starts",
+    "evaluate",
     "fg_ari",
     "hits_at_k",
     "hungarian_match",

@@ -70,7 +70,13 @@ class SlotAttention(nn.Module):
         )
 
     def initial_slots(
-        self, batch: int, generator: torch.Generator | int | None = None, *, device=None, dtype=None
+        self,
+        batch: int,
+        generator: torch.Generator | int | None = None,
+        *,
+        device=None,
+        dtype=None,
+        shared: bool = False,
     ) -> torch.Tensor:
         """Draw ``[B, K, D]`` initial slots from ``N(mu, diag(sigma^2))``.
 
@@ -78,6 +84,8 @@ class SlotAttention(nn.Module):
             batch: ``B``.
             generator: makes the draw reproducible when given: a ``torch.Generator`` on ``device``,
                 or an int seed.
+            shared: one draw for the whole batch (then an encoding depends on its own input only,
+                not on its row in the batch: what evaluation wants).
         """
         device = device or self.slots_mu.device
         dtype = dtype or self.slots_mu.dtype
@@ -85,9 +93,10 @@ class SlotAttention(nn.Module):
             return self.slots_init.expand(batch, -1, -1).to(dtype)
         if isinstance(generator, int) and not isinstance(generator, bool):
             generator = torch.Generator(device=device).manual_seed(generator)
+        rows = 1 if shared else batch
         noise = torch.randn(
-            batch, self.num_slots, self.slot_dim, generator=generator, device=device, dtype=dtype
-        )
+            rows, self.num_slots, self.slot_dim, generator=generator, device=device, dtype=dtype
+        ).expand(batch, -1, -1)
         return self.slots_mu + self.slots_log_sigma.exp() * noise
 
     def step(

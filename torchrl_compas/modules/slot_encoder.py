@@ -31,6 +31,11 @@ class SlotEncoderModule(TensorDictModuleBase):
         attention_key: output attention masks (None: not written).
         generator: default generator for the initial slots.
 
+    Attributes:
+        fixed_init_seed: when set, every call draws its initial slots afresh from this seed, one
+            draw shared by the whole batch: encoding becomes a deterministic function of the
+            tokens alone (evaluation sets it, so that no per-episode noise links two encodings).
+
     Examples:
         >>> from torchrl_compas.config import SlotEncoderConfig
         >>> from tensordict import TensorDict
@@ -55,6 +60,7 @@ class SlotEncoderModule(TensorDictModuleBase):
         self.slots_key = slots_key
         self.attention_key = attention_key
         self.generator = generator
+        self.fixed_init_seed: int | None = None
         self.in_keys = [tokens_key]
         self.out_keys = [slots_key] + ([attention_key] if attention_key is not None else [])
 
@@ -75,6 +81,10 @@ class SlotEncoderModule(TensorDictModuleBase):
         tokens = check_tokens(tokens, self.encoder.num_tokens, self.encoder.vocab_size)
         flat, lead = fold(tokens, 1)
         init = fold(slots, 2)[0] if slots is not None else None
+        if init is None and self.fixed_init_seed is not None:
+            sa = self.encoder.slot_attention
+            dtype = sa.slots_mu.dtype
+            init = sa.initial_slots(flat.shape[0], int(self.fixed_init_seed), device=flat.device, dtype=dtype, shared=True)
         out, attn = self.encoder(
             flat, generator=self.generator if generator is None else generator, slots=init
         )

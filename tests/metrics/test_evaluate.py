@@ -1,0 +1,91 @@
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import OneHot
+
+from torchrl_compas import COMPASConfig, COMPASKeys, make_compas_world_model
+from torchrl_compas.config import TokenizerConfig
+from torchrl_compas.data import collect_dataset, load_dataset
+from torchrl_compas.envs.shapes import COLORS, GRID, Shapes2DEnv
+from torchrl_compas.metrics import draw_starts, evaluate
+
+
+@pytest.fixture(scope="module")
+def shapes(tmp_path_factory):
+    path = collect_dataset("shapes", tmp_path_factory.mktemp("ev") / "s", episodes=16, steps=20, seed=3, image_size=32, progress=False)
+    return load_dataset(path)
+
+
+class PerfectShapesModel:
+    """A world model that knows 2D Shapes: slots are one-hot object cells read off the frame, the
+    rollout applies the true dynamics. ``action_offset`` makes it read the wrong actions."""
+
+    compas_keys = COMPASKeys()
+
+    def __init__(self, action_offset: int = 0):
+        self.env = Shapes2DEnv(32)
+        self.action_offset = action_offset
+
+    def positions(self, frames: torch.Tensor) -> torch.Tensor:
+        c, o = self.env.cell, self.env.offset
+        out = []
+        for frame in frames:
+            pos = []
+            for colour in COLORS:
+                ys, xs = torch.nonzero((frame == colour[:, None, None]).all(0), as_tuple=True)
+                pos.append([(int(ys.float().mean()) - o) // c, (int(xs.float().mean()) - o) // c])
+            out.append(pos)
+        return torch.tensor(out)
+
+    def slots(self, pos: torch.Tensor) -> torch.Tensor:
+        return torch.nn.functional.one_hot(pos[..., 0] * GRID + pos[..., 1], GRID * GRID).float()
+
+    def encode_pixels(self, pixels, generator=None):
+        pos = self.positions(pixels)
+        return pos.flatten(-2), self.slots(pos)
+
+    def rollout(self, td, actions):
+        pos = td["slots"].argmax(-1)
+        pos = torch.stack([pos // GRID, pos % GRID], -1)
+        steps = []
+        h = actions.shape[1]
+        for j in range(h):
+            a = actions[:, min(j + self.action_offset, h - 1)].argmax(-1)
+            pos = torch.stack([self.env.move(p, int(ai)) for p, ai in zip(pos, a)])
+            steps.append(TensorDict(slots=self.slots(pos), tokens=pos.flatten(-2), batch_size=[len(pos)]))
+        return torch.stack(steps, 1)
+
+    def decode(self, tokens):
+        return torch.stack([self.env.render_positions(t.view(5, 2)) for t in tokens])
+
+
+def test_a_perfect_model_ranks_first_and_beats_the_copy_baseline(shapes):
+    r = evaluate(PerfectShapesModel(), shapes, horizons=(1, 5, 10), seed=0)
+    for h in (1, 5, 10):
+        assert r["model"][h]["hits_at_1"] == 1.0 and r["model"][h]["mrr"] == 1.0
+        assert r["model"][h]["mse"] == 0.0
+    assert r["copy"][10]["hits_at_1"] < 1.0
+    assert r["protocol"]["pool_size"] == 16 and r["protocol"]["ties"] == "pessimistic"
+    assert max(r["protocol"]["start_steps"]) <= 20 - 1 - 10
+
+
+def test_misaligned_actions_are_caught(shapes):
+    r = evaluate(PerfectShapesModel(action_offset=1), shapes, horizons=(5, 10), seed=0)
+    assert r["model"][10]["hits_at_1"] < 1.0
+
+
+def test_same_seed_same_numbers_and_pools(shapes):
+    cfg = COMPASConfig.tiny()
+    cfg.tokenizer = TokenizerConfig(image_size=32, vocab_size=32, hidden=16)
+    wm = make_compas_world_model(cfg, OneHot(20))
+    a = evaluate(wm, shapes, horizons=(1, 3), seed=4, batch_size=5)
+    b = evaluate(wm, shapes, horizons=(1, 3), seed=4, batch_size=7)
+    assert a == b  # batching does not change the numbers either
+    c = evaluate(wm, shapes, horizons=(1, 3), seed=5, pool_size=8)
+    assert c["protocol"]["pool_size"] == 8 and c["protocol"]["start_steps"] != a["protocol"]["start_steps"][:8]
+    with pytest.raises(ValueError, match=r"pool_size must be in \[1, 16\]"):
+        evaluate(wm, shapes, pool_size=17)
+    with pytest.raises(ValueError, match="does not fit in episodes of 20 steps"):
+        draw_starts(4, 20, 20, 0)

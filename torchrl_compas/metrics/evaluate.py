@@ -1,0 +1,142 @@
+"""The evaluation protocol of DESIGN section 5, implemented once.
+
+For a pool of P eval episodes: a seeded start step s_e per episode; target slots
+``encode(x[s_e + k])``; predicted slots ``rollout(encode(x[s_e]), a[s_e .. s_e + k - 1])``
+(actions aligned with the start step); Hungarian-matched ``[P, P]`` distances; HITS@1 and MRR of
+the true prediction under a tie rule. The copy baseline predicts the start frame's slots.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_compas import keys as K
+from torchrl_compas.data import COMPASDataset
+from torchrl_compas.metrics.matching import slot_distance_matrix
+from torchrl_compas.metrics.pixels import mse, psnr
+from torchrl_compas.metrics.ranking import Ties, hits_at_k, mean_reciprocal_rank
+
+
+def draw_starts(num_episodes: int, steps: int, max_horizon: int, seed: int) -> torch.Tensor:
+    """Seeded start steps ``int64 [P]`` in ``[0, steps - 1 - max_horizon]``."""
+    if max_horizon >= steps:
+        raise ValueError(f"horizon {max_horizon} does not fit in episodes of {steps} steps.")
+    g = torch.Generator().manual_seed(seed)
+    return torch.randint(0, steps - max_horizon, (num_episodes,), generator=g)
+
+
+@torch.no_grad()
+def evaluate(
+    world_model,
+    dataset: COMPASDataset,
+    *,
+    horizons: Sequence[int] = (1, 5, 10),
+    pool_size: int | None = None,
+    ties: Ties = "pessimistic",
+    seed: int = 0,
+    batch_size: int = 50,
+    device: torch.device | str = "cpu",
+) -> dict[str, Any]:
+    """Evaluate multi-step slot prediction on a dataset's episodes.
+
+    Args:
+        world_model: a :class:`~torchrl_compas.COMPASWorldModel` (or anything with its
+            ``encode_pixels``, ``rollout`` and ``decode``).
+        dataset: the eval split (:func:`~torchrl_compas.data.load_dataset`).
+        horizons: prediction horizons k.
+        pool_size: episodes in the ranking pool (default: all; 30 reproduces the public code's).
+        ties: ``"pessimistic"`` (default) or ``"optimistic"``.
+        seed: start steps and slot initialisations.
+        batch_size: episodes per batched rollout.
+        device: where the model runs.
+
+    Returns:
+        ``{"protocol": {...}, "model": {k: {...}}, "copy": {k: {...}}}`` with ``hits_at_1``,
+        ``mrr``, ``mse`` and ``psnr`` per horizon. The same model, data and seed give the same
+        numbers.
+    """
+    horizons = sorted({int(h) for h in horizons})
+    if not horizons or horizons[0] < 1:
+        raise ValueError(f"horizons must be positive ints; got {horizons}.")
+    p = dataset.num_episodes if pool_size is None else int(pool_size)
+    if not 1 <= p <= dataset.num_episodes:
+        raise ValueError(f"pool_size must be in [1, {dataset.num_episodes}] (the eval episodes); got {pool_size}.")
+    h_max = horizons[-1]
+    episodes = dataset.episodes()
+    g = torch.Generator().manual_seed(seed)
+    chosen = torch.randperm(dataset.num_episodes, generator=g)[:p].sort().values
+    starts = draw_starts(p, dataset.steps, h_max, seed)
+
+    keys = getattr(world_model, "compas_keys", None)
+    slots_key = keys.slots if keys is not None else K.SLOTS
+    tokens_key = keys.tokens if keys is not None else K.TOKENS
+    was_training = getattr(world_model, "training", False)
+    if hasattr(world_model, "eval"):
+        world_model.eval()
+    # Encoding must be a function of the frame alone: no per-episode slot noise may link the
+    # encoding of a start frame to that of its target (that would hand the copy baseline a
+    # fingerprint); the default slot encoder draws one fixed initialisation for every frame.
+    encoder = getattr(world_model, "slot_encoder", None)
+    old_seed = getattr(encoder, "fixed_init_seed", None)
+    if encoder is not None and hasattr(encoder, "fixed_init_seed"):
+        encoder.fixed_init_seed = seed + 1
+
+    start_slots, pred_slots, pred_pixels = [], {h: [] for h in horizons}, {h: [] for h in horizons}
+    target_slots, target_pixels, start_pixels = {h: [] for h in horizons}, {h: [] for h in horizons}, []
+    try:
+        for a in range(0, p, batch_size):
+            idx = chosen[a : a + batch_size]
+            s = starts[a : a + batch_size]
+            eps = episodes[idx]  # [b, steps]
+            rows = torch.arange(len(idx))
+            px0 = eps[K.PIXELS][rows, s].to(device)
+            actions = torch.stack([eps[K.ACTION][rows, s + j] for j in range(h_max)], dim=1).float().to(device)
+            _, slots0 = world_model.encode_pixels(px0)
+            out = world_model.rollout(TensorDict({slots_key: slots0}, batch_size=[len(idx)]), actions)
+            start_slots.append(slots0.cpu())
+            start_pixels.append(px0.cpu())
+            for h in horizons:
+                pred_slots[h].append(out.get(slots_key)[:, h - 1].cpu())
+                pred_pixels[h].append(world_model.decode(out.get(tokens_key)[:, h - 1]).cpu())
+                pxh = eps[K.PIXELS][rows, s + h].to(device)
+                target_slots[h].append(world_model.encode_pixels(pxh)[1].cpu())
+                target_pixels[h].append(pxh.cpu())
+    finally:
+        if encoder is not None and hasattr(encoder, "fixed_init_seed"):
+            encoder.fixed_init_seed = old_seed
+        if hasattr(world_model, "train"):
+            world_model.train(was_training)
+
+    copy_slots, copy_pixels = torch.cat(start_slots), torch.cat(start_pixels)
+    result: dict[str, Any] = {
+        "protocol": {
+            "pool_size": p,
+            "ties": ties,
+            "horizons": horizons,
+            "seed": seed,
+            "episodes": chosen.tolist(),
+            "start_steps": starts.tolist(),
+            "distance": "Hungarian-matched sum over slots of the squared difference averaged over the slot dimension",
+        },
+        "model": {},
+        "copy": {},
+    }
+    for h in horizons:
+        target = torch.cat(target_slots[h])
+        real = torch.cat(target_pixels[h])
+        for name, slots, frames in (
+            ("model", torch.cat(pred_slots[h]), torch.cat(pred_pixels[h])),
+            ("copy", copy_slots, copy_pixels),
+        ):
+            d = slot_distance_matrix(target.float(), slots.float())
+            result[name][h] = {
+                "hits_at_1": hits_at_k(d, 1, ties),
+                "mrr": mean_reciprocal_rank(d, ties),
+                "mse": float(mse(frames, real).mean()),
+                "psnr": float(psnr(frames, real).mean()),
+            }
+    return result
