@@ -23,12 +23,12 @@ import hydra  # noqa: E402
 import torch  # noqa: E402
 from hydra.core.config_store import ConfigStore  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
-from torchrl.data import Bounded, OneHot  # noqa: E402
 
 from torchrl_compas import COMPASLoss, make_compas_world_model  # noqa: E402
 from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
+from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation  # noqa: E402
 from torchrl_compas.training import checkpoint as ckpt  # noqa: E402
-from torchrl_compas.training.config import TrainConfig, check_config, image_size, model_config  # noqa: E402
+from torchrl_compas.training.config import TrainConfig, check_config, dataset_path, image_size, model_config  # noqa: E402
 from torchrl_compas.training.distributed import (  # noqa: E402
     average_gradients,
     broadcast_parameters,
@@ -36,7 +36,7 @@ from torchrl_compas.training.distributed import (  # noqa: E402
     init_distributed,
     shard,
 )
-from torchrl_compas.training.helpers import make_logger, make_optimizer, step_seed, validate  # noqa: E402
+from torchrl_compas.training.helpers import action_spec_of, make_logger, make_optimizer, step_seed, validate  # noqa: E402
 from torchrl_compas.training.schedules import cosine_tau  # noqa: E402
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
@@ -44,11 +44,6 @@ ConfigStore.instance().store(name="train_schema", node=TrainConfig)
 
 class TrainingDiverged(RuntimeError):
     """A non-finite loss: the run stops, the last good checkpoint stays."""
-
-
-def dataset_path(cfg: DictConfig, split: str) -> Path:
-    episodes = cfg.env.train_episodes if split == "train" else cfg.env.eval_episodes
-    return Path(cfg.env.data_root) / f"{cfg.env.name}-{image_size(cfg)}px" / f"{split}-{episodes}x{cfg.env.steps}"
 
 
 def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
@@ -68,13 +63,6 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
     if ctx.distributed:
         torch.distributed.barrier()
     return load_dataset(path, horizon=1, batch_size=batch_size, env=cfg.env.name)
-
-
-def action_spec_of(dataset):
-    a = dataset.data["action"]
-    size = a.shape[-1]
-    discrete = not a.is_floating_point() or dataset.env in ("pong", "shapes")
-    return OneHot(size) if discrete else Bounded(-1.0, 1.0, shape=(size,))
 
 
 def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:
@@ -97,7 +85,8 @@ def main(cfg: DictConfig) -> None:
 
     # Data: (t, t+1) transitions from the train split, held-out episodes for validation.
     train_ds = get_dataset(cfg, "train", ctx, cfg.optim.batch_size)
-    val_ds = get_dataset(cfg, "eval", ctx, cfg.optim.batch_size) if cfg.validation.every > 0 else None
+    needs_eval = cfg.validation.every > 0 or cfg.validation.final_eval
+    val_ds = get_dataset(cfg, "eval", ctx, cfg.optim.batch_size) if needs_eval else None
 
     # Seeding: one block, after data (collection draws from the RNG). The model init comes from
     # it; batches and noise are then re-seeded from (seed, step) at every step.
@@ -208,7 +197,8 @@ def main(cfg: DictConfig) -> None:
                                     ce_next=f"{scalars['train/ce_next_tokens']:.3f}", sps=f"{rate:.1f}")  # fmt: skip
             if bar is not None:
                 bar.update(1)
-            if val_ds is not None and ctx.is_main and (step % cfg.validation.every == 0 or step == total_steps):
+            every = cfg.validation.every
+            if every > 0 and ctx.is_main and (step % every == 0 or step == total_steps):
                 val = validate(loss_fn, val_ds, cfg.validation.batches, device, cfg.seed)
                 if logger is not None:
                     for k, v in val.items():
@@ -233,6 +223,16 @@ def main(cfg: DictConfig) -> None:
             (s0, l0), (s1, l1) = history[0], history[-1]
             print(f"loss {l0:.4f} at step {s0} -> {l1:.4f} at step {s1}")
         print(f"done: {step} steps; run folder {run_dir} (config.yaml, logs/, {ckpt.LATEST})")
+        v = cfg.validation
+        if v.final_eval and val_ds is not None:
+            # Multi-step prediction ranked by HITS@1 / MRR against the copy baseline (DESIGN 5).
+            horizons = [h for h in v.horizons if h < val_ds.steps]
+            result = evaluate(world_model, val_ds, horizons=horizons, pool_size=v.pool_size, ties=v.ties,
+                              seed=cfg.seed, device=device)  # fmt: skip
+            title = f"COMPAS on {cfg.env.name}"
+            paths = write_evaluation(run_dir, result, world_model, val_ds, title=title)
+            print(markdown_table(result, title=title))
+            print(f"report: {paths['report']}")
     cleanup()
 
 

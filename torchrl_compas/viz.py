@@ -48,3 +48,33 @@ def save_png(path: str | Path, image: torch.Tensor) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(png)
     return path
+
+
+def slot_masks_image(frames: torch.Tensor, attention: torch.Tensor, scale: int = 2) -> torch.Tensor:
+    """Slot attention maps over frames, as the paper's Figure 3: one row per frame, the frame then
+    each slot's mask applied to it.
+
+    Args:
+        frames: ``uint8 [T, 3, H, W]``.
+        attention: ``[T, K, N]`` slot attention over the ``N = (H/4) * (W/4)`` tokens.
+
+    Returns:
+        ``uint8 [T * H', (K + 1) * W', 3]``.
+    """
+    t, _, h, w = frames.shape
+    k, n = attention.shape[1:]
+    g = int(round(n**0.5))
+    masks = attention.float().reshape(t, k, 1, g, g)
+    masks = torch.nn.functional.interpolate(masks.flatten(0, 1), size=(h, w), mode="nearest").view(t, k, 1, h, w)
+    base = frames.float()[:, None]  # [T, 1, 3, H, W]
+    shaded = (base * (0.15 + 0.85 * masks)).round().clamp(0, 255).to(torch.uint8)  # [T, K, 3, H, W]
+    rows = [frame_strip(torch.cat([frames[i : i + 1], shaded[i]]), scale=scale) for i in range(t)]
+    gap = torch.full((2, rows[0].shape[1], 3), 255, dtype=torch.uint8)
+    return torch.cat([r for row in rows for r in (row, gap)][:-1])
+
+
+def rollout_image(real: torch.Tensor, predicted: torch.Tensor, scale: int = 2) -> torch.Tensor:
+    """Real frames above predicted ones: ``[T, 3, H, W]`` each -> ``uint8`` image."""
+    top, bottom = frame_strip(real, scale=scale), frame_strip(predicted, scale=scale)
+    gap = torch.full((4, top.shape[1], 3), 255, dtype=torch.uint8)
+    return torch.cat([top, gap, bottom])

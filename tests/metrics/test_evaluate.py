@@ -89,3 +89,18 @@ def test_same_seed_same_numbers_and_pools(shapes):
         evaluate(wm, shapes, pool_size=17)
     with pytest.raises(ValueError, match="does not fit in episodes of 20 steps"):
         draw_starts(4, 20, 20, 0)
+
+
+def test_report_table_and_aggregation(shapes):
+    from torchrl_compas.metrics import aggregate, markdown_table
+
+    r = evaluate(PerfectShapesModel(), shapes, horizons=(1, 5), seed=0)
+    table = markdown_table(r, title="Shapes")
+    assert "| COMPAS | 1.00 | 1.00 | 1.00 | 1.00 |" in table
+    assert "| model | 1 step MRR | 1 step HITS@1 | 5 step MRR | 5 step HITS@1 |" in table
+    assert "Pool 16 episodes, ties pessimistic" in table
+    r2 = evaluate(PerfectShapesModel(action_offset=1), shapes, horizons=(1, 5), seed=0)
+    agg = aggregate([r, r2])
+    mean, std = agg["model"][5]["hits_at_1"]
+    assert mean == pytest.approx((1.0 + r2["model"][5]["hits_at_1"]) / 2) and std > 0
+    assert "± " in markdown_table(agg) and "mean ± std over 2 runs" in markdown_table(agg)

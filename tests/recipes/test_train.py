@@ -31,6 +31,7 @@ def _args(tmp: Path, run: str, *extra: str) -> list[str]:
         "optim.max_steps=6",
         "validation.every=3",
         "validation.batches=1",
+        "validation.horizons=[1,3]",
         "checkpoint.every=3",
         "logger.every=1",
         "progress=false",
@@ -60,6 +61,9 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     for tag in ("train/loss_reconstruction", "train/loss_next_tokens", "train/tau", "time/samples_per_s", "val/accuracy_next_tokens"):
         assert (logs / f"{tag}.csv").exists(), tag
     assert "loss " in res.stdout and "done: 6 steps" in res.stdout
+    assert "| copy baseline |" in res.stdout and "report: " in res.stdout
+    for name in ("metrics.json", "report.md", "slot_masks.png", "rollout.png"):
+        assert (run / name).exists(), name
 
 
 def test_resume_gives_the_same_run(tmp_path):
@@ -99,7 +103,10 @@ def test_checkpoint_from_another_config(tmp_path):
 
 
 def test_ddp_two_processes_match_one(tmp_path):
-    deterministic = ["model.slot_init=learned", "optim.gumbel_noise=false", "validation.every=0", "optim.max_steps=3"]
+    deterministic = [
+        "model.slot_init=learned", "optim.gumbel_noise=false", "validation.every=0",
+        "validation.final_eval=false", "optim.max_steps=3",
+    ]  # fmt: skip
     single = _run(_args(tmp_path, "single", *deterministic))
     assert single.returncode == 0, single.stderr[-3000:]
     launcher = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29533"]

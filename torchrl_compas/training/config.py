@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, List, Optional
 
 from torchrl_compas.config import COMPASConfig, SlotEncoderConfig, TokenizerConfig
 
@@ -61,6 +61,10 @@ class CheckpointConfig:
 class ValidationConfig:
     every: int = 1000  # steps between validations (and one at the end); 0: never
     batches: int = 4  # held-out batches per validation
+    final_eval: bool = True  # HITS@1 / MRR report (metrics.json, report.md, figures) at the end
+    horizons: List[int] = field(default_factory=lambda: [1, 5, 10])
+    pool_size: Optional[int] = None  # ranking pool (None: every eval episode)
+    ties: str = "pessimistic"  # pessimistic | optimistic (the public code's rule)
 
 
 @dataclass
@@ -86,6 +90,7 @@ CHOICES = {
     "model.slot_init": ("gaussian", "learned"),
     "logger.backend": ("csv", "tensorboard", "wandb", "none"),
     "precision": ("fp32", "bf16"),
+    "validation.ties": ("pessimistic", "optimistic"),
 }
 
 
@@ -105,9 +110,19 @@ def image_size(cfg: Any) -> int:
     """Frame side of this run: the model's, else the env's paper size (tiny: 32)."""
     from torchrl_compas.envs import DEFAULT_IMAGE_SIZE
 
-    if cfg.model.image_size is not None:
-        return int(cfg.model.image_size)
-    return 32 if cfg.model.preset == "tiny" else DEFAULT_IMAGE_SIZE[cfg.env.name]
+    model, env = cfg["model"], cfg["env"]
+    if model["image_size"] is not None:
+        return int(model["image_size"])
+    return 32 if model["preset"] == "tiny" else DEFAULT_IMAGE_SIZE[env["name"]]
+
+
+def dataset_path(cfg: Any, split: str):
+    """``DATA_ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS`` of a training config's split."""
+    from pathlib import Path
+
+    episodes = cfg["env"]["train_episodes"] if split == "train" else cfg["env"]["eval_episodes"]
+    env = cfg["env"]
+    return Path(env["data_root"]) / f"{env['name']}-{image_size(cfg)}px" / f"{split}-{episodes}x{env['steps']}"
 
 
 def model_config(cfg: Any) -> COMPASConfig:

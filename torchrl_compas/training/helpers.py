@@ -12,6 +12,17 @@ from torchrl_compas.objectives import COMPASLoss
 from torchrl_compas.training.schedules import linear_warmup
 
 
+def action_spec_of(dataset: COMPASDataset):
+    """The action spec a dataset's actions were drawn from: ``OneHot(A)`` for discrete envs,
+    ``Bounded(-1, 1, [A])`` for continuous ones."""
+    from torchrl.data import Bounded, OneHot
+
+    a = dataset.data["action"]
+    size = a.shape[-1]
+    discrete = not a.is_floating_point() or dataset.env in ("pong", "shapes")
+    return OneHot(size) if discrete else Bounded(-1.0, 1.0, shape=(size,))
+
+
 def make_optimizer(world_model, optim_cfg: Any) -> tuple[torch.optim.Adam, LambdaLR]:
     """Adam with the paper's two groups: the dVAE at ``dvae_lr`` without warmup, everything
     else at ``lr`` with a linear warmup over ``warmup_steps``."""

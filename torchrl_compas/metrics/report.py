@@ -1,0 +1,102 @@
+"""Paper-style tables (Tables 1-3) from :func:`~torchrl_compas.metrics.evaluate` results."""
+
+from __future__ import annotations
+
+import statistics
+from typing import Any
+
+
+def aggregate(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and std over runs (e.g. seeds) of every metric: ``{name: {h: {metric: (mean, std)}}}``."""
+    if not results:
+        raise ValueError("aggregate needs at least one result.")
+    out: dict[str, Any] = {"protocol": {**results[0]["protocol"], "runs": len(results)}}
+    for name in ("model", "copy"):
+        out[name] = {}
+        for h in results[0][name]:
+            out[name][h] = {}
+            for metric in results[0][name][h]:
+                values = [float(r[name][h][metric]) for r in results]
+                std = statistics.stdev(values) if len(values) > 1 else 0.0
+                out[name][h][metric] = (statistics.fmean(values), std)
+    return out
+
+
+def _cell(value) -> str:
+    if isinstance(value, tuple):
+        return f"{value[0]:.2f} ± {value[1]:.2f}"
+    return f"{value:.2f}"
+
+
+def markdown_table(result: dict[str, Any], title: str = "COMPAS", model_name: str = "COMPAS") -> str:
+    """Rows model and copy baseline; columns k steps x (MRR, HITS@1), as the paper's tables; then
+    the pixel errors of the decoded predictions. Takes a single result or :func:`aggregate`'s."""
+    horizons = list(result["model"])
+    proto = result["protocol"]
+    head = "| model | " + " | ".join(f"{h} step MRR | {h} step HITS@1" for h in horizons) + " |"
+    rule = "|---|" + "---|---|" * len(horizons)
+    rows = []
+    for name, label in (("model", model_name), ("copy", "copy baseline")):
+        cells = [f"{_cell(result[name][h]['mrr'])} | {_cell(result[name][h]['hits_at_1'])}" for h in horizons]
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    pix_head = "| model | " + " | ".join(f"{h} step MSE | {h} step PSNR (dB)" for h in horizons) + " |"
+    pix_rows = []
+    for name, label in (("model", model_name), ("copy", "copy baseline")):
+        cells = [f"{_fmt_small(result[name][h]['mse'])} | {_cell(result[name][h]['psnr'])}" for h in horizons]
+        pix_rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    runs = proto.get("runs", 1)
+    caption = (
+        f"Pool {proto['pool_size']} episodes, ties {proto['ties']}, seed {proto['seed']}"
+        + (f", mean ± std over {runs} runs" if runs > 1 else "")
+        + ". Distance: Hungarian-matched slots."
+    )
+    return "\n".join([f"### {title}", "", head, rule, *rows, "", pix_head, rule, *pix_rows, "", caption, ""])
+
+
+def _fmt_small(value) -> str:
+    if isinstance(value, tuple):
+        return f"{value[0]:.5f} ± {value[1]:.5f}"
+    return f"{value:.5f}"
+
+
+def _jsonable(result: dict[str, Any]) -> dict[str, Any]:
+    import json
+
+    return json.loads(json.dumps(result, default=float))
+
+
+def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=None, title: str = "COMPAS") -> dict:
+    """Write ``metrics.json``, ``report.md`` and (given the model and data) the figures
+    ``slot_masks.png`` and ``rollout.png`` into ``run_dir``. Returns the written paths."""
+    import json
+    from pathlib import Path
+
+    import torch
+    from tensordict import TensorDict
+
+    from torchrl_compas import keys as K
+    from torchrl_compas.viz import rollout_image, save_png, slot_masks_image
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"metrics": run_dir / "metrics.json", "report": run_dir / "report.md"}
+    paths["metrics"].write_text(json.dumps(_jsonable(result), indent=2))
+    lines = [f"# {title}: evaluation", "", markdown_table(result, title=title, model_name=title)]
+    if world_model is not None and dataset is not None and hasattr(world_model, "encode"):
+        ep = dataset.episode(0)
+        with torch.no_grad():
+            steps = min(10, dataset.steps - 1)
+            frames = ep[K.PIXELS][torch.arange(0, steps, max(1, steps // 4))[:4]]
+            td = world_model.encode(TensorDict({world_model.compas_keys.pixels: frames}, batch_size=[len(frames)]))
+            attn = td.get(world_model.compas_keys.slot_attention, None)
+            if attn is not None:
+                paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
+                lines += ["", "Slot attention over frames of eval episode 0 (frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]
+            actions = ep[K.ACTION][None, :steps].float()
+            start = TensorDict({world_model.compas_keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
+            out = world_model.rollout(start, actions, decode=True)
+            real, pred = ep[K.PIXELS][1 : steps + 1], out.get(K.PIXELS)[0]
+            paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))
+            lines += ["", f"Eval episode 0, {steps} steps: real frames (top), predicted (bottom):", "", "![rollout](rollout.png)"]
+    paths["report"].write_text("\n".join(lines) + "\n")
+    return paths
