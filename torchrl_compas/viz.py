@@ -78,3 +78,57 @@ def rollout_image(real: torch.Tensor, predicted: torch.Tensor, scale: int = 2) -
     top, bottom = frame_strip(real, scale=scale), frame_strip(predicted, scale=scale)
     gap = torch.full((4, top.shape[1], 3), 255, dtype=torch.uint8)
     return torch.cat([top, gap, bottom])
+
+
+def _palette() -> torch.Tensor:
+    """256 colours: a 6x6x6 colour cube and 40 greys."""
+    levels = torch.tensor([0, 51, 102, 153, 204, 255])
+    cube = torch.cartesian_prod(levels, levels, levels)
+    greys = torch.linspace(0, 255, 42)[1:-1].round().long()[:40, None].expand(-1, 3)
+    return torch.cat([cube, greys]).to(torch.uint8)
+
+
+def save_gif(path: str | Path, frames: torch.Tensor, fps: int = 4, scale: int = 2) -> Path:
+    """Write ``uint8 [T, 3, H, W]`` frames as a looping GIF (256-colour palette).
+
+    The LZW stream keeps 9-bit codes by emitting a clear code every 254 literals: simple, valid,
+    and small enough for rollout strips.
+    """
+    if frames.is_floating_point():
+        frames = (frames.clamp(0, 1) * 255).round().to(torch.uint8)
+    frames = frames.repeat_interleave(scale, -1).repeat_interleave(scale, -2)
+    t, _, h, w = frames.shape
+    pal = _palette().int()
+    pix = frames.permute(0, 2, 3, 1).reshape(t, -1, 3).int()
+    out = bytearray(b"GIF89a" + struct.pack("<HHBBB", w, h, 0xF7, 0, 0) + bytes(pal.flatten().tolist()))
+    out += b"\x21\xff\x0bNETSCAPE2.0\x03\x01\x00\x00\x00"  # loop forever
+    delay = max(1, round(100 / fps))
+    for f in range(t):
+        index = ((pix[f, :, None, :] - pal[None]) ** 2).sum(-1).argmin(-1).tolist()
+        out += b"\x21\xf9\x04\x04" + struct.pack("<H", delay) + b"\x00\x00"
+        out += b"\x2c" + struct.pack("<HHHHB", 0, 0, w, h, 0) + b"\x08"
+        bits, nbits, data = 0, 0, bytearray()
+        codes = [256]
+        for i, c in enumerate(index):
+            if i and i % 254 == 0:
+                codes.append(256)
+            codes.append(c)
+        codes.append(257)
+        for code in codes:
+            bits |= code << nbits
+            nbits += 9
+            while nbits >= 8:
+                data.append(bits & 0xFF)
+                bits >>= 8
+                nbits -= 8
+        if nbits:
+            data.append(bits & 0xFF)
+        for i in range(0, len(data), 255):
+            block = data[i : i + 255]
+            out += bytes([len(block)]) + block
+        out += b"\x00"
+    out += b"\x3b"
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(bytes(out))
+    return path

@@ -104,3 +104,20 @@ def test_report_table_and_aggregation(shapes):
     mean, std = agg["model"][5]["hits_at_1"]
     assert mean == pytest.approx((1.0 + r2["model"][5]["hits_at_1"]) / 2) and std > 0
     assert "± " in markdown_table(agg) and "mean ± std over 2 runs" in markdown_table(agg)
+
+
+def test_fg_ari_on_trifinger_and_the_written_report(tmp_path):
+    from torchrl_compas.metrics import write_evaluation
+
+    path = collect_dataset("trifinger_push", tmp_path / "tf", episodes=3, steps=12, seed=0, image_size=32, progress=False)
+    ds = load_dataset(path)
+    cfg = COMPASConfig.tiny()
+    cfg.tokenizer = TokenizerConfig(image_size=32, vocab_size=16, hidden=8)
+    wm = make_compas_world_model(cfg, 9)
+    r = evaluate(wm, ds, horizons=(1, 2), seed=0)
+    assert -1.0 <= r["fg_ari"] <= 1.0
+    paths = write_evaluation(tmp_path / "run", r, wm, ds, title="TriFinger")
+    report = paths["report"].read_text()
+    assert "FG-ARI" in report and "| copy baseline |" in report
+    for key in ("metrics", "slot_masks", "rollout", "rollout_gif"):
+        assert paths[key].exists(), key

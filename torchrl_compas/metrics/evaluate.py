@@ -17,7 +17,7 @@ from tensordict import TensorDict
 from torchrl_compas import keys as K
 from torchrl_compas.data import COMPASDataset
 from torchrl_compas.metrics.matching import slot_distance_matrix
-from torchrl_compas.metrics.pixels import mse, psnr
+from torchrl_compas.metrics.pixels import fg_ari, mse, psnr
 from torchrl_compas.metrics.ranking import Ties, hits_at_k, mean_reciprocal_rank
 
 
@@ -27,6 +27,18 @@ def draw_starts(num_episodes: int, steps: int, max_horizon: int, seed: int) -> t
         raise ValueError(f"horizon {max_horizon} does not fit in episodes of {steps} steps.")
     g = torch.Generator().manual_seed(seed)
     return torch.randint(0, steps - max_horizon, (num_episodes,), generator=g)
+
+
+def _mask_ari(world_model, pixels: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """FG-ARI ``[B]`` of the argmax slot per pixel against the object label map."""
+    keys = world_model.compas_keys
+    td = world_model.encode(TensorDict({keys.pixels: pixels}, batch_size=[pixels.shape[0]]))
+    attn = td.get(keys.slot_attention)  # [B, K, N]
+    b, _, n = attn.shape
+    g = int(round(n**0.5))
+    cell = labels.shape[-1] // g
+    segments = attn.argmax(1).view(b, g, g).repeat_interleave(cell, -1).repeat_interleave(cell, -2)
+    return fg_ari(labels.cpu(), segments.cpu())
 
 
 @torch.no_grad()
@@ -56,8 +68,9 @@ def evaluate(
 
     Returns:
         ``{"protocol": {...}, "model": {k: {...}}, "copy": {k: {...}}}`` with ``hits_at_1``,
-        ``mrr``, ``mse`` and ``psnr`` per horizon. The same model, data and seed give the same
-        numbers.
+        ``mrr``, ``mse`` and ``psnr`` per horizon, and ``fg_ari`` (slot masks of the start frames
+        against the label maps) when the dataset has ``labels`` (TriFinger). The same model,
+        data and seed give the same numbers.
     """
     horizons = sorted({int(h) for h in horizons})
     if not horizons or horizons[0] < 1:
@@ -85,6 +98,8 @@ def evaluate(
     if encoder is not None and hasattr(encoder, "fixed_init_seed"):
         encoder.fixed_init_seed = seed + 1
 
+    labels_key = "labels" if "labels" in dataset.data.keys() else None
+    aris = []
     start_slots, pred_slots, pred_pixels = [], {h: [] for h in horizons}, {h: [] for h in horizons}
     target_slots, target_pixels, start_pixels = {h: [] for h in horizons}, {h: [] for h in horizons}, []
     try:
@@ -96,6 +111,8 @@ def evaluate(
             px0 = eps[K.PIXELS][rows, s].to(device)
             actions = torch.stack([eps[K.ACTION][rows, s + j] for j in range(h_max)], dim=1).float().to(device)
             _, slots0 = world_model.encode_pixels(px0)
+            if labels_key is not None and hasattr(world_model, "encode"):
+                aris.append(_mask_ari(world_model, px0, eps[labels_key][rows, s].to(device)))
             out = world_model.rollout(TensorDict({slots_key: slots0}, batch_size=[len(idx)]), actions)
             start_slots.append(slots0.cpu())
             start_pixels.append(px0.cpu())
@@ -125,6 +142,8 @@ def evaluate(
         "model": {},
         "copy": {},
     }
+    if aris:
+        result["fg_ari"] = float(torch.cat(aris).nanmean())
     for h in horizons:
         target = torch.cat(target_slots[h])
         real = torch.cat(target_pixels[h])

@@ -11,6 +11,9 @@ def aggregate(results: list[dict[str, Any]]) -> dict[str, Any]:
     if not results:
         raise ValueError("aggregate needs at least one result.")
     out: dict[str, Any] = {"protocol": {**results[0]["protocol"], "runs": len(results)}}
+    if all("fg_ari" in r for r in results):
+        values = [float(r["fg_ari"]) for r in results]
+        out["fg_ari"] = (statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0)
     for name in ("model", "copy"):
         out[name] = {}
         for h in results[0][name]:
@@ -75,13 +78,15 @@ def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=
     from tensordict import TensorDict
 
     from torchrl_compas import keys as K
-    from torchrl_compas.viz import rollout_image, save_png, slot_masks_image
+    from torchrl_compas.viz import rollout_image, save_gif, save_png, slot_masks_image
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     paths = {"metrics": run_dir / "metrics.json", "report": run_dir / "report.md"}
     paths["metrics"].write_text(json.dumps(_jsonable(result), indent=2))
     lines = [f"# {title}: evaluation", "", markdown_table(result, title=title, model_name=title)]
+    if "fg_ari" in result:
+        lines += [f"FG-ARI of the slot masks against the object label maps: {_cell(result['fg_ari'])}", ""]
     if world_model is not None and dataset is not None and hasattr(world_model, "encode"):
         ep = dataset.episode(0)
         with torch.no_grad():
@@ -97,6 +102,9 @@ def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=
             out = world_model.rollout(start, actions, decode=True)
             real, pred = ep[K.PIXELS][1 : steps + 1], out.get(K.PIXELS)[0]
             paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))
-            lines += ["", f"Eval episode 0, {steps} steps: real frames (top), predicted (bottom):", "", "![rollout](rollout.png)"]
+            side_by_side = torch.cat([real, pred.clamp(0, 1).mul(255).round().to(torch.uint8)], dim=-1)
+            paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", side_by_side)
+            lines += ["", f"Eval episode 0, {steps} steps: real frames (top), predicted (bottom); "
+                      "rollout.gif plays them side by side:", "", "![rollout](rollout.png)"]  # fmt: skip
     paths["report"].write_text("\n".join(lines) + "\n")
     return paths
