@@ -200,13 +200,17 @@ def main(cfg: DictConfig) -> None:
             every = cfg.validation.every
             if every > 0 and ctx.is_main and (step % every == 0 or step == total_steps):
                 val = validate(loss_fn, val_ds, cfg.validation.batches, device, cfg.seed)
+                one_step = evaluate(world_model, val_ds, horizons=[1], pool_size=min(50, val_ds.num_episodes),
+                                    ties=cfg.validation.ties, seed=cfg.seed, device=device)  # fmt: skip
+                val["hits_at_1"], val["mrr"] = one_step["model"][1]["hits_at_1"], one_step["model"][1]["mrr"]
                 if logger is not None:
                     for k, v in val.items():
                         logger.log_scalar(f"val/{k}", v, step=step)
                 if bar is not None:
                     bar.write(f"step {step}: val loss {sum(v for k, v in val.items() if k.startswith('loss_')):.4f}, "
                               f"next-token accuracy {val['accuracy_next_tokens']:.3f}, "
-                              f"reconstruction MSE {val['reconstruction_mse']:.5f}")  # fmt: skip
+                              f"reconstruction MSE {val['reconstruction_mse']:.5f}, "
+                              f"1-step HITS@1 {val['hits_at_1']:.2f} / MRR {val['mrr']:.2f}")  # fmt: skip
             if step % cfg.checkpoint.every == 0 or step == total_steps:
                 save(step)
                 last_good = step

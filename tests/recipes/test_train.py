@@ -58,7 +58,8 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     saved = torch.load(run / "checkpoint.pt", weights_only=True)
     assert saved["step"] == 6 and saved["config"]["env"]["name"] == "shapes"
     logs = run / "logs" / "scalars"
-    for tag in ("train/loss_reconstruction", "train/loss_next_tokens", "train/tau", "time/samples_per_s", "val/accuracy_next_tokens"):
+    for tag in ("train/loss_reconstruction", "train/loss_next_tokens", "train/tau", "time/samples_per_s",
+                "val/accuracy_next_tokens", "val/hits_at_1", "val/mrr"):  # fmt: skip
         assert (logs / f"{tag}.csv").exists(), tag
     assert "loss " in res.stdout and "done: 6 steps" in res.stdout
     assert "| copy baseline |" in res.stdout and "report: " in res.stdout
