@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -110,7 +111,10 @@ def test_ddp_two_processes_match_one(tmp_path):
     ]  # fmt: skip
     single = _run(_args(tmp_path, "single", *deterministic))
     assert single.returncode == 0, single.stderr[-3000:]
-    launcher = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29533"]
+    with socket.socket() as sock:  # a free port for the rendezvous
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    launcher = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", f"--master_port={port}"]
     ddp = _run(_args(tmp_path, "ddp", *deterministic), launcher=launcher)
     assert ddp.returncode == 0, ddp.stderr[-3000:]
     assert "data parallel: 2 ranks, 2 samples per rank" in ddp.stdout
