@@ -29,15 +29,13 @@ def draw_starts(num_episodes: int, steps: int, max_horizon: int, seed: int) -> t
     return torch.randint(0, steps - max_horizon, (num_episodes,), generator=g)
 
 
-def _mask_ari(world_model, pixels: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-    """FG-ARI ``[B]`` of the argmax slot per pixel against the object label map."""
-    keys = world_model.compas_keys
-    td = world_model.encode(TensorDict({keys.pixels: pixels}, batch_size=[pixels.shape[0]]))
-    attn = td.get(keys.slot_attention)  # [B, K, N]
-    b, _, n = attn.shape
+def _mask_ari(attention: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """FG-ARI ``[B]`` of the argmax slot per pixel (``attention [B, K, N]``) against the object
+    label map ``labels [B, H, W]``."""
+    b, _, n = attention.shape
     g = int(round(n**0.5))
     cell = labels.shape[-1] // g
-    segments = attn.argmax(1).view(b, g, g).repeat_interleave(cell, -1).repeat_interleave(cell, -2)
+    segments = attention.argmax(1).view(b, g, g).repeat_interleave(cell, -1).repeat_interleave(cell, -2)
     return fg_ari(labels.cpu(), segments.cpu())
 
 
@@ -110,9 +108,13 @@ def evaluate(
             rows = torch.arange(len(idx))
             px0 = eps[K.PIXELS][rows, s].to(device)
             actions = torch.stack([eps[K.ACTION][rows, s + j] for j in range(h_max)], dim=1).float().to(device)
-            _, slots0 = world_model.encode_pixels(px0)
-            if labels_key is not None and hasattr(world_model, "encode"):
-                aris.append(_mask_ari(world_model, px0, eps[labels_key][rows, s].to(device)))
+            if labels_key is not None and keys is not None and hasattr(world_model, "encode"):
+                # one encoding gives both the start slots and the masks scored against the labels
+                td0 = world_model.encode(TensorDict({keys.pixels: px0}, batch_size=[len(idx)]))
+                slots0 = td0.get(slots_key)
+                aris.append(_mask_ari(td0.get(keys.slot_attention), eps[labels_key][rows, s]))
+            else:
+                _, slots0 = world_model.encode_pixels(px0)
             out = world_model.rollout(TensorDict({slots_key: slots0}, batch_size=[len(idx)]), actions)
             start_slots.append(slots0.cpu())
             start_pixels.append(px0.cpu())
