@@ -5,7 +5,8 @@
 
 (a) training samples/s at batch 32 (loss forward + backward + Adam step), fp32 and bf16 autocast;
 (b) one-step prediction frames/s at batch 16 (generate the next tokens, re-encode them into slots),
-    with the key/value cache and without it (the prefix recomputed at every position);
+    with the key/value cache (eager, and with the decode step through torch.compile's C++
+    wrapper) and without it (the prefix recomputed at every position);
 (c) training FLOPs per sample (``torch.utils.flop_counter``: matmuls and convolutions).
 
 Medians over repeated runs; the table is printed and saved as JSON. Not a test: run it on a quiet
@@ -78,33 +79,48 @@ def bench_training(cfg, batch: int, bf16: bool, reps: int, compile_model: bool) 
     return {"batch": batch, "median_s": med, "samples_per_s": batch / med, "times_s": times}
 
 
-def bench_prediction(cfg, batch: int, reps: int, uncached_reps: int) -> dict:
-    """One-step prediction (next tokens + re-encoded slots) with and without the cache, on the
-    same model and inputs; uncached runs are interleaved with cached ones so that machine noise
-    hits both."""
+def bench_prediction(cfg, batch: int, reps: int, uncached_reps: int, compile_step: bool = True) -> dict:
+    """One-step prediction (next tokens + re-encoded slots) with the cache (eager, and with the
+    compiled decode step) and without it, on the same model and inputs; the runs are interleaved
+    so that machine noise hits all of them."""
     torch.manual_seed(0)
     wm = make_compas_world_model(cfg, OneHot(6)).eval()
     td = wm.encode(make_batch(cfg, batch).select("pixels", "action"))
     step_td = td.select("slots", "action")
 
-    def predict(use_cache: bool):
+    def predict(use_cache: bool, compiled: bool = False):
         wm.transition.use_cache = use_cache
+        wm.transition.compile = compiled
         with torch.no_grad():
             return wm(step_td.copy())
 
     predict(True)  # warm-up
-    cached, uncached = [], []
+    if compile_step:
+        t0 = time.perf_counter()
+        predict(True, True)  # compiles
+        compile_s = time.perf_counter() - t0
+    cached, compiled, uncached = [], [], []
     for r in range(max(reps, uncached_reps)):
         if r < reps:
             cached.extend(timed(lambda: predict(True), warmup=0, reps=1))
+            if compile_step:
+                compiled.extend(timed(lambda: predict(True, True), warmup=0, reps=1))
         if r < uncached_reps:
             uncached.extend(timed(lambda: predict(False), warmup=0, reps=1))
     out = {"cached": {"batch": batch, "median_s": statistics.median(cached), "times_s": cached}}
     out["cached"]["frames_per_s"] = batch / out["cached"]["median_s"]
+    if compiled:
+        med = statistics.median(compiled)
+        out["compiled"] = {"batch": batch, "median_s": med, "times_s": compiled, "frames_per_s": batch / med}
+        out["compiled"]["first_call_s"] = compile_s
+        tokens = predict(True, True)["next", "tokens"]
+        out["compiled"]["equals_eager_cache"] = bool(tokens.equal(predict(True)["next", "tokens"]))
     if uncached:
         out["uncached"] = {"batch": batch, "median_s": statistics.median(uncached), "times_s": uncached}
         out["uncached"]["frames_per_s"] = batch / out["uncached"]["median_s"]
         out["cache_speedup"] = out["uncached"]["median_s"] / out["cached"]["median_s"]
+        if compiled:
+            out["compiled_cache_speedup"] = out["uncached"]["median_s"] / out["compiled"]["median_s"]
         same = predict(True)["next", "tokens"].equal(predict(False)["next", "tokens"])
         out["cached_equals_uncached"] = bool(same)
     return out
@@ -143,6 +159,9 @@ def main() -> None:
     parser.add_argument("--predict-reps", type=int, default=7)
     parser.add_argument("--uncached-reps", type=int, default=3)
     parser.add_argument("--skip-uncached", action="store_true")
+    parser.add_argument(
+        "--skip-compiled-step", action="store_true", help="do not time the torch.compile'd decode step"
+    )
     parser.add_argument("--compile", action="store_true", help="also time torch.compile'd training")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "bench_model.json")
     args = parser.parse_args()
@@ -161,13 +180,21 @@ def main() -> None:
     if args.compile:
         results["train_bf16_compiled"] = bench_training(cfg, args.train_batch, True, args.reps, True)
     pred = bench_prediction(
-        cfg, args.predict_batch, args.predict_reps, 0 if args.skip_uncached else args.uncached_reps
+        cfg,
+        args.predict_batch,
+        args.predict_reps,
+        0 if args.skip_uncached else args.uncached_reps,
+        compile_step=not args.skip_compiled_step,
     )
     results["predict_cached"] = pred["cached"]
+    if "compiled" in pred:
+        results["predict_cached_compiled"] = pred["compiled"]
     if not args.skip_uncached:
         results["predict_uncached"] = pred["uncached"]
         results["cache_speedup"] = pred["cache_speedup"]
         results["cached_equals_uncached"] = pred["cached_equals_uncached"]
+        if "compiled" in pred:
+            results["compiled_cache_speedup"] = pred["compiled_cache_speedup"]
     results["train_gflop_per_sample"] = training_flops_per_sample(cfg) / 1e9
     results["load_average_after"] = os.getloadavg()
 
@@ -178,10 +205,16 @@ def main() -> None:
     if args.compile:
         rows.append(("training bf16 + compile", f"{results['train_bf16_compiled']['samples_per_s']:.1f} samples/s", ""))
     rows.append(("1-step prediction, cache", f"{results['predict_cached']['frames_per_s']:.1f} frames/s", f"batch {args.predict_batch}"))
+    if "predict_cached_compiled" in results:
+        c = results["predict_cached_compiled"]
+        same = "same tokens" if c["equals_eager_cache"] else "TOKENS DIFFER"
+        rows.append(("1-step prediction, cache + compile", f"{c['frames_per_s']:.1f} frames/s", f"{same}; first call {c['first_call_s']:.0f} s"))
     if not args.skip_uncached:
         rows.append(("1-step prediction, no cache", f"{results['predict_uncached']['frames_per_s']:.2f} frames/s", f"batch {args.predict_batch}"))
         same = "same tokens" if results["cached_equals_uncached"] else "TOKENS DIFFER"
         rows.append(("cache speed-up", f"{results['cache_speedup']:.1f}x", same))
+        if "compiled_cache_speedup" in results:
+            rows.append(("cache + compile speed-up", f"{results['compiled_cache_speedup']:.1f}x", "vs eager, no cache"))
     rows.append(("training FLOPs", f"{results['train_gflop_per_sample']:.2f} GFLOP/sample", "fwd + bwd"))
     width = max(len(r[0]) for r in rows)
     print(f"COMPAS {args.preset} on CPU ({results['threads']} threads, torch {results['torch']})")

@@ -1,10 +1,13 @@
 from __future__ import annotations
 
+import shutil
+
 import pytest
 import torch
 
 from torchrl_compas import TransformerConfig
 from torchrl_compas.models import ActionSlotTransformer
+from torchrl_compas.models.transformer import attention
 
 
 def _net(seed=0):
@@ -83,6 +86,20 @@ def test_cached_sampling_equals_uncached_with_the_same_generator():
     assert not torch.equal(a, c)
 
 
+@pytest.mark.skipif(shutil.which("g++") is None and shutil.which("c++") is None, reason="needs a C++ compiler")
+def test_compiled_decode_step_equals_eager_cache():
+    net = _net()
+    mem = _memory(net, b=4)
+    tokens, logits = net.generate(mem, return_logits=True)
+    tokens_c, logits_c = net.generate(mem, compile=True, return_logits=True)
+    assert torch.equal(tokens_c, tokens)
+    torch.testing.assert_close(logits_c, logits, atol=1e-5, rtol=1e-5)
+    # one graph serves other batch sizes and sampling (picked outside the graph)
+    g = [torch.Generator().manual_seed(3) for _ in range(2)]
+    a = net.generate(mem[:3], greedy=False, generator=g[0], compile=True)
+    assert torch.equal(a, net.generate(mem[:3], greedy=False, generator=g[1]))
+
+
 def test_cache_under_bf16_autocast_matches_uncached_tokens():
     net = _net()
     mem = _memory(net, b=2)
@@ -106,3 +123,23 @@ def test_sampling_follows_the_softmax():
     assert torch.allclose(freq, probs, atol=0.015)
     hot = net._pick(logits, greedy=False, temperature=0.05, generator=torch.Generator().manual_seed(0))
     assert (hot == 2).float().mean() > 0.99
+
+
+@pytest.mark.parametrize("causal,memory", [(False, 6), (True, 16)])
+def test_low_precision_attention_matches_fp32(causal, memory):
+    """Under CPU bf16 autocast, both attention routes (short-memory matmuls, upcast flash) stay
+    within bf16 rounding of fp32 SDPA, in value and gradient."""
+    g = torch.Generator().manual_seed(0)
+    q, k, v = (torch.randn(2, 4, 16 if causal else 10, 8, generator=g) for _ in range(3))
+    k, v = k[:, :, :memory], v[:, :, :memory]
+    leaves = [t.clone().requires_grad_() for t in (q, k, v)]
+    ref = torch.nn.functional.scaled_dot_product_attention(*leaves, is_causal=causal)
+    ref_grads = torch.autograd.grad(ref.square().sum(), leaves)
+    low = [t.clone().requires_grad_() for t in (q, k, v)]
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = attention(*(t.bfloat16() for t in low), is_causal=causal)
+    assert out.dtype == torch.bfloat16
+    grads = torch.autograd.grad(out.float().square().sum(), low)
+    torch.testing.assert_close(out.float(), ref, atol=3e-2, rtol=3e-2)
+    for a, b in zip(grads, ref_grads):
+        torch.testing.assert_close(a, b, atol=6e-2, rtol=6e-2)

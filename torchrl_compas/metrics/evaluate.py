@@ -47,6 +47,7 @@ def evaluate(
     horizons: Sequence[int] = (1, 5, 10),
     pool_size: int | None = None,
     ties: Ties = "pessimistic",
+    distance: str = "hungarian",
     seed: int = 0,
     batch_size: int = 50,
     device: torch.device | str = "cpu",
@@ -60,16 +61,22 @@ def evaluate(
         horizons: prediction horizons k.
         pool_size: episodes in the ranking pool (default: all; 30 reproduces the public code's).
         ties: ``"pessimistic"`` (default) or ``"optimistic"``.
+        distance: ``"hungarian"`` (default: slots matched by the Hungarian algorithm, needed for
+            slot attention, whose slot order is arbitrary) or ``"flat"`` (objects compared in
+            their own order, C-SWM's flattened L2; for models with a fixed object order).
         seed: start steps and slot initialisations.
         batch_size: episodes per batched rollout.
         device: where the model runs.
 
     Returns:
         ``{"protocol": {...}, "model": {k: {...}}, "copy": {k: {...}}}`` with ``hits_at_1``,
-        ``mrr``, ``mse`` and ``psnr`` per horizon, and ``fg_ari`` (slot masks of the start frames
-        against the label maps) when the dataset has ``labels`` (TriFinger). The same model,
-        data and seed give the same numbers.
+        ``mrr`` per horizon, ``mse`` and ``psnr`` when the model decodes frames (COMPAS; not
+        C-SWM), and ``fg_ari`` (slot masks of the start frames against the label maps) when the
+        dataset has ``labels`` (TriFinger) and the model has slot masks on its token grid. The
+        same model, data and seed give the same numbers.
     """
+    if distance not in DISTANCES:
+        raise ValueError(f"distance must be one of {tuple(DISTANCES)}; got {distance!r}.")
     horizons = sorted({int(h) for h in horizons})
     if not horizons or horizons[0] < 1:
         raise ValueError(f"horizons must be positive ints; got {horizons}.")
@@ -96,7 +103,8 @@ def evaluate(
     if encoder is not None and hasattr(encoder, "fixed_init_seed"):
         encoder.fixed_init_seed = seed + 1
 
-    labels_key = "labels" if "labels" in dataset.data.keys() else None
+    decodes = callable(getattr(world_model, "decode", None))
+    labels_key = "labels" if "labels" in dataset.data.keys() and decodes else None
     aris = []
     start_slots, pred_slots, pred_pixels = [], {h: [] for h in horizons}, {h: [] for h in horizons}
     target_slots, target_pixels, start_pixels = {h: [] for h in horizons}, {h: [] for h in horizons}, []
@@ -120,10 +128,11 @@ def evaluate(
             start_pixels.append(px0.cpu())
             for h in horizons:
                 pred_slots[h].append(out.get(slots_key)[:, h - 1].cpu())
-                pred_pixels[h].append(world_model.decode(out.get(tokens_key)[:, h - 1]).cpu())
                 pxh = eps[K.PIXELS][rows, s + h].to(device)
                 target_slots[h].append(world_model.encode_pixels(pxh)[1].cpu())
-                target_pixels[h].append(pxh.cpu())
+                if decodes:
+                    pred_pixels[h].append(world_model.decode(out.get(tokens_key)[:, h - 1]).cpu())
+                    target_pixels[h].append(pxh.cpu())
     finally:
         if encoder is not None and hasattr(encoder, "fixed_init_seed"):
             encoder.fixed_init_seed = old_seed
@@ -139,7 +148,8 @@ def evaluate(
             "seed": seed,
             "episodes": chosen.tolist(),
             "start_steps": starts.tolist(),
-            "distance": "Hungarian-matched sum over slots of the squared difference averaged over the slot dimension",
+            "distance_rule": distance,
+            "distance": DISTANCES[distance],
         },
         "model": {},
         "copy": {},
@@ -148,16 +158,30 @@ def evaluate(
         result["fg_ari"] = float(torch.cat(aris).nanmean())
     for h in horizons:
         target = torch.cat(target_slots[h])
-        real = torch.cat(target_pixels[h])
         for name, slots, frames in (
-            ("model", torch.cat(pred_slots[h]), torch.cat(pred_pixels[h])),
+            ("model", torch.cat(pred_slots[h]), torch.cat(pred_pixels[h]) if decodes else None),
             ("copy", copy_slots, copy_pixels),
         ):
-            d = slot_distance_matrix(target.float(), slots.float())
-            result[name][h] = {
-                "hits_at_1": hits_at_k(d, 1, ties),
-                "mrr": mean_reciprocal_rank(d, ties),
-                "mse": float(mse(frames, real).mean()),
-                "psnr": float(psnr(frames, real).mean()),
-            }
+            if distance == "hungarian":
+                d = slot_distance_matrix(target.float(), slots.float())
+            else:
+                d = flat_distance_matrix(target.float(), slots.float())
+            result[name][h] = {"hits_at_1": hits_at_k(d, 1, ties), "mrr": mean_reciprocal_rank(d, ties)}
+            if decodes:
+                real = torch.cat(target_pixels[h])
+                result[name][h].update(mse=float(mse(frames, real).mean()), psnr=float(psnr(frames, real).mean()))
     return result
+
+
+DISTANCES = {
+    "hungarian": "Hungarian-matched sum over slots of the squared difference averaged over the slot dimension",
+    "flat": "objects in their own order: sum over objects of the squared difference averaged over the "
+    "embedding dimension (C-SWM's flattened L2, up to a constant factor)",
+}
+
+
+def flat_distance_matrix(targets: torch.Tensor, predictions: torch.Tensor) -> torch.Tensor:
+    """``[P, P]`` distances between ``targets [P, K, D]`` and ``predictions [P, K, D]`` with the
+    objects compared in their own order (no matching): ``sum_k mean_d (t_k - p_k)^2``."""
+    t, p = targets.flatten(1), predictions.flatten(1)
+    return torch.cdist(t.double(), p.double()).pow(2).to(targets.dtype) / targets.shape[-1]

@@ -42,18 +42,58 @@ def markdown_table(result: dict[str, Any], title: str = "COMPAS", model_name: st
     for name, label in (("model", model_name), ("copy", "copy baseline")):
         cells = [f"{_cell(result[name][h]['mrr'])} | {_cell(result[name][h]['hits_at_1'])}" for h in horizons]
         rows.append(f"| {label} | " + " | ".join(cells) + " |")
-    pix_head = "| model | " + " | ".join(f"{h} step MSE | {h} step PSNR (dB)" for h in horizons) + " |"
-    pix_rows = []
-    for name, label in (("model", model_name), ("copy", "copy baseline")):
-        cells = [f"{_fmt_small(result[name][h]['mse'])} | {_cell(result[name][h]['psnr'])}" for h in horizons]
-        pix_rows.append(f"| {label} | " + " | ".join(cells) + " |")
-    runs = proto.get("runs", 1)
-    caption = (
-        f"Pool {proto['pool_size']} episodes, ties {proto['ties']}, seed {proto['seed']}"
+    pixel_table: list[str] = []
+    if "mse" in result["model"][horizons[0]]:
+        pix_head = "| model | " + " | ".join(f"{h} step MSE | {h} step PSNR (dB)" for h in horizons) + " |"
+        pixel_table = ["", pix_head, rule]
+        for name, label in (("model", model_name), ("copy", "copy baseline")):
+            cells = [f"{_fmt_small(result[name][h]['mse'])} | {_cell(result[name][h]['psnr'])}" for h in horizons]
+            pixel_table.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join([f"### {title}", "", head, rule, *rows, *pixel_table, "", caption(proto), ""])
+
+
+def caption(protocol: dict[str, Any]) -> str:
+    """One line: pool, tie rule, seed, runs and distance of a result's protocol."""
+    runs = protocol.get("runs", 1)
+    rule = DISTANCE_NAMES.get(protocol.get("distance_rule", "hungarian"), protocol.get("distance_rule"))
+    return (
+        f"Pool {protocol['pool_size']} episodes, ties {protocol['ties']}, seed {protocol['seed']}"
         + (f", mean ± std over {runs} runs" if runs > 1 else "")
-        + ". Distance: Hungarian-matched slots."
+        + f". Distance: {rule}."
     )
-    return "\n".join([f"### {title}", "", head, rule, *rows, "", pix_head, rule, *pix_rows, "", caption, ""])
+
+
+DISTANCE_NAMES = {
+    "hungarian": "Hungarian-matched slots",
+    "flat": "objects in their own order (C-SWM's flattened L2)",
+    "mixed": "Hungarian-matched slots for COMPAS, objects in their own order (flattened L2) for C-SWM",
+}
+
+
+def comparison_table(results: dict[str, dict[str, Any]], title: str) -> str:
+    """One paper-style table over several models on one env: a row per model (name -> result,
+    single or :func:`aggregate`'d), then the copy baseline of the first model's encoder.
+
+    Each model's row uses its own protocol's distance; the caption names them."""
+    if not results:
+        raise ValueError("comparison_table needs at least one result.")
+    first = next(iter(results.values()))
+    horizons = list(first["model"])
+    for name, res in results.items():
+        if list(res["model"]) != horizons:
+            raise ValueError(f"{name} was evaluated at horizons {list(res['model'])}, the others at {horizons}.")
+    head = "| model | " + " | ".join(f"{h} step MRR | {h} step HITS@1" for h in horizons) + " |"
+    rule = "|---|" + "---|---|" * len(horizons)
+    rows = []
+    for name, res in results.items():
+        cells = [f"{_cell(res['model'][h]['mrr'])} | {_cell(res['model'][h]['hits_at_1'])}" for h in horizons]
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    for name, res in results.items():
+        cells = [f"{_cell(res['copy'][h]['mrr'])} | {_cell(res['copy'][h]['hits_at_1'])}" for h in horizons]
+        rows.append(f"| copy baseline ({name} encoder) | " + " | ".join(cells) + " |")
+    rules = {res["protocol"].get("distance_rule", "hungarian") for res in results.values()}
+    proto = {**first["protocol"], "distance_rule": rules.pop() if len(rules) == 1 else "mixed"}
+    return "\n".join([f"### {title}", "", head, rule, *rows, "", caption(proto), ""])
 
 
 def _fmt_small(value) -> str:
@@ -96,7 +136,11 @@ def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=
             attn = td.get(world_model.compas_keys.slot_attention, None)
             if attn is not None:
                 paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
-                lines += ["", "Slot attention over frames of eval episode 0 (frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]
+                lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
+                          "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
+            if not callable(getattr(world_model, "decode", None)):  # C-SWM: no frames to show
+                paths["report"].write_text("\n".join(lines) + "\n")
+                return paths
             actions = ep[K.ACTION][None, :steps].float()
             start = TensorDict({world_model.compas_keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
             out = world_model.rollout(start, actions, decode=True)

@@ -16,6 +16,9 @@ from torch import nn
 from torchrl_compas.config import TransformerConfig
 
 
+_SHORT_MEMORY = 64  # memory length up to which CPU low-precision attention uses plain matmuls
+
+
 def attention(
     q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, *, dropout_p: float = 0.0, is_causal: bool = False
 ) -> torch.Tensor:
@@ -23,11 +26,19 @@ def attention(
 
     PyTorch's CPU flash-attention backward is 1.5x (causal, L = 256) to 10x (cross-attention to a
     6-entry memory) slower in bf16 than in fp32 on our benchmark machine, so under CPU autocast
-    the attention core is upcast; on GPU the native low-precision kernels are kept.
+    the causal attention core is upcast, and attention to a short memory (``<= 64`` keys: the
+    slots and the action) is two low-precision matmuls around an fp32 softmax; on GPU the
+    native low-precision kernels are kept.
     """
     if q.device.type == "cpu" and (
         q.dtype in (torch.bfloat16, torch.float16) or torch.is_autocast_enabled("cpu")
     ):
+        if not is_causal and k.shape[-2] <= _SHORT_MEMORY:
+            # Cross-attention to a few memory entries: two low-precision matmuls (AMX) and an
+            # fp32 softmax beat the fp32 flash kernel plus its casts (fwd + bwd 8.7 vs 10 ms).
+            scores = torch.matmul(q, k.transpose(-1, -2)).float() * q.shape[-1] ** -0.5
+            attn = F.dropout(scores.softmax(dim=-1), dropout_p, training=dropout_p > 0)
+            return torch.matmul(attn.to(v.dtype), v).to(q.dtype)
         with torch.autocast("cpu", enabled=False):  # CPU autocast would cast SDPA back to bf16
             out = F.scaled_dot_product_attention(
                 q.float(), k.float(), v.float(), dropout_p=dropout_p, is_causal=is_causal
@@ -49,12 +60,16 @@ class KVCache:
         self.k: torch.Tensor | None = None
         self.v: torch.Tensor | None = None
 
+    def allocate(self, b: int, h: int, hd: int, dtype: torch.dtype, device: torch.device) -> None:
+        """Allocate the ``[B, H, N, hd]`` buffers now (a compiled step only writes into them)."""
+        self.k = torch.empty(b, h, self.max_len, hd, dtype=dtype, device=device)
+        self.v = torch.empty(b, h, self.max_len, hd, dtype=dtype, device=device)
+
     def append(self, pos: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Write ``k, v: [B, H, 1, hd]`` at ``pos``; return the keys and values of ``[0, pos]``."""
         if self.k is None:
             b, h, _, hd = k.shape
-            self.k = k.new_empty(b, h, self.max_len, hd)
-            self.v = v.new_empty(b, h, self.max_len, hd)
+            self.allocate(b, h, hd, k.dtype, k.device)
         self.k[:, :, pos : pos + 1] = k
         self.v[:, :, pos : pos + 1] = v
         return self.k[:, :, : pos + 1], self.v[:, :, : pos + 1]
@@ -223,6 +238,44 @@ def decode_position(x: torch.Tensor, pos: int, cache: KVCache, p: DecodeLayer) -
     return torch.addmm(p.fc2_b, h, p.fc2_t).add_(x)
 
 
+def decode_step(
+    token: torch.Tensor,
+    pos: int,
+    layers: list[DecodeLayer],
+    caches: list[KVCache],
+    embedding: torch.Tensor,
+    position: torch.Tensor,
+    norm_w: torch.Tensor,
+    norm_b: torch.Tensor,
+    eps: float,
+    head: torch.Tensor,
+) -> torch.Tensor:
+    """Logits ``[B, V]`` at position ``pos`` given the previous token ``token: int64 [B]``: the
+    embedding, every block through :func:`decode_position`, the final norm and the head."""
+    x = F.embedding(token, embedding) + position[pos]  # [B, W]
+    for layer, cache in zip(layers, caches):
+        x = decode_position(x, pos, cache, layer)
+    return F.linear(F.layer_norm(x, x.shape[-1:], norm_w, norm_b, eps), head)
+
+
+_COMPILED_STEP = None
+
+
+def compiled_decode_step():
+    """:func:`decode_step` through ``torch.compile`` (dynamic shapes, Inductor's C++ wrapper).
+
+    On CPU the per-position step is ~20 small kernels per layer, so Python dispatch is a large
+    share of its time; the C++ wrapper removes it and fuses the elementwise work (1.3x on the
+    paper Pong decoder at batch 16, see ``benchmarks/bench_model.py``). It needs a C++ compiler;
+    the first call compiles (~45 s on 2 cores, seconds once Inductor's cache is warm), one graph
+    serves every batch size and position.
+    """
+    global _COMPILED_STEP
+    if _COMPILED_STEP is None:
+        _COMPILED_STEP = torch.compile(decode_step, dynamic=True, options={"cpp_wrapper": True})
+    return _COMPILED_STEP
+
+
 class ActionSlotTransformer(nn.Module):
     """Predicts the ``N`` tokens of a frame from slots and one action token.
 
@@ -358,6 +411,7 @@ class ActionSlotTransformer(nn.Module):
         temperature: float = 1.0,
         generator: torch.Generator | None = None,
         use_cache: bool = True,
+        compile: bool = False,
         return_logits: bool = False,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """Decode all ``N`` tokens of a frame autoregressively.
@@ -371,6 +425,8 @@ class ActionSlotTransformer(nn.Module):
             use_cache: one new position per step with preallocated self-attention keys/values
                 and cross-attention keys/values computed once. ``False`` recomputes the whole
                 prefix at every step: the slow reference the tests compare against.
+            compile: run each cached step through :func:`compiled_decode_step` (same tokens;
+                faster on CPU once compiled; ignored without the cache).
             return_logits: also return the logits ``[B, N, V]`` used at each step.
 
         Returns:
@@ -384,14 +440,18 @@ class ActionSlotTransformer(nn.Module):
         if use_cache:
             layers = [block.decode_layer(memory) for block in self.blocks]
             caches = [KVCache(n) for _ in self.blocks]
-            emb, pos_emb = self.token_embedding.weight, self.position_embedding[0]
-            norm, head = self.norm, self.head.weight
+            if compile:
+                # the compiled graph writes into existing buffers: allocate them here
+                dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else memory.dtype
+                hd = self.cfg.width // self.cfg.heads
+                for cache in caches:
+                    cache.allocate(b, self.cfg.heads, hd, dtype, memory.device)
+            step = compiled_decode_step() if compile else decode_step
+            norm = self.norm
+            args = (self.token_embedding.weight, self.position_embedding[0], norm.weight, norm.bias, norm.eps, self.head.weight)
             token = torch.full((b,), self.bos, dtype=torch.long, device=memory.device)
             for i in range(n):
-                x = F.embedding(token, emb) + pos_emb[i]  # [B, W]
-                for layer, cache in zip(layers, caches):
-                    x = decode_position(x, i, cache, layer)
-                logits = F.linear(F.layer_norm(x, x.shape[-1:], norm.weight, norm.bias, norm.eps), head)
+                logits = step(token, i, layers, caches, *args)  # [B, V]
                 token = self._pick(logits, greedy, temperature, generator)  # [B]
                 tokens[:, i] = token
                 if all_logits is not None:

@@ -104,6 +104,7 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
         temperature: float = 1.0,
         generator: torch.Generator | None = None,
         use_cache: bool = True,
+        compile: bool = False,
     ) -> torch.Tensor:
         """Tokens ``int64 [*, N]`` of the frame after ``action [*, A]`` from ``slots [*, K, D]``.
 
@@ -112,7 +113,8 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
         """
         memory, lead = self._memory(slots, action)
         tokens = self.transformer.generate(
-            memory, greedy=greedy, temperature=temperature, generator=generator, use_cache=use_cache
+            memory, greedy=greedy, temperature=temperature, generator=generator, use_cache=use_cache,
+            compile=compile,
         )
         return unfold(tokens, lead)
 

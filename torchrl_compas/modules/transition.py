@@ -35,6 +35,9 @@ class COMPASTransition(TensorDictModuleBase):
         generator: seeds sampling.
         use_cache: decode with the key/value cache (default); ``False`` recomputes the prefix at
             every position (the slow reference).
+        compile: run the cached decode step through ``torch.compile`` with Inductor's C++
+            wrapper (same tokens, ~1.3x faster on CPU after a one-off compilation; needs a C++
+            compiler). See :func:`torchrl_compas.models.transformer.compiled_decode_step`.
     """
 
     def __init__(
@@ -49,6 +52,7 @@ class COMPASTransition(TensorDictModuleBase):
         temperature: float = 1.0,
         generator: torch.Generator | None = None,
         use_cache: bool = True,
+        compile: bool = False,
     ) -> None:
         super().__init__()
         self.transformer = transformer
@@ -60,6 +64,7 @@ class COMPASTransition(TensorDictModuleBase):
         self.temperature = temperature
         self.generator = generator
         self.use_cache = use_cache
+        self.compile = compile
         self.in_keys = [slots_key, action_key]
         self.out_keys = [next_key(tokens_key), next_key(slots_key)]
 
@@ -78,6 +83,7 @@ class COMPASTransition(TensorDictModuleBase):
             temperature=self.temperature,
             generator=self.generator,
             use_cache=self.use_cache,
+            compile=self.compile,
         )
         tensordict.set(next_key(self.tokens_key), tokens)
         tensordict.set(next_key(self.slots_key), self.encode_tokens(tokens))

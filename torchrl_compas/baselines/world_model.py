@@ -1,0 +1,188 @@
+"""The C-SWM baselines as TorchRL components: TensorDict modules composed into a
+``WorldModelWrapper``, with the same keys and the same ``encode`` / ``rollout`` interface as
+:class:`~torchrl_compas.COMPASWorldModel`, so that one evaluation harness serves every model."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torchrl.data import TensorSpec
+from torchrl.modules import WorldModelWrapper
+
+from torchrl_compas import keys as K
+from torchrl_compas._checks import check_action, check_pixels, fold, get_key, unfold
+from torchrl_compas.baselines.config import CSWMConfig
+from torchrl_compas.baselines.encoder import ObjectEncoder
+from torchrl_compas.baselines.transition import CSWMTransition
+from torchrl_compas.models import SlotRewardHead
+from torchrl_compas.modules.transition import next_key
+from torchrl_compas.modules.world_model import COMPASKeys, action_size_from_spec
+
+
+class ObjectEncoderModule(TensorDictModuleBase):
+    """Frames to object embeddings: reads ``pixels [*, C, H, W]`` (uint8 or float in [0, 1]),
+    writes ``slots [*, K, D]`` and, when ``maps_key`` is set, the object feature maps
+    ``[*, K, S * S]`` (C-SWM's counterpart of slot masks)."""
+
+    def __init__(
+        self,
+        encoder: ObjectEncoder,
+        *,
+        pixels_key: NestedKey = K.PIXELS,
+        slots_key: NestedKey = K.SLOTS,
+        maps_key: NestedKey | None = K.SLOT_ATTENTION,
+    ) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.pixels_key, self.slots_key, self.maps_key = pixels_key, slots_key, maps_key
+        self.in_keys = [pixels_key]
+        self.out_keys = [slots_key] + ([maps_key] if maps_key is not None else [])
+
+    def encode(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``pixels [*, C, H, W]`` -> (embeddings ``[*, K, D]``, maps ``[*, K, S * S]``)."""
+        cfg = self.encoder.cfg
+        x, lead = fold(check_pixels(pixels, cfg.image_size, cfg.channels), 3)
+        maps = self.encoder.feature_maps(x)
+        z = self.encoder.mlp(maps.flatten(2))
+        return unfold(z, lead), unfold(maps.flatten(2), lead)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        z, maps = self.encode(get_key(tensordict, self.pixels_key, "frames [*, C, H, W]"))
+        tensordict.set(self.slots_key, z)
+        if self.maps_key is not None:
+            tensordict.set(self.maps_key, maps)
+        return tensordict
+
+
+class CSWMTransitionModule(TensorDictModuleBase):
+    """(objects_t, a_t) -> objects_t+1: reads ``slots [*, K, D]`` and ``action [*, A]``, writes
+    ``("next", slots) [*, K, D]``."""
+
+    def __init__(
+        self, transition: CSWMTransition, *, slots_key: NestedKey = K.SLOTS, action_key: NestedKey = K.ACTION
+    ) -> None:
+        super().__init__()
+        self.transition = transition
+        self.slots_key, self.action_key = slots_key, action_key
+        self.in_keys = [slots_key, action_key]
+        self.out_keys = [next_key(slots_key)]
+
+    def step(self, z: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``z [*, K, D]``, ``action [*, A]`` -> next ``[*, K, D]`` (with checks)."""
+        zf, lead = fold(z, 2)
+        action = check_action(action, self.transition.action_dim, lead).reshape(-1, self.transition.action_dim)
+        return unfold(self.transition(zf, action), lead)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        z = get_key(tensordict, self.slots_key, "object embeddings [*, K, D]")
+        action = get_key(tensordict, self.action_key, "action [*, A]")
+        tensordict.set(next_key(self.slots_key), self.step(z, action))
+        return tensordict
+
+
+class CSWMWorldModel(WorldModelWrapper):
+    """C-SWM (or an action-attention variant) as a TorchRL world model.
+
+    Calling it on ``slots [*, K, D]`` and ``action [*, A]`` writes ``("next", "slots")`` and
+    ``("next", "reward") [*, 1]`` (an untrained head, present for the ``WorldModelWrapper``
+    interface; C-SWM learns no reward). Components: :attr:`encoder` (pixels -> object
+    embeddings), :attr:`transition`, :attr:`reward_model`. Keys are in :attr:`compas_keys`
+    (``slots`` names the object embeddings). There is no decoder: pixel metrics do not apply.
+    """
+
+    def __init__(
+        self,
+        encoder: ObjectEncoderModule,
+        transition: CSWMTransitionModule,
+        reward_model: TensorDictModuleBase,
+        *,
+        config: CSWMConfig,
+        keys: COMPASKeys,
+        action_size: int,
+        discrete: bool,
+    ) -> None:
+        super().__init__(transition, reward_model)
+        self.encoder = encoder
+        self.config = config
+        self.compas_keys = keys
+        self.action_size = action_size
+        self.discrete = discrete
+
+    @property
+    def transition(self) -> CSWMTransitionModule:
+        return self.module[0]
+
+    @property
+    def reward_model(self) -> TensorDictModuleBase:
+        return self.module[1]
+
+    def encode(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Write ``slots [*, K, D]`` (and the feature maps) from ``pixels`` (in place)."""
+        return self.encoder(tensordict)
+
+    def encode_pixels(self, pixels: torch.Tensor, generator=None) -> tuple[None, torch.Tensor]:
+        """``pixels [*, C, H, W]`` -> ``(None, objects [*, K, D])`` (no tokens; deterministic)."""
+        return None, self.encoder.encode(pixels)[0]
+
+    def rollout(self, tensordict: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:
+        """Predict ``k`` steps from ``slots [*, K, D]`` (or ``pixels``, encoded first) and
+        ``actions [*, k, A]``; returns a tensordict ``[*, k]`` with ``slots`` and ``reward``."""
+        keys = self.compas_keys
+        if keys.slots not in tensordict.keys(include_nested=True):
+            tensordict = self.encode(tensordict.copy())
+        z = tensordict.get(keys.slots)
+        lead = z.shape[:-2]
+        if actions.ndim != len(lead) + 2 or actions.shape[: len(lead)] != lead:
+            raise ValueError(
+                f"actions must have shape {list(lead)} + [k, {self.action_size}] to roll out from "
+                f"objects {list(z.shape)}; got {list(actions.shape)}."
+            )
+        steps = []
+        for j in range(actions.shape[len(lead)]):
+            td = TensorDict({keys.slots: z, keys.action: actions.select(len(lead), j)}, batch_size=lead)
+            out = self(td).get(K.NEXT)
+            steps.append(out)
+            z = out.get(keys.slots)
+        return torch.stack(steps, dim=len(lead))
+
+
+def make_cswm_world_model(
+    cfg: CSWMConfig,
+    action_spec: TensorSpec | int,
+    *,
+    pixels_key: NestedKey = K.PIXELS,
+    action_key: NestedKey = K.ACTION,
+    slots_key: NestedKey = K.SLOTS,
+    maps_key: NestedKey | None = K.SLOT_ATTENTION,
+    reward_key: NestedKey = K.REWARD,
+) -> CSWMWorldModel:
+    """Build C-SWM (``cfg.action_attention="none"``) or its soft / hard action-attention variant.
+
+    Args:
+        cfg: e.g. :meth:`CSWMConfig.shapes`, :meth:`CSWMConfig.pong`, :meth:`CSWMConfig.trifinger`.
+        action_spec: ``OneHot(n)`` (discrete) or ``Bounded`` / ``Unbounded [A]`` (continuous).
+        pixels_key, action_key, slots_key, maps_key, reward_key: the keys.
+
+    Examples:
+        >>> from torchrl.data import OneHot
+        >>> wm = make_cswm_world_model(CSWMConfig.tiny(), OneHot(20))
+        >>> td = TensorDict(pixels=torch.randint(0, 256, (2, 3, 20, 20), dtype=torch.uint8), batch_size=[2])
+        >>> wm.rollout(td, torch.eye(20)[:3].expand(2, 3, 20))["slots"].shape   # 3 steps ahead
+        torch.Size([2, 3, 5, 2])
+    """
+    if not isinstance(cfg, CSWMConfig):
+        raise ValueError(f"cfg must be a CSWMConfig (e.g. CSWMConfig.pong()); got {type(cfg).__name__}.")
+    action_size, discrete = action_size_from_spec(action_spec)
+    keys = COMPASKeys(pixels=pixels_key, action=action_key, slots=slots_key, reward=reward_key)
+    if maps_key is not None:
+        keys.slot_attention = maps_key
+    encoder = ObjectEncoderModule(ObjectEncoder(cfg), pixels_key=pixels_key, slots_key=slots_key, maps_key=maps_key)
+    transition = CSWMTransitionModule(CSWMTransition(cfg, action_size), slots_key=slots_key, action_key=action_key)
+    reward = TensorDictModule(
+        SlotRewardHead(cfg.embedding_dim, 64), in_keys=[next_key(slots_key)], out_keys=[next_key(reward_key)]
+    )
+    return CSWMWorldModel(
+        encoder, transition, reward, config=cfg, keys=keys, action_size=action_size, discrete=discrete
+    )
