@@ -121,3 +121,42 @@ def test_fg_ari_on_trifinger_and_the_written_report(tmp_path):
     assert "FG-ARI" in report and "| copy baseline |" in report
     for key in ("metrics", "slot_masks", "rollout", "rollout_gif"):
         assert paths[key].exists(), key
+
+
+class PerfectObjectModel(PerfectShapesModel):
+    """The perfect model without a decoder, its objects in a fixed order (like C-SWM)."""
+
+    decode = None
+
+
+def test_flat_distance_and_models_without_a_decoder(shapes):
+    from torchrl_compas.metrics.evaluate import flat_distance_matrix
+
+    t = torch.tensor([[[0.0, 0.0], [1.0, 1.0]], [[2.0, 0.0], [0.0, 0.0]]])
+    p = torch.tensor([[[1.0, 1.0], [0.0, 0.0]], [[2.0, 0.0], [0.0, 2.0]]])
+    # sum over objects of the squared difference averaged over the 2 dims, no matching
+    expected = torch.tensor([[2.0, 3.0], [1.0, 2.0]])
+    torch.testing.assert_close(flat_distance_matrix(t, p), expected)
+    r = evaluate(PerfectObjectModel(), shapes, horizons=(1, 5), seed=0, distance="flat")
+    assert r["model"][5]["hits_at_1"] == 1.0 and "mse" not in r["model"][5] and "psnr" not in r["copy"][1]
+    assert r["protocol"]["distance_rule"] == "flat" and "C-SWM" in r["protocol"]["distance"]
+    with pytest.raises(ValueError, match=r"distance must be one of \('hungarian', 'flat'\); got 'l1'"):
+        evaluate(PerfectObjectModel(), shapes, distance="l1")
+
+
+def test_comparison_table(shapes):
+    from torchrl_compas.metrics import aggregate, comparison_table, markdown_table
+
+    good = evaluate(PerfectShapesModel(), shapes, horizons=(1, 5), seed=0)
+    flat = evaluate(PerfectObjectModel(), shapes, horizons=(1, 5), seed=0, distance="flat")
+    bad = evaluate(PerfectShapesModel(action_offset=1), shapes, horizons=(1, 5), seed=0)
+    table = comparison_table({"COMPAS": aggregate([good, bad]), "C-SWM": flat}, title="Shapes")
+    lines = table.splitlines()
+    assert lines[2] == "| model | 1 step MRR | 1 step HITS@1 | 5 step MRR | 5 step HITS@1 |"
+    assert any(line.startswith("| COMPAS | 0.") and line.count("±") == 4 for line in lines)
+    assert "| C-SWM | 1.00 | 1.00 | 1.00 | 1.00 |" in lines
+    assert sum(line.startswith("| copy baseline") for line in lines) == 2
+    assert "Hungarian-matched slots for COMPAS, objects in their own order" in table
+    assert "MSE" not in markdown_table(flat)  # no pixel table without a decoder
+    with pytest.raises(ValueError, match="evaluated at horizons"):
+        comparison_table({"a": good, "b": evaluate(PerfectShapesModel(), shapes, horizons=(1,), seed=0)}, "x")
