@@ -5,7 +5,7 @@
     python recipes/evaluate.py runs/pong-paper-seed0 --pool 30 --ties optimistic   # the public code's protocol
 
 Each run's checkpoint is read with ``torch.load(weights_only=True)``; its eval split is the one its
-config names (collected by the training run).
+config names (collected by the training run). Runs of several models or envs: recipes/compare.py.
 """
 
 from __future__ import annotations
@@ -15,33 +15,18 @@ from pathlib import Path
 
 import torch
 
-from torchrl_compas import COMPASConfig, make_compas_world_model
-from torchrl_compas.data import load_dataset
 from torchrl_compas.metrics import aggregate, evaluate, markdown_table, write_evaluation
-from torchrl_compas.training.checkpoint import LATEST, load_checkpoint
-from torchrl_compas.training.config import dataset_path
-from torchrl_compas.training.helpers import action_spec_of
-
-
-def load_run(run_dir: Path, device: str = "cpu", data_root: str | None = None):
-    """The trained world model of a run folder and its eval dataset (``data_root`` overrides the
-    run's, which is relative to the folder training ran in)."""
-    saved = load_checkpoint(run_dir / LATEST, map_location=device)
-    cfg = saved["config"]
-    if data_root is not None:
-        cfg["env"]["data_root"] = data_root
-    dataset = load_dataset(dataset_path(cfg, "eval"), env=cfg["env"]["name"])
-    world_model = make_compas_world_model(COMPASConfig.from_dict(saved["model_config"]), action_spec_of(dataset))
-    world_model.load_state_dict(saved["model"])
-    return world_model.to(device).eval(), dataset, cfg
+from torchrl_compas.training.runs import load_run, model_name
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description="Evaluate COMPAS runs (HITS@1 / MRR at 1/5/10 steps).")
+    parser = argparse.ArgumentParser(description="Evaluate COMPAS (or C-SWM) runs (HITS@1 / MRR at 1/5/10 steps).")
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--horizons", nargs="+", type=int, default=[1, 5, 10])
     parser.add_argument("--pool", type=int, default=None, help="episodes in the ranking pool (default: all)")
     parser.add_argument("--ties", choices=("pessimistic", "optimistic"), default="pessimistic")
+    parser.add_argument("--distance", choices=("hungarian", "flat"), default="hungarian",
+                        help="hungarian (default) or flat: C-SWM's flattened L2, objects in their own order")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--data-root", default=None, help="where the runs' datasets are (default: their config's)")
@@ -53,17 +38,18 @@ def main() -> None:
         world_model, dataset, cfg = load_run(run, args.device, args.data_root)
         horizons = [h for h in args.horizons if h < dataset.steps]
         result = evaluate(world_model, dataset, horizons=horizons, pool_size=args.pool, ties=args.ties,
-                          seed=args.seed, device=args.device)  # fmt: skip
-        title = f"COMPAS on {cfg['env']['name']}"
+                          distance=args.distance, seed=args.seed, device=args.device)  # fmt: skip
+        name = model_name(cfg)
+        title = f"{name} on {cfg['env']['name']}"
         paths = write_evaluation(run, result, world_model, dataset, title=title)
         results.append(result)
-        print(markdown_table(result, title=f"{title} ({run})"))
+        print(markdown_table(result, title=f"{title} ({run})", model_name=name))
         print(f"report: {paths['report']}")
     if len(results) > 1:
         agg = aggregate(results)
         out = args.out or args.runs[0]
-        paths = write_evaluation(out, agg, title=f"COMPAS on {cfg['env']['name']}")
-        print(markdown_table(agg, title=f"COMPAS, {len(results)} runs"))
+        paths = write_evaluation(out, agg, title=f"{name} on {cfg['env']['name']}")
+        print(markdown_table(agg, title=f"{name}, {len(results)} runs", model_name=name))
         print(f"report: {paths['report']}")
 
 

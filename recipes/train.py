@@ -1,8 +1,9 @@
-"""Train COMPAS on a collected dataset: ``python recipes/train.py [hydra overrides]``.
+"""Train COMPAS (or a C-SWM baseline) on a collected dataset: ``python recipes/train.py [hydra overrides]``.
 
     python recipes/train.py                                   # quick CPU demo on a small Pong dataset
     python recipes/train.py experiment=paper env=trifinger_push precision=bf16
     python recipes/train.py resume=true                       # continue an interrupted run
+    python recipes/train.py model=cswm_soft experiment=paper   # a C-SWM baseline, its own hyperparameters
     torchrun --nproc_per_node=2 recipes/train.py device=cpu   # data parallel over 2 processes
 
 The config lives next to this script (config/train.yaml and its groups); the run folder gets the
@@ -24,11 +25,10 @@ import torch  # noqa: E402
 from hydra.core.config_store import ConfigStore  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
-from torchrl_compas import COMPASLoss, make_compas_world_model  # noqa: E402
 from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
 from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation  # noqa: E402
 from torchrl_compas.training import checkpoint as ckpt  # noqa: E402
-from torchrl_compas.training.config import TrainConfig, check_config, dataset_path, image_size, model_config  # noqa: E402
+from torchrl_compas.training.config import MODEL_NAMES, TrainConfig, check_config, dataset_path, image_size, is_cswm  # noqa: E402
 from torchrl_compas.training.distributed import (  # noqa: E402
     average_gradients,
     broadcast_parameters,
@@ -36,7 +36,7 @@ from torchrl_compas.training.distributed import (  # noqa: E402
     init_distributed,
     shard,
 )
-from torchrl_compas.training.helpers import action_spec_of, make_logger, make_optimizer, step_seed, validate  # noqa: E402
+from torchrl_compas.training.helpers import action_spec_of, build_model, make_logger, make_optimizer, step_seed, validate  # noqa: E402
 from torchrl_compas.training.schedules import cosine_tau  # noqa: E402
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
@@ -92,17 +92,11 @@ def main(cfg: DictConfig) -> None:
     # it; batches and noise are then re-seeded from (seed, step) at every step.
     torch.manual_seed(cfg.seed)
 
-    # Model, loss, optimiser (two parameter groups), schedules.
-    model_cfg = model_config(cfg)
-    world_model = make_compas_world_model(model_cfg, action_spec_of(train_ds)).to(device)
-    world_model.tokenizer.gumbel_noise = cfg.optim.gumbel_noise
+    # Model (COMPAS or a C-SWM baseline), loss, optimiser, schedules.
+    cswm = is_cswm(cfg)
+    world_model, loss_fn, model_cfg = build_model(cfg, action_spec_of(train_ds))
+    world_model, loss_fn = world_model.to(device), loss_fn.to(device)
     o = cfg.optim
-    loss_fn = COMPASLoss(
-        world_model,
-        reconstruction_coef=o.reconstruction_coef,
-        current_tokens_coef=o.current_tokens_coef,
-        next_tokens_coef=o.next_tokens_coef,
-    ).to(device)
     optimizer, scheduler = make_optimizer(world_model, o)
     params = [p for p in world_model.parameters() if p.requires_grad]
     transitions = train_ds.num_episodes * (train_ds.steps - 1)
@@ -120,7 +114,10 @@ def main(cfg: DictConfig) -> None:
         ckpt.set_rng_state(saved["rng"])
         step = int(saved["step"])
     broadcast_parameters(world_model, ctx)
-    if cfg.compile:
+    if cfg.compile and cswm:
+        world_model.encoder.encoder.compile()
+        world_model.transition.transition.compile()
+    elif cfg.compile:
         world_model.transformer.transformer.compile()
         world_model.tokenizer.dvae.compile()
 
@@ -158,13 +155,14 @@ def main(cfg: DictConfig) -> None:
     history: list[tuple[int, float]] = []  # (step, total loss) as logged
     try:
         while step < total_steps:
-            world_model.tokenizer.set_tau(cosine_tau(step, o.tau_start, o.tau_end, o.tau_steps))
+            if not cswm:
+                world_model.tokenizer.set_tau(cosine_tau(step, o.tau_start, o.tau_end, o.tau_steps))
             torch.manual_seed(step_seed(cfg.seed, step))  # the global batch: the same on every rank
             batch = shard(train_ds.sample_transitions().reshape(-1), ctx).to(device)
             torch.manual_seed(step_seed(cfg.seed, step, stream=1 + ctx.rank))  # this rank's noise
             with autocast:
                 out = loss_fn(batch)
-                loss = out["loss_reconstruction"] + out["loss_current_tokens"] + out["loss_next_tokens"]
+                loss = sum(v for k, v in out.items() if k.startswith("loss_"))
             finite = torch.isfinite(loss.detach()).float()
             if ctx.distributed:
                 torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
@@ -193,24 +191,28 @@ def main(cfg: DictConfig) -> None:
                     for name, value in scalars.items():
                         logger.log_scalar(name, value, step=step)
                 if bar is not None:
-                    bar.set_postfix(loss=f"{scalars['train/loss']:.3f}", rec=f"{scalars['train/reconstruction_mse']:.4f}",
-                                    ce_next=f"{scalars['train/ce_next_tokens']:.3f}", sps=f"{rate:.1f}")  # fmt: skip
+                    shown = {"rec": "reconstruction_mse", "ce_next": "ce_next_tokens", "e_pos": "energy_positive", "e_neg": "energy_negative"}
+                    extra = {k: f"{scalars['train/' + v]:.4f}" for k, v in shown.items() if "train/" + v in scalars}
+                    bar.set_postfix(loss=f"{scalars['train/loss']:.3f}", **extra, sps=f"{rate:.1f}")
             if bar is not None:
                 bar.update(1)
             every = cfg.validation.every
             if every > 0 and ctx.is_main and (step % every == 0 or step == total_steps):
                 val = validate(loss_fn, val_ds, cfg.validation.batches, device, cfg.seed)
                 one_step = evaluate(world_model, val_ds, horizons=[1], pool_size=min(50, val_ds.num_episodes),
-                                    ties=cfg.validation.ties, seed=cfg.seed, device=device)  # fmt: skip
+                                    ties=cfg.validation.ties, distance=cfg.validation.distance, seed=cfg.seed,
+                                    device=device)  # fmt: skip
                 val["hits_at_1"], val["mrr"] = one_step["model"][1]["hits_at_1"], one_step["model"][1]["mrr"]
                 if logger is not None:
                     for k, v in val.items():
                         logger.log_scalar(f"val/{k}", v, step=step)
                 if bar is not None:
-                    bar.write(f"step {step}: val loss {sum(v for k, v in val.items() if k.startswith('loss_')):.4f}, "
-                              f"next-token accuracy {val['accuracy_next_tokens']:.3f}, "
-                              f"reconstruction MSE {val['reconstruction_mse']:.5f}, "
-                              f"1-step HITS@1 {val['hits_at_1']:.2f} / MRR {val['mrr']:.2f}")  # fmt: skip
+                    parts = [f"step {step}: val loss {sum(v for k, v in val.items() if k.startswith('loss_')):.4f}"]
+                    if "accuracy_next_tokens" in val:
+                        parts += [f"next-token accuracy {val['accuracy_next_tokens']:.3f}",
+                                  f"reconstruction MSE {val['reconstruction_mse']:.5f}"]  # fmt: skip
+                    parts.append(f"1-step HITS@1 {val['hits_at_1']:.2f} / MRR {val['mrr']:.2f}")
+                    bar.write(", ".join(parts))
             if step % cfg.checkpoint.every == 0 or step == total_steps:
                 save(step)
                 last_good = step
@@ -232,10 +234,10 @@ def main(cfg: DictConfig) -> None:
             # Multi-step prediction ranked by HITS@1 / MRR against the copy baseline (DESIGN 5).
             horizons = [h for h in v.horizons if h < val_ds.steps]
             result = evaluate(world_model, val_ds, horizons=horizons, pool_size=v.pool_size, ties=v.ties,
-                              seed=cfg.seed, device=device)  # fmt: skip
-            title = f"COMPAS on {cfg.env.name}"
+                              distance=v.distance, seed=cfg.seed, device=device)  # fmt: skip
+            title = f"{MODEL_NAMES[cfg.model.preset]} on {cfg.env.name}"
             paths = write_evaluation(run_dir, result, world_model, val_ds, title=title)
-            print(markdown_table(result, title=title))
+            print(markdown_table(result, title=title, model_name=MODEL_NAMES[cfg.model.preset]))
             print(f"report: {paths['report']}")
     cleanup()
 

@@ -58,7 +58,7 @@ def caption(protocol: dict[str, Any]) -> str:
     rule = DISTANCE_NAMES.get(protocol.get("distance_rule", "hungarian"), protocol.get("distance_rule"))
     return (
         f"Pool {protocol['pool_size']} episodes, ties {protocol['ties']}, seed {protocol['seed']}"
-        + (f", mean ± std over {runs} runs" if runs > 1 else "")
+        + (f", mean ± std over {runs} runs" if runs != 1 else "")
         + f". Distance: {rule}."
     )
 
@@ -92,7 +92,9 @@ def comparison_table(results: dict[str, dict[str, Any]], title: str) -> str:
         cells = [f"{_cell(res['copy'][h]['mrr'])} | {_cell(res['copy'][h]['hits_at_1'])}" for h in horizons]
         rows.append(f"| copy baseline ({name} encoder) | " + " | ".join(cells) + " |")
     rules = {res["protocol"].get("distance_rule", "hungarian") for res in results.values()}
-    proto = {**first["protocol"], "distance_rule": rules.pop() if len(rules) == 1 else "mixed"}
+    counts = {res["protocol"].get("runs", 1) for res in results.values()}
+    runs = counts.pop() if len(counts) == 1 else "each model's"
+    proto = {**first["protocol"], "distance_rule": rules.pop() if len(rules) == 1 else "mixed", "runs": runs}
     return "\n".join([f"### {title}", "", head, rule, *rows, "", caption(proto), ""])
 
 

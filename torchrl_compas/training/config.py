@@ -21,10 +21,16 @@ class EnvConfig:
 
 @dataclass
 class ModelConfig:
-    preset: str = "paper"  # paper (Tables 5-7) | tiny
+    preset: str = "paper"  # paper (Tables 5-7) | tiny | cswm | cswm_soft | cswm_hard
     image_size: Optional[int] = None  # None: the env's paper size (tiny: 32)
-    num_slots: Optional[int] = None  # None: the preset's (Pong 5, TriFinger 6)
+    num_slots: Optional[int] = None  # None: the preset's (Pong 5, TriFinger 6; C-SWM objects: Shapes 5, Pong 3, TriFinger 6)
     slot_init: str = "gaussian"  # gaussian (paper) | learned (deterministic)
+    # C-SWM baselines only (None: the env's C-SWM preset, torchrl_compas.baselines.CSWMConfig)
+    encoder: Optional[str] = None  # small | medium | large object extractor
+    embedding_dim: Optional[int] = None
+    hidden_dim: Optional[int] = None
+    sigma: float = 0.5  # energy scale
+    hinge: float = 1.0  # margin of the negative term
 
 
 @dataclass
@@ -65,6 +71,7 @@ class ValidationConfig:
     horizons: List[int] = field(default_factory=lambda: [1, 5, 10])
     pool_size: Optional[int] = None  # ranking pool (None: every eval episode)
     ties: str = "pessimistic"  # pessimistic | optimistic (the public code's rule)
+    distance: str = "hungarian"  # hungarian | flat (C-SWM's flattened L2, objects in their own order)
 
 
 @dataclass
@@ -86,12 +93,27 @@ class TrainConfig:
 
 CHOICES = {
     "env.name": ("pong", "trifinger_push", "trifinger_stack", "shapes"),
-    "model.preset": ("paper", "tiny"),
+    "model.preset": ("paper", "tiny", "cswm", "cswm_soft", "cswm_hard"),
     "model.slot_init": ("gaussian", "learned"),
     "logger.backend": ("csv", "tensorboard", "wandb", "none"),
     "precision": ("fp32", "bf16"),
     "validation.ties": ("pessimistic", "optimistic"),
+    "validation.distance": ("hungarian", "flat"),
 }
+
+MODEL_NAMES = {
+    "paper": "COMPAS",
+    "tiny": "COMPAS (tiny)",
+    "cswm": "C-SWM",
+    "cswm_soft": "C-SWM soft attention",
+    "cswm_hard": "C-SWM hard attention",
+}
+"""Display names of the model presets (report titles and comparison rows)."""
+
+
+def is_cswm(cfg: Any) -> bool:
+    """Whether a training config trains a C-SWM baseline."""
+    return str(cfg["model"]["preset"]).startswith("cswm")
 
 
 def check_config(cfg: Any) -> None:
@@ -123,6 +145,31 @@ def dataset_path(cfg: Any, split: str):
     episodes = cfg["env"]["train_episodes"] if split == "train" else cfg["env"]["eval_episodes"]
     env = cfg["env"]
     return Path(env["data_root"]) / f"{env['name']}-{image_size(cfg)}px" / f"{split}-{episodes}x{env['steps']}"
+
+
+def cswm_config(cfg: Any):
+    """The :class:`~torchrl_compas.baselines.CSWMConfig` of a training config: the env's C-SWM
+    preset (Shapes: small encoder with per-object actions; Pong: medium; TriFinger: medium at
+    96 px), the preset's action attention, and the model overrides."""
+    from torchrl_compas.baselines import CSWMConfig
+
+    model, env = cfg["model"], cfg["env"]
+    name = env["name"]
+    if name == "shapes":
+        base = CSWMConfig.shapes()
+    elif name.startswith("trifinger"):
+        base = CSWMConfig.trifinger()
+    else:
+        base = CSWMConfig.pong()
+    attention = {"cswm": "none", "cswm_soft": "soft", "cswm_hard": "hard"}[model["preset"]]
+    overrides: dict[str, Any] = {"image_size": image_size(cfg), "action_attention": attention}
+    if attention != "none":
+        overrides["action_binding"] = "copy"  # the attention binds the whole action
+    for key, field_name in (("num_slots", "num_objects"), ("encoder", "encoder"), ("embedding_dim", "embedding_dim"),
+                            ("hidden_dim", "hidden_dim"), ("sigma", "sigma"), ("hinge", "hinge")):  # fmt: skip
+        if model[key] is not None:
+            overrides[field_name] = model[key]
+    return CSWMConfig(**{**base.to_dict(), **overrides})
 
 
 def model_config(cfg: Any) -> COMPASConfig:

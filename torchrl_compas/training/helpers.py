@@ -23,16 +23,46 @@ def action_spec_of(dataset: COMPASDataset):
     return OneHot(size) if discrete else Bounded(-1.0, 1.0, shape=(size,))
 
 
+def build_model(cfg: Any, action_spec) -> tuple[Any, Any, Any]:
+    """``(world_model, loss_fn, model_config)`` of a training config: COMPAS (presets paper,
+    tiny) or a C-SWM baseline (cswm, cswm_soft, cswm_hard)."""
+    from torchrl_compas import make_compas_world_model
+    from torchrl_compas.training.config import cswm_config, is_cswm, model_config
+
+    if is_cswm(cfg):
+        from torchrl_compas.baselines import CSWMLoss, make_cswm_world_model
+
+        model_cfg = cswm_config(cfg)
+        world_model = make_cswm_world_model(model_cfg, action_spec)
+        return world_model, CSWMLoss(world_model), model_cfg
+    model_cfg = model_config(cfg)
+    world_model = make_compas_world_model(model_cfg, action_spec)
+    world_model.tokenizer.gumbel_noise = cfg.optim.gumbel_noise
+    o = cfg.optim
+    loss_fn = COMPASLoss(
+        world_model,
+        reconstruction_coef=o.reconstruction_coef,
+        current_tokens_coef=o.current_tokens_coef,
+        next_tokens_coef=o.next_tokens_coef,
+    )
+    return world_model, loss_fn, model_cfg
+
+
 def make_optimizer(world_model, optim_cfg: Any) -> tuple[torch.optim.Adam, LambdaLR]:
     """Adam with the paper's two groups: the dVAE at ``dvae_lr`` without warmup, everything
-    else at ``lr`` with a linear warmup over ``warmup_steps``."""
+    else at ``lr`` with a linear warmup over ``warmup_steps``. A model without a dVAE (C-SWM)
+    gets one group at ``lr`` (C-SWM: 5e-4, no warmup)."""
+    warmup = int(optim_cfg.warmup_steps)
+    if not hasattr(world_model, "tokenizer"):
+        params = [p for p in world_model.parameters() if p.requires_grad]
+        optimizer = torch.optim.Adam([{"params": params, "lr": optim_cfg.lr, "name": "all"}])
+        return optimizer, LambdaLR(optimizer, lambda s: linear_warmup(s, warmup))
     dvae = list(world_model.tokenizer.parameters())
     ids = {id(p) for p in dvae}
     rest = [p for p in world_model.parameters() if id(p) not in ids]
     optimizer = torch.optim.Adam(
         [{"params": dvae, "lr": optim_cfg.dvae_lr, "name": "dvae"}, {"params": rest, "lr": optim_cfg.lr, "name": "rest"}]
     )
-    warmup = int(optim_cfg.warmup_steps)
     scheduler = LambdaLR(optimizer, [lambda s: 1.0, lambda s: linear_warmup(s, warmup)])
     return optimizer, scheduler
 
@@ -56,9 +86,9 @@ def make_logger(backend: str, run_dir: str, project: str):
 
 
 @torch.no_grad()
-def validate(loss_fn: COMPASLoss, dataset: COMPASDataset, batches: int, device: torch.device, seed: int) -> dict[str, float]:
-    """Mean loss diagnostics (token accuracy, CE, reconstruction MSE) over held-out batches, in
-    eval mode (hard dVAE codes), with seeded sampling."""
+def validate(loss_fn, dataset: COMPASDataset, batches: int, device: torch.device, seed: int) -> dict[str, float]:
+    """Mean loss outputs over held-out batches (COMPAS: token accuracy, CE, reconstruction MSE;
+    C-SWM: energies), in eval mode (hard dVAE codes, BatchNorm statistics), seeded."""
     model = loss_fn.world_model
     was_training = model.training
     model.eval()

@@ -1,0 +1,105 @@
+"""Compare trained runs: ``python recipes/compare.py RUN_DIR [RUN_DIR ...]``.
+
+    python recipes/compare.py runs/*                               # every model and env in runs/
+    python recipes/compare.py runs/shapes-* --cswm-distance flat   # C-SWM ranked by its own L2
+    python recipes/compare.py runs/* --pool 30 --ties optimistic   # the public code's protocol
+
+One paper-style table per env (Pong, TriFinger Push, TriFinger Stack, Shapes): a row per model
+(COMPAS, C-SWM, C-SWM soft / hard attention) with mean ± std over its runs (seeds), then the copy
+baseline of each model's encoder. Every model is ranked by the same code and protocol
+(torchrl_compas.metrics.evaluate): Hungarian-matched distances by default; ``--cswm-distance
+flat`` ranks the C-SWM rows by C-SWM's flattened L2 instead (their objects keep their order), and
+the caption says so. A run's own metrics.json is reused when it was computed under the same
+protocol (``--fresh`` re-evaluates). Writes OUT/compare.md and OUT/compare.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import torch
+
+from torchrl_compas.metrics import aggregate, comparison_table, evaluate
+from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
+from torchrl_compas.training.runs import load_run, model_name
+
+ENV_ORDER = ("pong", "trifinger_push", "trifinger_stack", "shapes")
+ENV_TITLES = {"pong": "Atari Pong", "trifinger_push": "TriFinger Push", "trifinger_stack": "TriFinger Stack", "shapes": "2D Shapes"}
+
+
+def _int_keys(result: dict) -> dict:
+    """metrics.json stores horizons as strings; evaluate() returns ints."""
+    for name in ("model", "copy"):
+        result[name] = {int(h): v for h, v in result[name].items()}
+    return result
+
+
+def _cached(run: Path, protocol: dict) -> dict | None:
+    path = run / "metrics.json"
+    if not path.exists():
+        return None
+    result = _int_keys(json.loads(path.read_text()))
+    saved = result.get("protocol", {})
+    same = all(saved.get(k) == v for k, v in protocol.items()) and saved.get("distance_rule", "hungarian") == protocol["distance_rule"]
+    return result if same else None
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="One HITS@1 / MRR table per env over COMPAS and C-SWM runs.")
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--horizons", nargs="+", type=int, default=[1, 5, 10])
+    parser.add_argument("--pool", type=int, default=None, help="episodes in the ranking pool (default: all)")
+    parser.add_argument("--ties", choices=("pessimistic", "optimistic"), default="pessimistic")
+    parser.add_argument("--cswm-distance", choices=("hungarian", "flat"), default="hungarian",
+                        help="distance for the C-SWM rows (COMPAS slots are always Hungarian-matched)")  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--data-root", default=None, help="where the runs' datasets are (default: their config's)")
+    parser.add_argument("--fresh", action="store_true", help="re-evaluate even when a run's metrics.json matches")
+    parser.add_argument("--out", type=Path, default=Path("runs/compare"), help="folder for compare.md / compare.json")
+    args = parser.parse_args()
+
+    # (env, eval split) -> model -> results: a table only compares runs on the same eval episodes
+    grouped: dict[tuple[str, str], dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
+    for run in args.runs:
+        if not (run / "checkpoint.pt").exists():
+            continue  # e.g. the output folder itself under runs/*
+        world_model, dataset, cfg = load_run(run, args.device, args.data_root)
+        distance = args.cswm_distance if is_cswm(cfg) else "hungarian"
+        horizons = sorted(h for h in args.horizons if h < dataset.steps)
+        pool = args.pool if args.pool is not None else dataset.num_episodes
+        protocol = {"pool_size": pool, "ties": args.ties, "seed": args.seed, "horizons": horizons, "distance_rule": distance}
+        result = None if args.fresh else _cached(run, protocol)
+        if result is None:
+            result = evaluate(world_model, dataset, horizons=horizons, pool_size=pool, ties=args.ties,
+                              distance=distance, seed=args.seed, device=args.device)  # fmt: skip
+        split = dataset_path(cfg, "eval")
+        grouped[(cfg["env"]["name"], f"{split.parent.name}/{split.name}")][model_name(cfg)].append(result)
+        print(f"{run}: {model_name(cfg)} on {cfg['env']['name']}, 1-step HITS@1 {result['model'][horizons[0]]['hits_at_1']:.2f}")
+    if not grouped:
+        raise SystemExit("No run folders (with checkpoint.pt) among the arguments.")
+
+    order = {name: i for i, name in enumerate(MODEL_NAMES.values())}
+    tables, summary = [], {}
+    rank = {e: i for i, e in enumerate(ENV_ORDER)}
+    for env, split in sorted(grouped, key=lambda key: (rank.get(key[0], len(rank)), key[1])):
+        models = dict(sorted(grouped[env, split].items(), key=lambda kv: order.get(kv[0], len(order))))
+        merged = {name: aggregate(results) for name, results in models.items()}
+        runs = ", ".join(f"{name} {len(results)}" for name, results in models.items())
+        title = f"{ENV_TITLES.get(env, env)}, eval split {split} (runs: {runs})"
+        tables.append(comparison_table(merged, title=title))
+        summary[f"{env}/{split}"] = merged
+    text = "\n".join(tables)
+    print(text)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "compare.md").write_text("# COMPAS and C-SWM baselines\n\n" + text)
+    (args.out / "compare.json").write_text(json.dumps(summary, indent=2, default=list))
+    print(f"report: {args.out / 'compare.md'}")
+
+
+if __name__ == "__main__":
+    torch.set_grad_enabled(False)
+    main()

@@ -1,0 +1,68 @@
+"""C-SWM baselines through the same recipes: train.py model=cswm*, evaluate.py, compare.py."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from tests.recipes.test_train import ROOT, _args, _final_params, _run
+
+pytest.importorskip("hydra")
+
+
+def _cswm(tmp, run, preset="cswm", *extra):
+    return _args(tmp, run, f"model={preset}", "model.image_size=32", "model.hidden_dim=32", "optim.batch_size=8", *extra)
+
+
+def _script(name, *args):
+    cmd = [sys.executable, str(ROOT / "recipes" / name), *map(str, args)]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def test_cswm_trains_resumes_and_reports(tmp_path):
+    res = _run(_cswm(tmp_path, "cswm"))
+    assert res.returncode == 0, res.stderr[-3000:]
+    run = tmp_path / "cswm"
+    saved = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert saved["model_config"]["encoder"] == "small" and saved["model_config"]["action_binding"] == "per_object"
+    assert saved["config"]["optim"]["warmup_steps"] == 40  # experiment=quick shrinks C-SWM's optimisation too
+    for tag in ("train/loss_transition", "train/loss_negative", "train/energy_positive", "val/hits_at_1"):
+        assert (run / "logs" / "scalars" / f"{tag}.csv").exists(), tag
+    assert "### C-SWM on shapes" in res.stdout and "| C-SWM |" in res.stdout and "MSE" not in res.stdout
+    assert (run / "metrics.json").exists() and (run / "slot_masks.png").exists() and not (run / "rollout.png").exists()
+
+    first = _run(_cswm(tmp_path, "resumed", "cswm", "optim.max_steps=3"))
+    assert first.returncode == 0, first.stderr[-3000:]
+    second = _run(_cswm(tmp_path, "resumed", "cswm", "resume=true"))
+    assert second.returncode == 0, second.stderr[-3000:]
+    a, b = _final_params(run), _final_params(tmp_path / "resumed")
+    for k in a:  # parameters and BatchNorm statistics
+        assert torch.equal(a[k], b[k]), k
+
+    res = _script("evaluate.py", run, "--distance", "flat", "--horizons", 1, 3)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "objects in their own order" in res.stdout and "| C-SWM |" in res.stdout
+    assert json.loads((run / "metrics.json").read_text())["protocol"]["distance_rule"] == "flat"
+
+
+def test_compare_tables_every_model_with_seeds(tmp_path):
+    for run, extra in (("compas", ["model=tiny"]), ("soft", None), ("hard0", None), ("hard1", ["seed=1"])):
+        args = _args(tmp_path, run, *extra) if run == "compas" else _cswm(tmp_path, run, "cswm_" + run[:4], *(extra or []))
+        res = _run(args + ["validation.every=0"])
+        assert res.returncode == 0, res.stderr[-3000:]
+    runs = [tmp_path / r for r in ("compas", "soft", "hard0", "hard1")]
+    res = _script("compare.py", *runs, "--horizons", 1, 3, "--cswm-distance", "flat", "--out", tmp_path / "cmp")
+    assert res.returncode == 0, res.stderr[-3000:]
+    table = (tmp_path / "cmp" / "compare.md").read_text()
+    assert "### 2D Shapes, eval split shapes-32px/eval-2x10 (runs: COMPAS (tiny) 1, C-SWM soft attention 1, C-SWM hard attention 2)" in table
+    rows = [line.split(" | ")[0] for line in table.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert rows == ["| COMPAS (tiny)", "| C-SWM soft attention", "| C-SWM hard attention",
+                    "| copy baseline (COMPAS (tiny) encoder)", "| copy baseline (C-SWM soft attention encoder)",
+                    "| copy baseline (C-SWM hard attention encoder)"]  # fmt: skip
+    assert "mean ± std over each model's runs" in table and "Hungarian-matched slots for COMPAS, objects in their own order" in table
+    hard = json.loads((tmp_path / "cmp" / "compare.json").read_text())["shapes/shapes-32px/eval-2x10"]["C-SWM hard attention"]
+    assert hard["protocol"]["runs"] == 2
