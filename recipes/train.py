@@ -28,7 +28,14 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
 from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation  # noqa: E402
 from torchrl_compas.training import checkpoint as ckpt  # noqa: E402
-from torchrl_compas.training.config import MODEL_NAMES, TrainConfig, check_config, dataset_path, image_size, is_cswm  # noqa: E402
+from torchrl_compas.training.config import (  # noqa: E402
+    MODEL_NAMES,
+    TrainConfig,
+    check_config,
+    dataset_path,
+    image_size,
+    is_cswm,
+)
 from torchrl_compas.training.distributed import (  # noqa: E402
     average_gradients,
     broadcast_parameters,
@@ -36,7 +43,14 @@ from torchrl_compas.training.distributed import (  # noqa: E402
     init_distributed,
     shard,
 )
-from torchrl_compas.training.helpers import action_spec_of, build_model, make_logger, make_optimizer, step_seed, validate  # noqa: E402
+from torchrl_compas.training.helpers import (  # noqa: E402
+    action_spec_of,
+    build_model,
+    make_logger,
+    make_optimizer,
+    step_seed,
+    validate,
+)
 from torchrl_compas.training.schedules import cosine_tau  # noqa: E402
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)

@@ -6,9 +6,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_compas import COMPASLoss
-
 from tests.conftest import make_batch
+from torchrl_compas import COMPASLoss
 
 
 def _loss(world_model, td):

@@ -8,10 +8,14 @@ from torch import nn
 from torchrl.data import Categorical, OneHot
 from torchrl.modules import WorldModelWrapper
 
-from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
-from torchrl_compas.modules import ActionSlotTransformerModule, COMPASTransition, SlotEncoderModule, TokenizerModule
-
 from tests.conftest import make_batch, sharpen
+from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
+from torchrl_compas.modules import (
+    ActionSlotTransformerModule,
+    COMPASTransition,
+    SlotEncoderModule,
+    TokenizerModule,
+)
 
 
 def test_is_a_world_model_wrapper_with_reachable_components(world_model):

@@ -5,9 +5,8 @@ import torch
 import torch.nn.functional as F
 from torchrl.data import OneHot
 
-from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
-
 from tests.conftest import make_batch, sharpen
+from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
 
 
 def _grads(loss, params):

@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import SliceSampler, TensorDictReplayBuffer, TensorStorage
 

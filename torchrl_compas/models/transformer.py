@@ -15,7 +15,6 @@ from torch import nn
 
 from torchrl_compas.config import TransformerConfig
 
-
 _SHORT_MEMORY = 64  # memory length up to which CPU low-precision attention uses plain matmuls
 
 
