@@ -145,6 +145,32 @@ class RewardHeadConfig:
 
 
 @dataclass
+class DynamicsConfig:
+    """Which transition the world model steps with, and the slot-space head's size.
+
+    Attributes:
+        kind: ``"tokens"`` (the paper: generate the next frame's tokens autoregressively, then
+            re-encode them into slots) or ``"slots"`` (a transformer over the slots plus an
+            action token predicts the next slots directly: one pass instead of N decoder steps;
+            trained by ``COMPASLoss``'s ``loss_slot_dynamics`` against the next frame's slots).
+            The token transformer is built and trained either way.
+        layers, heads, width: the slot-space transformer (``width`` divisible by ``heads``).
+    """
+
+    kind: str = "tokens"
+    layers: int = 2
+    heads: int = 4
+    width: int = 128
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("tokens", "slots"):
+            raise ValueError(f"DynamicsConfig.kind must be 'tokens' or 'slots'; got {self.kind!r}.")
+        _check_positive(self, "layers", "heads", "width")
+        if self.width % self.heads != 0:
+            raise ValueError(f"DynamicsConfig.width must be divisible by heads; got width={self.width}, heads={self.heads}.")
+
+
+@dataclass
 class COMPASConfig:
     """Full COMPAS configuration.
 
@@ -153,6 +179,7 @@ class COMPASConfig:
         slots: the slot encoder.
         transformer: the action-slot transformer.
         reward: the reward head.
+        dynamics: the transition used to step (token space, the paper's, or slot space).
         seed: default seed for scripts built on this config.
 
     Examples:
@@ -167,6 +194,7 @@ class COMPASConfig:
     slots: SlotEncoderConfig = field(default_factory=SlotEncoderConfig)
     transformer: TransformerConfig = field(default_factory=TransformerConfig)
     reward: RewardHeadConfig = field(default_factory=RewardHeadConfig)
+    dynamics: DynamicsConfig = field(default_factory=DynamicsConfig)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -175,6 +203,7 @@ class COMPASConfig:
             ("slots", SlotEncoderConfig),
             ("transformer", TransformerConfig),
             ("reward", RewardHeadConfig),
+            ("dynamics", DynamicsConfig),
         ):
             value = getattr(self, f)
             if isinstance(value, dict):
@@ -240,4 +269,5 @@ class COMPASConfig:
             ),
             transformer=TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2),
             reward=RewardHeadConfig(hidden=16),
+            dynamics=DynamicsConfig(layers=1, heads=2, width=16),
         )

@@ -6,6 +6,8 @@ from typing import Any
 
 from torchrl.envs import EnvBase
 
+from torchrl_compas.envs.compas_env import COMPASEnv
+
 ENV_NAMES = ("pong", "trifinger_push", "trifinger_stack", "shapes")
 DEFAULT_IMAGE_SIZE = {"pong": 64, "trifinger_push": 96, "trifinger_stack": 96, "shapes": 64}
 
@@ -36,4 +38,4 @@ def make_env(name: str, image_size: int | None = None, *, seed: int | None = Non
     return make_trifinger_env(name.split("_")[1], size, seed=seed, **kwargs)
 
 
-__all__ = ["DEFAULT_IMAGE_SIZE", "ENV_NAMES", "make_env"]
+__all__ = ["COMPASEnv", "DEFAULT_IMAGE_SIZE", "ENV_NAMES", "make_env"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from torchrl_compas.models.dvae import DVAE
 from torchrl_compas.models.reward import SlotRewardHead
 from torchrl_compas.models.slot_attention import SlotAttention, SlotEncoder
+from torchrl_compas.models.slot_dynamics import SlotDynamics
 from torchrl_compas.models.transformer import ActionSlotTransformer, KVCache
 
 __all__ = [
@@ -12,6 +13,7 @@ __all__ = [
     "DVAE",
     "KVCache",
     "SlotAttention",
+    "SlotDynamics",
     "SlotEncoder",
     "SlotRewardHead",
 ]

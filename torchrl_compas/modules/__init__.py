@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from torchrl_compas.modules.slot_encoder import SlotEncoderModule
+from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.tokenizer import TokenizerModule
 from torchrl_compas.modules.transformer import ActionSlotTransformerModule
 from torchrl_compas.modules.transition import COMPASTransition
@@ -19,6 +20,7 @@ __all__ = [
     "COMPASTransition",
     "COMPASWorldModel",
     "SlotEncoderModule",
+    "SlotSpaceTransition",
     "TokenizerModule",
     "action_size_from_spec",
     "make_compas_world_model",

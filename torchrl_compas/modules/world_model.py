@@ -14,8 +14,9 @@ from torchrl.modules import WorldModelWrapper
 from torchrl_compas import keys as K
 from torchrl_compas._checks import get_key
 from torchrl_compas.config import COMPASConfig
-from torchrl_compas.models import DVAE, ActionSlotTransformer, SlotEncoder, SlotRewardHead
+from torchrl_compas.models import DVAE, ActionSlotTransformer, SlotDynamics, SlotEncoder, SlotRewardHead
 from torchrl_compas.modules.slot_encoder import SlotEncoderModule
+from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.tokenizer import TokenizerModule
 from torchrl_compas.modules.transformer import ActionSlotTransformerModule
 from torchrl_compas.modules.transition import COMPASTransition, next_key
@@ -70,7 +71,11 @@ class COMPASWorldModel(WorldModelWrapper):
     - :attr:`slot_encoder`: the slot encoder (tokens -> slots, slot_attention),
     - :attr:`transformer`: the :class:`ActionSlotTransformerModule`,
     - :attr:`transition` / :attr:`reward_model`: the two operators of ``WorldModelWrapper``
-      (also ``get_transition_model_operator()`` and ``get_reward_operator()``).
+      (also ``get_transition_model_operator()`` and ``get_reward_operator()``); the transition
+      is :attr:`token_transition` (the paper's) unless the config or the factory chose another,
+      e.g. the slot-space head :attr:`slot_dynamics` (``COMPASConfig.dynamics.kind="slots"``),
+    - :attr:`token_transition`: the :class:`COMPASTransition` (generate tokens, re-encode),
+    - :attr:`slot_dynamics`: the :class:`SlotSpaceTransition` head, or None.
 
     Use :meth:`encode` to turn frames into (tokens, slots) and :meth:`rollout` to predict ``k`` steps
     from ``k`` actions; :meth:`decode` maps predicted tokens back to frames.
@@ -80,15 +85,24 @@ class COMPASWorldModel(WorldModelWrapper):
         self,
         tokenizer: TokenizerModule,
         slot_encoder: TensorDictModuleBase,
-        transition: COMPASTransition,
+        transition: TensorDictModuleBase,
         reward_model: TensorDictModuleBase,
         *,
+        token_transition: COMPASTransition | None = None,
+        slot_dynamics: SlotSpaceTransition | None = None,
         config: COMPASConfig,
         keys: COMPASKeys,
         action_size: int,
         discrete: bool,
     ) -> None:
         super().__init__(transition, reward_model)
+        if token_transition is None:
+            if not isinstance(transition, COMPASTransition):
+                raise ValueError("token_transition is required when the transition is not a COMPASTransition.")
+        elif token_transition is not transition:
+            self._token_transition = token_transition  # registered only when it is not module[0]
+        if slot_dynamics is not None and slot_dynamics is not transition:
+            self._slot_dynamics = slot_dynamics
         self.tokenizer = tokenizer
         self.slot_encoder = slot_encoder
         self.config = config
@@ -97,8 +111,21 @@ class COMPASWorldModel(WorldModelWrapper):
         self.discrete = discrete
 
     @property
-    def transition(self) -> COMPASTransition:
+    def transition(self) -> TensorDictModuleBase:
+        """The transition the world model steps with (``(slots, action) -> ("next", slots)``)."""
         return self.module[0]
+
+    @property
+    def token_transition(self) -> COMPASTransition:
+        """The paper's transition: generate the next tokens with the cache, re-encode them."""
+        return self.module[0] if isinstance(self.module[0], COMPASTransition) else self._token_transition
+
+    @property
+    def slot_dynamics(self) -> SlotSpaceTransition | None:
+        """The slot-space dynamics head, when the model has one."""
+        if isinstance(self.module[0], SlotSpaceTransition):
+            return self.module[0]
+        return getattr(self, "_slot_dynamics", None)
 
     @property
     def reward_model(self) -> TensorDictModuleBase:
@@ -106,7 +133,7 @@ class COMPASWorldModel(WorldModelWrapper):
 
     @property
     def transformer(self) -> ActionSlotTransformerModule:
-        return self.transition.transformer
+        return self.token_transition.transformer
 
     # ------------------------------------------------------------------------------ encoding
     def encode(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -127,7 +154,7 @@ class COMPASWorldModel(WorldModelWrapper):
         tokens = self.tokenizer.encode(pixels)
         if isinstance(self.slot_encoder, SlotEncoderModule):
             return tokens, self.slot_encoder.encode(tokens, generator=generator)[0]
-        return tokens, self.transition.encode_tokens(tokens)
+        return tokens, self.token_transition.encode_tokens(tokens)
 
     def decode(self, tokens: torch.Tensor) -> torch.Tensor:
         """``tokens [*, N]`` -> frames ``[*, 3, H, W]`` in ``[0, 1]``."""
@@ -167,7 +194,13 @@ class COMPASWorldModel(WorldModelWrapper):
             )
             out = self(td).get(K.NEXT)
             if decode:
-                out.set(keys.pixels, self.decode(out.get(keys.tokens)))
+                tokens = out.get(keys.tokens, None)
+                if tokens is None:
+                    raise ValueError(
+                        "decode=True needs predicted tokens, but this world model steps in slot space "
+                        "(dynamics.kind='slots'); roll out with world_model.token_transition, or decode=False."
+                    )
+                out.set(keys.pixels, self.decode(tokens))
             steps.append(out)
             slots = out.get(keys.slots)
         return torch.stack(steps, dim=len(lead))
@@ -187,6 +220,7 @@ def make_compas_world_model(
     reward_key: NestedKey = K.REWARD,
     slot_encoder: TensorDictModuleBase | None = None,
     reward_model: TensorDictModuleBase | None = None,
+    transition: TensorDictModuleBase | None = None,
 ) -> COMPASWorldModel:
     """Build the COMPAS world model for an action spec.
 
@@ -200,6 +234,9 @@ def make_compas_world_model(
             ``tokens_key`` and writes ``slots_key`` (``[*, K, D]`` with ``D = cfg.slots.slot_dim``).
         reward_model: replaces the default reward head; it must read ``("next", slots_key)`` and
             write ``("next", reward_key)``.
+        transition: replaces the transition the world model steps with (default: the token
+            transition, or the slot-space head when ``cfg.dynamics.kind == "slots"``); it must
+            read ``slots_key`` and ``action_key`` and write ``("next", slots_key)``.
 
     Returns:
         a :class:`COMPASWorldModel` (a ``torchrl.modules.WorldModelWrapper``).
@@ -244,9 +281,18 @@ def make_compas_world_model(
         tokens_key=tokens_key,
         logits_key=token_logits_key,
     )
-    transition = COMPASTransition(
+    token_transition = COMPASTransition(
         transformer, slot_encoder, slots_key=slots_key, action_key=action_key, tokens_key=tokens_key
     )
+    slot_dynamics = None
+    if cfg.dynamics.kind == "slots":
+        slot_dynamics = SlotSpaceTransition(
+            SlotDynamics(cfg.dynamics, cfg.slots.slot_dim, action_size), slots_key=slots_key, action_key=action_key
+        )
+    if transition is None:
+        transition = slot_dynamics if slot_dynamics is not None else token_transition
+    else:
+        _check_keys(transition, "transition", [slots_key, action_key], [next_key(slots_key)])
     if reward_model is None:
         reward_model = TensorDictModule(
             SlotRewardHead(cfg.slots.slot_dim, cfg.reward.hidden),
@@ -260,6 +306,8 @@ def make_compas_world_model(
         slot_encoder,
         transition,
         reward_model,
+        token_transition=token_transition,
+        slot_dynamics=slot_dynamics,
         config=cfg,
         keys=keys,
         action_size=action_size,

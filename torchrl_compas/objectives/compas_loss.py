@@ -29,6 +29,16 @@ class COMPASLoss(LossModule):
       predicted from the slots of **frame t** and the action a_t (the public code used the slots
       of frame t+1 here, which never trains the transition it evaluates).
 
+    Two optional heads, each trained on detached slots (they never change the representation):
+
+    - ``loss_reward`` = ``reward_coef`` x MSE between the reward head on the slots of frame t+1
+      and ``("next", "reward")`` (off by default, ``reward_coef=0``; the reward key is read only
+      when it is on);
+    - ``loss_slot_dynamics`` = ``slot_dynamics_coef`` x MSE between the slot-space head's
+      prediction from (slots_t, a_t) and the slots of frame t+1 encoded with slot attention
+      initialised from slots_t (so that slot k stays object k); present when the world model
+      has the head (``COMPASConfig.dynamics.kind="slots"``).
+
     Tokens are hard dVAE indices, so the token losses send no gradient into the dVAE and the
     reconstruction loss reaches only the dVAE. Detached diagnostics ride along:
     ``reconstruction_mse``, ``ce_current_tokens``, ``ce_next_tokens``, ``accuracy_current_tokens``,
@@ -39,6 +49,8 @@ class COMPASLoss(LossModule):
         reconstruction_coef: weight of L_rec (1.0).
         current_tokens_coef: weight of L_t (0.2).
         next_tokens_coef: weight of L_t+1 (0.8).
+        reward_coef: weight of the reward head's loss (0: off).
+        slot_dynamics_coef: weight of the slot-space head's loss (used when the head exists).
 
     Input keys (defaults; change with :meth:`set_keys`, which the constructor first aligns with the
     world model's keys): ``pixels [*, 3, H, W]``, ``action [*, A]``, ``("next", "pixels")``.
@@ -61,12 +73,14 @@ class COMPASLoss(LossModule):
         Attributes:
             pixels: frame t, ``[*, 3, H, W]``; frame t+1 is read at ``("next", pixels)``.
             action: a_t, ``[*, A]``.
+            reward: r_t, read at ``("next", reward)`` when ``reward_coef > 0``.
             tokens: where the tokens of frame t are written for the slot encoder to read.
             slots: where the slot encoder writes the slots of frame t.
         """
 
         pixels: NestedKey = K.PIXELS
         action: NestedKey = K.ACTION
+        reward: NestedKey = K.REWARD
         tokens: NestedKey = K.TOKENS
         slots: NestedKey = K.SLOTS
 
@@ -80,6 +94,8 @@ class COMPASLoss(LossModule):
         reconstruction_coef: float = 1.0,
         current_tokens_coef: float = 0.2,
         next_tokens_coef: float = 0.8,
+        reward_coef: float = 0.0,
+        slot_dynamics_coef: float = 1.0,
     ) -> None:
         if not isinstance(world_model, COMPASWorldModel):
             raise ValueError(
@@ -92,12 +108,15 @@ class COMPASLoss(LossModule):
             ("reconstruction_coef", reconstruction_coef),
             ("current_tokens_coef", current_tokens_coef),
             ("next_tokens_coef", next_tokens_coef),
+            ("reward_coef", reward_coef),
+            ("slot_dynamics_coef", slot_dynamics_coef),
         ):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0; got {value}.")
             self.register_buffer(name, torch.tensor(float(value)))
         k = world_model.compas_keys
-        self.set_keys(pixels=k.pixels, action=k.action, tokens=k.tokens, slots=k.slots)
+        self.set_keys(pixels=k.pixels, action=k.action, reward=k.reward, tokens=k.tokens, slots=k.slots)
+        self._reward_on = reward_coef > 0
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -109,10 +128,14 @@ class COMPASLoss(LossModule):
 
     @property
     def out_keys(self) -> list[str]:
+        heads = (["loss_reward"] if self._reward_on else []) + (
+            ["loss_slot_dynamics"] if self.world_model.slot_dynamics is not None else []
+        )
         return [
             "loss_reconstruction",
             "loss_current_tokens",
             "loss_next_tokens",
+            *heads,
             "reconstruction_mse",
             "ce_current_tokens",
             "ce_next_tokens",
@@ -176,4 +199,31 @@ class COMPASLoss(LossModule):
             },
             batch_size=[],
         )
+        if self._reward_on or wm.slot_dynamics is not None:
+            self._heads(out, tensordict, slots, action, next_tokens)
         return out
+
+    def _heads(self, out: TensorDictBase, tensordict: TensorDictBase, slots, action, next_tokens) -> None:
+        """The reward and slot-space dynamics terms, on detached slots."""
+        wm = self.world_model
+        keys = self.tensor_keys
+        encoder = wm.slot_encoder
+        if not hasattr(encoder, "encode"):
+            raise ValueError(
+                "The reward and slot-dynamics losses encode frame t+1 from the slots of frame t and "
+                f"need a slot encoder with encode(tokens, slots=...); {type(encoder).__name__} has none."
+            )
+        slots_t = slots.detach()
+        with torch.no_grad():
+            next_slots = encoder.encode(next_tokens, slots=slots_t)[0]  # [*, K, D], aligned with slots_t
+        if self._reward_on:
+            target = get_key(tensordict, next_key(keys.reward), "reward r_t [*, 1]").float()
+            ck = wm.compas_keys
+            td = TensorDict({next_key(ck.slots): next_slots}, batch_size=next_slots.shape[:-2])
+            pred = wm.reward_model(td).get(next_key(ck.reward))
+            if pred.shape != target.shape:
+                target = target.reshape(pred.shape)
+            out.set("loss_reward", self.reward_coef * F.mse_loss(pred.float(), target))
+        if wm.slot_dynamics is not None:
+            pred = wm.slot_dynamics.step(slots_t, action)
+            out.set("loss_slot_dynamics", self.slot_dynamics_coef * F.mse_loss(pred.float(), next_slots.float()))

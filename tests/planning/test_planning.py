@@ -1,0 +1,94 @@
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.data import Bounded, OneHot
+
+from torchrl_compas import COMPASConfig, make_compas_world_model
+from torchrl_compas.envs import COMPASEnv
+from torchrl_compas.planning import CEMPlanner, MPPIPlanner, planning_policy
+
+TARGET = torch.tensor([0.7, -0.4, 0.2])
+
+
+class WriteAction(nn.Module):
+    """Toy dynamics: the next state's first slot holds the action."""
+
+    def forward(self, slots, action):
+        nxt = slots.clone()
+        nxt[..., 0, : action.shape[-1]] = action
+        return nxt
+
+
+class KnownReward(nn.Module):
+    """Reward -||a - TARGET||^2 read from the state written by WriteAction (or, discrete:
+    the one-hot's entry 2)."""
+
+    def __init__(self, discrete: bool):
+        super().__init__()
+        self.discrete = discrete
+
+    def forward(self, slots):
+        a = slots[..., 0, :3]
+        if self.discrete:
+            return a[..., 2:3]
+        return -(a - TARGET).pow(2).sum(-1, keepdim=True)
+
+
+def _toy_env(discrete: bool, seed: int = 0) -> COMPASEnv:
+    torch.manual_seed(0)
+    transition = TensorDictModule(WriteAction(), in_keys=["slots", "action"], out_keys=[("next", "slots")])
+    reward = TensorDictModule(KnownReward(discrete), in_keys=[("next", "slots")], out_keys=[("next", "reward")])
+    spec = OneHot(3) if discrete else Bounded(-1.0, 1.0, shape=(3,))
+    cfg = COMPASConfig.tiny()
+    wm = make_compas_world_model(cfg, spec, transition=transition, reward_model=reward)
+    frames = torch.randint(0, 256, (3, 3, 16, 16), dtype=torch.uint8)
+    return COMPASEnv(wm, frames, seed=seed)
+
+
+@pytest.mark.parametrize("make", ["cem", "mppi"])
+def test_planner_finds_the_rewarding_continuous_action(make):
+    env = _toy_env(discrete=False)
+    torch.manual_seed(0)
+    if make == "cem":
+        planner = CEMPlanner(env, planning_horizon=2, optim_steps=6, num_candidates=200, top_k=20)
+    else:
+        planner = MPPIPlanner(env, planning_horizon=2, optim_steps=6, num_candidates=200, generator=torch.Generator().manual_seed(0))
+    action = planner(env.reset())["action"]
+    assert action.shape == (3,)
+    assert (action - TARGET).abs().max() < 0.15, action
+
+
+@pytest.mark.parametrize("make", ["cem", "mppi"])
+def test_planner_picks_the_rewarding_discrete_action_and_stays_in_the_spec(make):
+    env = _toy_env(discrete=True)
+    torch.manual_seed(1)
+    if make == "cem":
+        planner = CEMPlanner(env, planning_horizon=1, optim_steps=4, num_candidates=64, top_k=8)
+    else:
+        planner = MPPIPlanner(env, planning_horizon=1, optim_steps=4, num_candidates=64)
+    out = planner(env.reset())
+    action = out["action"]
+    assert env.action_spec.is_in(action) and ((action >= 0) & (action <= 1)).all()
+    assert int(action.argmax()) == 2
+    assert torch.equal(env.model_action(action), torch.tensor([0.0, 0.0, 1.0]))
+
+
+def test_planning_policy_acts_on_pixels_within_the_spec():
+    env = _toy_env(discrete=False)
+    planner = MPPIPlanner(env, planning_horizon=2, optim_steps=2, num_candidates=16)
+    policy = planning_policy(env, planner)
+    td = TensorDict(pixels=torch.randint(0, 256, (3, 16, 16), dtype=torch.uint8), batch_size=[])
+    action = policy(td)["action"]
+    assert action.shape == (3,) and env.action_spec.is_in(action)
+
+
+def test_bad_planner_arguments():
+    env = _toy_env(discrete=False)
+    with pytest.raises(ValueError, match="num_candidates must be >= 1; got 0"):
+        MPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=0)
+    with pytest.raises(ValueError, match="temperature must be > 0"):
+        MPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=4, temperature=0.0)

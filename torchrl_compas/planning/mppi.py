@@ -1,0 +1,106 @@
+"""Model-predictive path integral control over a model-based env, from imagined rewards alone.
+
+TorchRL's ``MPPIPlanner`` weighs candidates with an advantage module (a value network); a world
+model without a value function needs the plain form: candidates weighted by their imagined return.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.envs import EnvBase
+from torchrl.modules.planners import MPCPlannerBase
+
+
+class ActionSequence:
+    """A rollout policy that writes ``actions[..., j, :]`` at its j-th call (``actions [*, H, A]``)."""
+
+    def __init__(self, actions: torch.Tensor, action_key: NestedKey = "action") -> None:
+        self.actions = actions
+        self.action_key = action_key
+        self.step = 0
+
+    def __call__(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.step >= self.actions.shape[-2]:
+            raise ValueError(f"ActionSequence holds {self.actions.shape[-2]} steps; the rollout asked for more.")
+        tensordict.set(self.action_key, self.actions[..., self.step, :])
+        self.step += 1
+        return tensordict
+
+
+class MPPIPlanner(MPCPlannerBase):
+    """MPPI: sample ``num_candidates`` action sequences around a Gaussian, imagine them for
+    ``planning_horizon`` steps, and move the Gaussian to the average of the candidates weighted
+    by ``softmax(z / temperature)``, ``z`` the candidates' returns standardised over the
+    candidates (scale-free: returns of any unit work with the default temperature). Repeats
+    ``optim_steps`` times and returns the first action of the mean.
+
+    Args:
+        env: the model-based env to imagine in (e.g. :class:`~torchrl_compas.envs.COMPASEnv`).
+        planning_horizon: ``H``.
+        optim_steps: refinement iterations.
+        num_candidates: sequences per iteration.
+        temperature: softmax temperature on the standardised returns.
+        init_std: initial standard deviation of the Gaussian (mean 0).
+        min_std: floor of the refined standard deviation.
+        generator: seeds the candidate noise (default: the global generator).
+        reward_key, action_key: keys.
+    """
+
+    def __init__(
+        self,
+        env: EnvBase,
+        planning_horizon: int,
+        optim_steps: int,
+        num_candidates: int,
+        *,
+        temperature: float = 0.5,
+        init_std: float = 1.0,
+        min_std: float = 0.05,
+        generator: torch.Generator | None = None,
+        reward_key: NestedKey = ("next", "reward"),
+        action_key: NestedKey = "action",
+    ) -> None:
+        super().__init__(env=env, action_key=action_key)
+        for name, value in (("planning_horizon", planning_horizon), ("optim_steps", optim_steps), ("num_candidates", num_candidates)):
+            if int(value) < 1:
+                raise ValueError(f"{name} must be >= 1; got {value}.")
+        if not temperature > 0:
+            raise ValueError(f"temperature must be > 0; got {temperature}.")
+        self.planning_horizon = int(planning_horizon)
+        self.optim_steps = int(optim_steps)
+        self.num_candidates = int(num_candidates)
+        self.temperature = float(temperature)
+        self.init_std = float(init_std)
+        self.min_std = float(min_std)
+        self.generator = generator
+        self.reward_key = reward_key
+        self.planning_action_key = action_key
+
+    def planning(self, tensordict: TensorDictBase) -> torch.Tensor:
+        batch = tensordict.batch_size
+        a_shape = self.action_spec.shape
+        h, c = self.planning_horizon, self.num_candidates
+        dev = tensordict.device or self.action_spec.device
+        mean = torch.zeros(*batch, 1, h, *a_shape, device=dev)
+        std = torch.full_like(mean, self.init_std)
+        start = tensordict.unsqueeze(-1).expand(*batch, c).to_tensordict()
+        cand_dim = len(batch)
+        for _ in range(self.optim_steps):
+            noise = torch.randn(*batch, c, h, *a_shape, generator=self.generator, device=dev)
+            actions = self.action_spec.project(mean + std * noise)
+            rollout = self.env.rollout(
+                max_steps=h,
+                policy=ActionSequence(actions, self.planning_action_key),
+                auto_reset=False,
+                tensordict=start.clone(),
+                break_when_any_done=False,
+            )
+            returns = rollout.get(self.reward_key).sum(dim=cand_dim + 1)  # [*batch, C, 1]
+            z = (returns - returns.mean(cand_dim, keepdim=True)) / (returns.std(cand_dim, keepdim=True) + 1e-8)
+            w = (z / self.temperature).softmax(dim=cand_dim)
+            w = w.view(*batch, c, *([1] * (1 + len(a_shape))))
+            mean = (w * actions).sum(cand_dim, keepdim=True)
+            std = (w * (actions - mean).pow(2)).sum(cand_dim, keepdim=True).sqrt().clamp_min(self.min_std)
+        return mean[..., 0, 0, :]
