@@ -187,3 +187,24 @@ def test_paper_presets_build(cfg):
         wm = make_compas_world_model(preset, 9)
         tokens, slots = wm.encode_pixels(torch.zeros(1, 3, size, size, dtype=torch.uint8))
         assert tokens.shape == (1, n) and slots.shape == (1, preset.slots.num_slots, 64)
+
+
+def test_switching_between_token_and_slot_dynamics():
+    from torchrl_compas.config import DynamicsConfig
+    from torchrl_compas.modules import COMPASTransition, SlotSpaceTransition
+
+    cfg = COMPASConfig.tiny()
+    cfg.dynamics = DynamicsConfig(kind="slots", layers=1, heads=2, width=16)
+    wm = make_compas_world_model(cfg, OneHot(6))
+    assert isinstance(wm.transition, SlotSpaceTransition) and isinstance(wm.token_transition, COMPASTransition)
+    td = TensorDict(slots=torch.randn(2, 3, 16), action=torch.eye(6)[:2], batch_size=[2])
+    assert "tokens" not in wm(td.copy())["next"].keys()
+    keys = set(wm.state_dict())
+    wm.set_dynamics("tokens")
+    assert wm.transition is wm.token_transition and isinstance(wm.slot_dynamics, SlotSpaceTransition)
+    assert wm(td.copy())["next", "tokens"].shape == (2, 16)
+    wm.set_dynamics("slots")
+    assert set(wm.state_dict()) == keys
+    plain = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    with pytest.raises(ValueError, match="no slot-space dynamics head"):
+        plain.set_dynamics("slots")

@@ -153,3 +153,72 @@ def test_tiny_model_overfits_one_batch():
         totals.append(loss.item())
     first, last = sum(totals[:5]) / 5, sum(totals[-5:]) / 5
     assert last < 0.5 * first, (first, last)
+
+
+def _heads_model(kind="slots"):
+    from torchrl_compas.config import DynamicsConfig
+
+    cfg = COMPASConfig.tiny()
+    cfg.dynamics = DynamicsConfig(kind=kind, layers=1, heads=2, width=16)
+    return make_compas_world_model(cfg, OneHot(6))
+
+
+def _grad_sum(module):
+    return sum(p.grad.abs().sum().item() for p in module.parameters() if p.grad is not None)
+
+
+def test_reward_and_slot_dynamics_terms_train_only_their_heads():
+    torch.manual_seed(0)
+    wm = _heads_model()
+    loss_fn = COMPASLoss(wm, reward_coef=0.5)
+    td = make_batch(wm.config, (4,))
+    td.set(("next", "reward"), torch.randn(4, 1))
+    out = loss_fn(td)
+    assert {"loss_reward", "loss_slot_dynamics"} <= set(out.keys()) and set(loss_fn.out_keys) >= {"loss_reward"}
+    out["loss_reward"].backward()
+    assert _grad_sum(wm.reward_model) > 0
+    assert _grad_sum(wm.slot_encoder) == 0 and _grad_sum(wm.tokenizer) == 0 and _grad_sum(wm.transformer) == 0
+    wm.zero_grad(set_to_none=True)
+    loss_fn(td)["loss_slot_dynamics"].backward()
+    assert _grad_sum(wm.slot_dynamics) > 0
+    assert _grad_sum(wm.slot_encoder) == 0 and _grad_sum(wm.reward_model) == 0 and _grad_sum(wm.transformer) == 0
+
+
+def test_reward_term_is_the_weighted_mse_and_reads_the_reward_only_when_on():
+    torch.manual_seed(0)
+    wm = _heads_model("tokens")
+    td = make_batch(wm.config, (4,))
+    assert "loss_reward" not in COMPASLoss(wm)(td).keys()  # no reward in td, and none needed
+    assert wm.slot_dynamics is None and "loss_slot_dynamics" not in COMPASLoss(wm)(td).keys()
+    with pytest.raises(KeyError, match="reward"):
+        COMPASLoss(wm, reward_coef=1.0)(td)
+    target = torch.randn(4, 1)
+    td.set(("next", "reward"), target)
+    torch.manual_seed(3)
+    a = COMPASLoss(wm, reward_coef=1.0)(td)["loss_reward"]
+    torch.manual_seed(3)
+    b = COMPASLoss(wm, reward_coef=2.0)(td)["loss_reward"]
+    torch.testing.assert_close(b, 2 * a, rtol=1e-4, atol=1e-6)
+    td.set(("next", "reward"), target + 10.0)
+    assert COMPASLoss(wm, reward_coef=1.0)(td)["loss_reward"] > a + 50
+
+
+def test_slot_dynamics_head_learns_a_batch_and_steps_the_world_model():
+    torch.manual_seed(0)
+    wm = _heads_model()
+    loss_fn = COMPASLoss(wm)
+    td = make_batch(wm.config, (8,))
+    optim = torch.optim.Adam(wm.slot_dynamics.parameters(), lr=3e-3)
+    first = None
+    for _ in range(150):
+        loss = loss_fn(td)["loss_slot_dynamics"]
+        first = first if first is not None else loss.item()
+        optim.zero_grad()
+        loss.backward()
+        optim.step()
+    assert loss.item() < 0.5 * first
+    # the world model steps with the head: no tokens, and rollout uses it
+    out = wm.rollout(td.select("pixels"), torch.eye(6)[:2].expand(8, 2, 6))
+    assert "tokens" not in out.keys() and out["slots"].shape == (8, 2, 3, 16)
+    with pytest.raises(ValueError, match="steps in slot space"):
+        wm.rollout(td.select("pixels"), torch.eye(6)[:2].expand(8, 2, 6), decode=True)

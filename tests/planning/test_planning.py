@@ -92,3 +92,24 @@ def test_bad_planner_arguments():
         MPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=0)
     with pytest.raises(ValueError, match="temperature must be > 0"):
         MPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=4, temperature=0.0)
+
+
+def test_plan_recipe_controls_trifinger_push(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    cmd = [sys.executable, str(root / "recipes" / "plan.py"), "--preset", "tiny", "--episodes", "2", "--steps", "3",
+           "--planners", "mppi", "cem", "random", "--candidates", "8", "--out", str(tmp_path)]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=300, env={**__import__("os").environ, "MUJOCO_GL": "egl"})
+    assert res.returncode == 0, res.stderr[-3000:]
+    table = (tmp_path / "plan.md").read_text()
+    for row in ("| mppi (tokens dynamics) |", "| cem (slots dynamics) |", "| random |"):
+        assert row in table, row
+    saved = json.loads((tmp_path / "plan.json").read_text())["results"]
+    random, mppi = saved["random"], saved["mppi (slots dynamics)"]
+    assert len(random["returns"]) == 2 and "actions_per_s" not in random and mppi["actions_per_s"] > 0
+    # Push's reward is minus the cube-to-goal distance: the reported distance is its negation
+    assert mppi["final_distance"][0] == pytest.approx(-mppi["final_reward"][0]) and mppi["final_distance"][0] > 0

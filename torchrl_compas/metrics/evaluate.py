@@ -70,8 +70,8 @@ def evaluate(
 
     Returns:
         ``{"protocol": {...}, "model": {k: {...}}, "copy": {k: {...}}}`` with ``hits_at_1``,
-        ``mrr`` per horizon, ``mse`` and ``psnr`` when the model decodes frames (COMPAS; not
-        C-SWM), and ``fg_ari`` (slot masks of the start frames against the label maps) when the
+        ``mrr`` per horizon, ``mse`` and ``psnr`` when the model predicts frames (COMPAS with
+        token dynamics; not C-SWM or the slot-space head), and ``fg_ari`` (slot masks of the start frames against the label maps) when the
         dataset has ``labels`` (TriFinger) and the model has slot masks on its token grid. The
         same model, data and seed give the same numbers.
     """
@@ -103,6 +103,8 @@ def evaluate(
     if encoder is not None and hasattr(encoder, "fixed_init_seed"):
         encoder.fixed_init_seed = seed + 1
 
+    # pixel metrics need predicted tokens and a decoder (not C-SWM, not COMPAS's slot-space head);
+    # FG-ARI needs slot masks on the token grid (COMPAS)
     decodes = callable(getattr(world_model, "decode", None))
     labels_key = "labels" if "labels" in dataset.data.keys() and decodes else None
     aris = []
@@ -124,6 +126,7 @@ def evaluate(
             else:
                 _, slots0 = world_model.encode_pixels(px0)
             out = world_model.rollout(TensorDict({slots_key: slots0}, batch_size=[len(idx)]), actions)
+            decodes = decodes and tokens_key in out.keys()
             start_slots.append(slots0.cpu())
             start_pixels.append(px0.cpu())
             for h in horizons:

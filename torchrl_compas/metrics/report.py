@@ -140,7 +140,8 @@ def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=
                 paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
                 lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
                           "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
-            if not callable(getattr(world_model, "decode", None)):  # C-SWM: no frames to show
+            steps_in_slots = getattr(world_model, "slot_dynamics", None) is getattr(world_model, "transition", 0)
+            if not callable(getattr(world_model, "decode", None)) or steps_in_slots:  # no predicted frames
                 paths["report"].write_text("\n".join(lines) + "\n")
                 return paths
             actions = ep[K.ACTION][None, :steps].float()

@@ -131,6 +131,29 @@ class COMPASWorldModel(WorldModelWrapper):
     def reward_model(self) -> TensorDictModuleBase:
         return self.module[1]
 
+    def set_dynamics(self, kind: str) -> COMPASWorldModel:
+        """Step with the token transition (``"tokens"``) or the slot-space head (``"slots"``,
+        when the model has one); both stay reachable. Returns ``self``."""
+        if kind not in ("tokens", "slots"):
+            raise ValueError(f"kind must be 'tokens' or 'slots'; got {kind!r}.")
+        tok, head = self.token_transition, self.slot_dynamics
+        if kind == "slots" and head is None:
+            raise ValueError(
+                "This world model has no slot-space dynamics head; build it with "
+                "COMPASConfig.dynamics.kind='slots' (model.dynamics=slots in recipes/train.py)."
+            )
+        new = tok if kind == "tokens" else head
+        if new is self.module[0]:
+            return self
+        for name in ("_token_transition", "_slot_dynamics"):
+            self._modules.pop(name, None)
+        self.module[0] = new
+        if tok is not new:
+            self._token_transition = tok
+        if head is not None and head is not new:
+            self._slot_dynamics = head
+        return self
+
     @property
     def transformer(self) -> ActionSlotTransformerModule:
         return self.token_transition.transformer

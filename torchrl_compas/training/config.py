@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, List, Optional
 
-from torchrl_compas.config import COMPASConfig, SlotEncoderConfig, TokenizerConfig
+from torchrl_compas.config import COMPASConfig, DynamicsConfig, SlotEncoderConfig, TokenizerConfig
 
 
 @dataclass
@@ -25,6 +25,7 @@ class ModelConfig:
     image_size: Optional[int] = None  # None: the env's paper size (tiny: 32)
     num_slots: Optional[int] = None  # None: the preset's (Pong 5, TriFinger 6; C-SWM objects: Shapes 5, Pong 3, TriFinger 6)
     slot_init: str = "gaussian"  # gaussian (paper) | learned (deterministic)
+    dynamics: str = "tokens"  # tokens (the paper's transition) | slots (adds and steps with the slot-space head)
     # C-SWM baselines only (None: the env's C-SWM preset, torchrl_compas.baselines.CSWMConfig)
     encoder: Optional[str] = None  # small | medium | large object extractor
     embedding_dim: Optional[int] = None
@@ -49,6 +50,8 @@ class OptimConfig:
     reconstruction_coef: float = 1.0
     current_tokens_coef: float = 0.2
     next_tokens_coef: float = 0.8
+    reward_coef: Optional[float] = None  # reward head on ("next", "reward"); None: 1 on TriFinger (dense reward), else 0
+    slot_dynamics_coef: float = 1.0  # slot-space head (model.dynamics=slots)
 
 
 @dataclass
@@ -95,6 +98,7 @@ CHOICES = {
     "env.name": ("pong", "trifinger_push", "trifinger_stack", "shapes"),
     "model.preset": ("paper", "tiny", "cswm", "cswm_soft", "cswm_hard"),
     "model.slot_init": ("gaussian", "learned"),
+    "model.dynamics": ("tokens", "slots"),
     "logger.backend": ("csv", "tensorboard", "wandb", "none"),
     "precision": ("fp32", "bf16"),
     "validation.ties": ("pessimistic", "optimistic"),
@@ -172,6 +176,15 @@ def cswm_config(cfg: Any):
     return CSWMConfig(**{**base.to_dict(), **overrides})
 
 
+def reward_coef(cfg: Any) -> float:
+    """Weight of the reward loss: ``optim.reward_coef``, else 1 on TriFinger (dense reward) and 0
+    elsewhere (Pong's reward is sparse, Shapes has none)."""
+    value = cfg["optim"]["reward_coef"]
+    if value is not None:
+        return float(value)
+    return 1.0 if cfg["env"]["name"].startswith("trifinger") else 0.0
+
+
 def model_config(cfg: Any) -> COMPASConfig:
     """The :class:`COMPASConfig` of a training config."""
     size = image_size(cfg)
@@ -194,6 +207,9 @@ def model_config(cfg: Any) -> COMPASConfig:
         mlp_hidden=s.mlp_hidden,
         init=cfg.model.slot_init,
     )
+    if cfg.model.dynamics == "slots":
+        d = base.dynamics
+        base.dynamics = DynamicsConfig(kind="slots", layers=d.layers, heads=d.heads, width=d.width)
     o = cfg.optim
     base.tokenizer.tau_start, base.tokenizer.tau_end, base.tokenizer.tau_steps = o.tau_start, o.tau_end, o.tau_steps
     base.seed = cfg.seed

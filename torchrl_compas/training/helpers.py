@@ -27,7 +27,7 @@ def build_model(cfg: Any, action_spec) -> tuple[Any, Any, Any]:
     """``(world_model, loss_fn, model_config)`` of a training config: COMPAS (presets paper,
     tiny) or a C-SWM baseline (cswm, cswm_soft, cswm_hard)."""
     from torchrl_compas import make_compas_world_model
-    from torchrl_compas.training.config import cswm_config, is_cswm, model_config
+    from torchrl_compas.training.config import cswm_config, is_cswm, model_config, reward_coef
 
     if is_cswm(cfg):
         from torchrl_compas.baselines import CSWMLoss, make_cswm_world_model
@@ -44,6 +44,8 @@ def build_model(cfg: Any, action_spec) -> tuple[Any, Any, Any]:
         reconstruction_coef=o.reconstruction_coef,
         current_tokens_coef=o.current_tokens_coef,
         next_tokens_coef=o.next_tokens_coef,
+        reward_coef=reward_coef(cfg),
+        slot_dynamics_coef=o.slot_dynamics_coef,
     )
     return world_model, loss_fn, model_cfg
 

@@ -3,3 +3,4 @@ preset: paper
 image_size: null      # null: the env's paper size (Pong/Shapes 64, TriFinger 96)
 num_slots: null       # null: Pong/Shapes 5, TriFinger 6
 slot_init: gaussian   # gaussian (paper) | learned (deterministic starting slots)
+dynamics: tokens      # tokens (the paper's transition) | slots (adds and steps with the slot-space dynamics head)

@@ -15,3 +15,5 @@ gumbel_noise: true    # false: deterministic tempered softmax (exact reproducibi
 reconstruction_coef: 1.0
 current_tokens_coef: 0.2
 next_tokens_coef: 0.8
+reward_coef: null     # reward head on ("next", "reward"); null: 1 on TriFinger (dense reward), else 0
+slot_dynamics_coef: 1.0   # slot-space dynamics head (model.dynamics=slots)

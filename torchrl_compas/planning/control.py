@@ -1,0 +1,73 @@
+"""Closed-loop control of a real env through a TorchRL ``Collector``, with episode statistics."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase
+
+
+class TimedPolicy(TensorDictModuleBase):
+    """Wraps a policy and accumulates its wall time and number of calls."""
+
+    def __init__(self, policy: TensorDictModuleBase) -> None:
+        super().__init__()
+        self.policy = policy
+        self.in_keys, self.out_keys = policy.in_keys, policy.out_keys
+        self.seconds, self.calls = 0.0, 0
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        t0 = time.perf_counter()
+        out = self.policy(tensordict)
+        self.seconds += time.perf_counter() - t0
+        self.calls += 1 if tensordict.batch_size == torch.Size([]) else tensordict.batch_size.numel()
+        return out
+
+
+def control(
+    make_env: Callable[[], EnvBase],
+    policy: TensorDictModuleBase | None,
+    *,
+    episodes: int,
+    steps: int,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Run ``episodes`` seeded episodes of ``steps`` steps with ``policy`` (None: random actions)
+    through a ``Collector``; the env must end its episodes after ``steps`` steps.
+
+    Returns ``{"returns": [...], "final_rewards": [...], "return": (mean, std),
+    "final_reward": (mean, std), "actions_per_s": policy calls per second of policy time}``.
+    """
+    from torchrl.collectors import Collector
+
+    timed = TimedPolicy(policy) if policy is not None else None
+    torch.manual_seed(seed)  # the random policy
+    collector = Collector(
+        make_env, policy=timed, frames_per_batch=steps, total_frames=episodes * steps, auto_register_policy_transforms=False
+    )
+    collector.set_seed(seed)
+    returns, finals = [], []
+    t0 = time.perf_counter()
+    try:
+        for batch in collector:
+            reward = batch.get(("next", "reward")).reshape(-1)
+            returns.append(float(reward.sum()))
+            finals.append(float(reward[-1]))
+    finally:
+        collector.shutdown()
+    wall = time.perf_counter() - t0
+
+    def stats(values):
+        return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+    out: dict[str, Any] = {"returns": returns, "final_rewards": finals, "return": stats(returns),
+                           "final_reward": stats(finals), "wall_s": wall}  # fmt: skip
+    if timed is not None and timed.calls:
+        out["actions_per_s"] = timed.calls / timed.seconds
+    return out
