@@ -160,3 +160,17 @@ def test_comparison_table(shapes):
     assert "MSE" not in markdown_table(flat)  # no pixel table without a decoder
     with pytest.raises(ValueError, match="evaluated at horizons"):
         comparison_table({"a": good, "b": evaluate(PerfectShapesModel(), shapes, horizons=(1,), seed=0)}, "x")
+
+
+def test_the_slot_space_head_is_evaluated_with_the_same_metrics(shapes):
+    from torchrl_compas.config import DynamicsConfig
+
+    cfg = COMPASConfig.tiny()
+    cfg.tokenizer = TokenizerConfig(image_size=32, vocab_size=32, hidden=16)
+    cfg.dynamics = DynamicsConfig(kind="slots", layers=1, heads=2, width=16)
+    wm = make_compas_world_model(cfg, OneHot(20))
+    slots = evaluate(wm, shapes, horizons=(1, 3), seed=0)
+    assert set(slots["model"][3]) == {"hits_at_1", "mrr"}  # no predicted frames, no pixel errors
+    tokens = evaluate(wm.set_dynamics("tokens"), shapes, horizons=(1, 3), seed=0)
+    assert "mse" in tokens["model"][3]
+    assert tokens["copy"][1]["mrr"] == slots["copy"][1]["mrr"]  # same encoder, same protocol

@@ -5,7 +5,7 @@
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
@@ -18,7 +18,7 @@ from torchrl_compas.baselines.encoder import ObjectEncoder
 from torchrl_compas.baselines.transition import CSWMTransition
 from torchrl_compas.models import SlotRewardHead
 from torchrl_compas.modules.transition import next_key
-from torchrl_compas.modules.world_model import COMPASKeys, action_size_from_spec
+from torchrl_compas.modules.world_model import COMPASKeys, action_size_from_spec, roll_out
 
 
 class ObjectEncoderModule(TensorDictModuleBase):
@@ -129,23 +129,7 @@ class CSWMWorldModel(WorldModelWrapper):
     def rollout(self, tensordict: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:
         """Predict ``k`` steps from ``slots [*, K, D]`` (or ``pixels``, encoded first) and
         ``actions [*, k, A]``; returns a tensordict ``[*, k]`` with ``slots`` and ``reward``."""
-        keys = self.compas_keys
-        if keys.slots not in tensordict.keys(include_nested=True):
-            tensordict = self.encode(tensordict.copy())
-        z = tensordict.get(keys.slots)
-        lead = z.shape[:-2]
-        if actions.ndim != len(lead) + 2 or actions.shape[: len(lead)] != lead:
-            raise ValueError(
-                f"actions must have shape {list(lead)} + [k, {self.action_size}] to roll out from "
-                f"objects {list(z.shape)}; got {list(actions.shape)}."
-            )
-        steps = []
-        for j in range(actions.shape[len(lead)]):
-            td = TensorDict({keys.slots: z, keys.action: actions.select(len(lead), j)}, batch_size=lead)
-            out = self(td).get(K.NEXT)
-            steps.append(out)
-            z = out.get(keys.slots)
-        return torch.stack(steps, dim=len(lead))
+        return roll_out(self, tensordict, actions)
 
 
 def make_cswm_world_model(
@@ -166,6 +150,7 @@ def make_cswm_world_model(
         pixels_key, action_key, slots_key, maps_key, reward_key: the keys.
 
     Examples:
+        >>> from tensordict import TensorDict
         >>> from torchrl.data import OneHot
         >>> wm = make_cswm_world_model(CSWMConfig.tiny(), OneHot(20))
         >>> td = TensorDict(pixels=torch.randint(0, 256, (2, 3, 20, 20), dtype=torch.uint8), batch_size=[2])

@@ -201,32 +201,43 @@ class COMPASWorldModel(WorldModelWrapper):
             frames t+1 .. t+k (and ``pixels`` when ``decode``).
         """
         keys = self.compas_keys
-        if keys.slots not in tensordict.keys(include_nested=True):
-            tensordict = self.encode(tensordict.copy())
-        slots = tensordict.get(keys.slots)
-        lead = slots.shape[:-2]
-        if actions.ndim != len(lead) + 2 or actions.shape[: len(lead)] != lead:
-            raise ValueError(
-                f"actions must have shape {list(lead)} + [k, {self.action_size}] to roll out from "
-                f"slots {list(slots.shape)}; got {list(actions.shape)}."
-            )
-        steps = []
-        for j in range(actions.shape[len(lead)]):
-            td = TensorDict(
-                {keys.slots: slots, keys.action: actions.select(len(lead), j)}, batch_size=lead
-            )
-            out = self(td).get(K.NEXT)
-            if decode:
-                tokens = out.get(keys.tokens, None)
-                if tokens is None:
-                    raise ValueError(
-                        "decode=True needs predicted tokens, but this world model steps in slot space "
-                        "(dynamics.kind='slots'); roll out with world_model.token_transition, or decode=False."
-                    )
-                out.set(keys.pixels, self.decode(tokens))
-            steps.append(out)
-            slots = out.get(keys.slots)
-        return torch.stack(steps, dim=len(lead))
+
+        def decode_step(out: TensorDictBase) -> None:
+            tokens = out.get(keys.tokens, None)
+            if tokens is None:
+                raise ValueError(
+                    "decode=True needs predicted tokens, but this world model steps in slot space "
+                    "(dynamics.kind='slots'); roll out with world_model.token_transition, or decode=False."
+                )
+            out.set(keys.pixels, self.decode(tokens))
+
+        return roll_out(self, tensordict, actions, on_step=decode_step if decode else None)
+
+
+def roll_out(world_model, tensordict: TensorDictBase, actions: torch.Tensor, *, on_step=None) -> TensorDictBase:
+    """The k-step loop behind every world model's ``rollout``: encode ``pixels`` when the
+    tensordict has no ``slots``, then apply ``actions[..., j, :]`` at step j through the world
+    model (``on_step(out)`` may add to each step's output). Returns the stacked ``("next", ...)``
+    outputs ``[*, k]``."""
+    keys = world_model.compas_keys
+    if keys.slots not in tensordict.keys(include_nested=True):
+        tensordict = world_model.encode(tensordict.copy())
+    slots = tensordict.get(keys.slots)
+    lead = slots.shape[:-2]
+    if actions.ndim != len(lead) + 2 or actions.shape[: len(lead)] != lead:
+        raise ValueError(
+            f"actions must have shape {list(lead)} + [k, {world_model.action_size}] to roll out from "
+            f"slots {list(slots.shape)}; got {list(actions.shape)}."
+        )
+    steps = []
+    for j in range(actions.shape[len(lead)]):
+        td = TensorDict({keys.slots: slots, keys.action: actions.select(len(lead), j)}, batch_size=lead)
+        out = world_model(td).get(K.NEXT)
+        if on_step is not None:
+            on_step(out)
+        steps.append(out)
+        slots = out.get(keys.slots)
+    return torch.stack(steps, dim=len(lead))
 
 
 def make_compas_world_model(
