@@ -130,7 +130,7 @@ def main(cfg: DictConfig) -> None:
     broadcast_parameters(world_model, ctx)
     if cfg.compile and cswm:
         world_model.encoder.encoder.compile()
-        world_model.transition.transition.compile()
+        world_model.transition.dynamics.compile()
     elif cfg.compile:
         world_model.transformer.transformer.compile()
         world_model.tokenizer.dvae.compile()

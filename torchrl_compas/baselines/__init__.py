@@ -12,7 +12,6 @@ from torchrl_compas.baselines.encoder import ObjectEncoder
 from torchrl_compas.baselines.loss import CSWMLoss, energy, hinge_loss
 from torchrl_compas.baselines.transition import ActionAttention, CSWMTransition, TransitionGNN
 from torchrl_compas.baselines.world_model import (
-    CSWMTransitionModule,
     CSWMWorldModel,
     ObjectEncoderModule,
     make_cswm_world_model,
@@ -23,7 +22,6 @@ __all__ = [
     "CSWMConfig",
     "CSWMLoss",
     "CSWMTransition",
-    "CSWMTransitionModule",
     "CSWMWorldModel",
     "ObjectEncoder",
     "ObjectEncoderModule",

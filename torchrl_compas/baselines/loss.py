@@ -85,7 +85,7 @@ class CSWMLoss(LossModule):
         z, z_next = both.chunk(2, dim=0)
         b = z.shape[0]
         action = action.reshape(b, -1)
-        net = wm.transition.transition
+        net = wm.transition.dynamics
         weights = None
         if net.mode == "hard":
             nxt, weights = net.hard_assignments(z, action.to(z.dtype))  # [B, K, K, D], [B, K]

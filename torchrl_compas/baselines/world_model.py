@@ -12,11 +12,12 @@ from torchrl.data import TensorSpec
 from torchrl.modules import WorldModelWrapper
 
 from torchrl_compas import keys as K
-from torchrl_compas._checks import check_action, check_pixels, fold, get_key, unfold
+from torchrl_compas._checks import check_pixels, fold, get_key, unfold
 from torchrl_compas.baselines.config import CSWMConfig
 from torchrl_compas.baselines.encoder import ObjectEncoder
 from torchrl_compas.baselines.transition import CSWMTransition
 from torchrl_compas.models import SlotRewardHead
+from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.transition import next_key
 from torchrl_compas.modules.world_model import COMPASKeys, action_size_from_spec, roll_out
 
@@ -56,32 +57,6 @@ class ObjectEncoderModule(TensorDictModuleBase):
         return tensordict
 
 
-class CSWMTransitionModule(TensorDictModuleBase):
-    """(objects_t, a_t) -> objects_t+1: reads ``slots [*, K, D]`` and ``action [*, A]``, writes
-    ``("next", slots) [*, K, D]``."""
-
-    def __init__(
-        self, transition: CSWMTransition, *, slots_key: NestedKey = K.SLOTS, action_key: NestedKey = K.ACTION
-    ) -> None:
-        super().__init__()
-        self.transition = transition
-        self.slots_key, self.action_key = slots_key, action_key
-        self.in_keys = [slots_key, action_key]
-        self.out_keys = [next_key(slots_key)]
-
-    def step(self, z: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """``z [*, K, D]``, ``action [*, A]`` -> next ``[*, K, D]`` (with checks)."""
-        zf, lead = fold(z, 2)
-        action = check_action(action, self.transition.action_dim, lead).reshape(-1, self.transition.action_dim)
-        return unfold(self.transition(zf, action), lead)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        z = get_key(tensordict, self.slots_key, "object embeddings [*, K, D]")
-        action = get_key(tensordict, self.action_key, "action [*, A]")
-        tensordict.set(next_key(self.slots_key), self.step(z, action))
-        return tensordict
-
-
 class CSWMWorldModel(WorldModelWrapper):
     """C-SWM (or an action-attention variant) as a TorchRL world model.
 
@@ -95,7 +70,7 @@ class CSWMWorldModel(WorldModelWrapper):
     def __init__(
         self,
         encoder: ObjectEncoderModule,
-        transition: CSWMTransitionModule,
+        transition: SlotSpaceTransition,
         reward_model: TensorDictModuleBase,
         *,
         config: CSWMConfig,
@@ -111,7 +86,7 @@ class CSWMWorldModel(WorldModelWrapper):
         self.discrete = discrete
 
     @property
-    def transition(self) -> CSWMTransitionModule:
+    def transition(self) -> SlotSpaceTransition:
         return self.module[0]
 
     @property
@@ -164,7 +139,7 @@ def make_cswm_world_model(
     if maps_key is not None:
         keys.slot_attention = maps_key
     encoder = ObjectEncoderModule(ObjectEncoder(cfg), pixels_key=pixels_key, slots_key=slots_key, maps_key=maps_key)
-    transition = CSWMTransitionModule(CSWMTransition(cfg, action_size), slots_key=slots_key, action_key=action_key)
+    transition = SlotSpaceTransition(CSWMTransition(cfg, action_size), slots_key=slots_key, action_key=action_key)
     reward = TensorDictModule(
         SlotRewardHead(cfg.embedding_dim, 64), in_keys=[next_key(slots_key)], out_keys=[next_key(reward_key)]
     )

@@ -14,15 +14,17 @@ from torchrl_compas.modules.transition import next_key
 
 
 class SlotSpaceTransition(TensorDictModuleBase):
-    """(slots_t, a_t) -> slots_t+1 in one transformer pass, no token decoding.
+    """(slots_t, a_t) -> slots_t+1 directly in slot space, no token decoding.
 
-    Reads ``slots [*, K, D]`` and ``action [*, A]``; writes ``("next", slots) [*, K, D]``. It
-    takes the place of :class:`~torchrl_compas.modules.transition.COMPASTransition` in the world
-    model when ``COMPASConfig.dynamics.kind == "slots"`` (or when passed as ``transition=`` to
-    :func:`~torchrl_compas.make_compas_world_model`).
+    Reads ``slots [*, K, D]`` and ``action [*, A]``; writes ``("next", slots) [*, K, D]``. With
+    :class:`~torchrl_compas.models.SlotDynamics` it takes the place of
+    :class:`~torchrl_compas.modules.transition.COMPASTransition` in the world model when
+    ``COMPASConfig.dynamics.kind == "slots"`` (or when passed as ``transition=`` to
+    :func:`~torchrl_compas.make_compas_world_model`); the C-SWM baselines wrap their GNN in it.
 
     Args:
-        dynamics: the network.
+        dynamics: any network ``(slots [B, K, D], action [B, A]) -> next slots [B, K, D]`` with
+            an ``action_dim`` attribute (``A``).
         slots_key, action_key: keys (the output is ``("next", slots_key)``).
     """
 
