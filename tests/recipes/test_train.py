@@ -145,3 +145,17 @@ def test_every_yaml_composes():
         assert quick.env.name == "pong" and quick.optim.max_steps == 240
         with pytest.raises(Exception, match="nonexistent"):
             compose("train", overrides=["optim.nonexistent=1"])
+
+
+def test_trifinger_run_trains_the_reward_and_slot_dynamics_heads(tmp_path):
+    args = _args(tmp_path, "tri", "model.dynamics=slots", "validation.every=0")
+    args = [a for a in args if not a.startswith("env=")] + ["env=trifinger_push"]
+    res = _run(args)
+    assert res.returncode == 0, res.stderr[-3000:]
+    logs = tmp_path / "tri" / "logs" / "scalars" / "train"
+    for tag in ("loss_reward", "loss_slot_dynamics"):  # reward_coef defaults to 1 on TriFinger
+        assert (logs / f"{tag}.csv").exists(), tag
+    saved = torch.load(tmp_path / "tri" / "checkpoint.pt", weights_only=True)
+    assert saved["model_config"]["dynamics"]["kind"] == "slots"
+    assert any(k.startswith("module.0.dynamics.") for k in saved["model"])  # it steps with the head
+    assert "| COMPAS (tiny) |" in res.stdout and "MSE" not in res.stdout  # scored without frames
