@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import shutil
+import sysconfig
+from pathlib import Path
 
 import pytest
 import torch
@@ -86,7 +88,12 @@ def test_cached_sampling_equals_uncached_with_the_same_generator():
     assert not torch.equal(a, c)
 
 
-@pytest.mark.skipif(shutil.which("g++") is None and shutil.which("c++") is None, reason="needs a C++ compiler")
+_HAS_CXX = (shutil.which("g++") or shutil.which("c++")) is not None and (
+    Path(sysconfig.get_paths()["include"]) / "Python.h"
+).exists()
+
+
+@pytest.mark.skipif(not _HAS_CXX, reason="Inductor's C++ wrapper needs a C++ compiler and the Python headers")
 def test_compiled_decode_step_equals_eager_cache():
     net = _net()
     mem = _memory(net, b=4)
