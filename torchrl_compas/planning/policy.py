@@ -33,8 +33,8 @@ class ObservationEncoder(TensorDictModuleBase):
 
 
 class ToEnvAction(TensorDictModuleBase):
-    """Maps the planner's float action to the real env's (one-hot of the argmax for a discrete
-    world model; unchanged otherwise)."""
+    """Maps the planner's float action to the real env's: the float one-hot of the argmax for a
+    discrete world model (cast it if the env wants another dtype), unchanged otherwise."""
 
     def __init__(self, env: COMPASEnv, action_key: NestedKey = "action") -> None:
         super().__init__()
@@ -46,7 +46,7 @@ class ToEnvAction(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get(self.action_key)
         if self.env.world_model.discrete:
-            action = self.env.model_action(action).to(torch.long if action.dtype == torch.bool else action.dtype)
+            action = self.env.model_action(action)  # float one-hot [*, A]
         tensordict.set(self.action_key, action)
         return tensordict
 
