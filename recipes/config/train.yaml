@@ -8,8 +8,8 @@
 defaults:
   - train_schema
   - env: pong
-  - model: paper
   - optim: paper
+  - model: paper      # after optim: the C-SWM model files set their own optimisation
   - logger: csv
   - checkpoint: default
   - validation: default

@@ -159,3 +159,18 @@ def test_trifinger_run_trains_the_reward_and_slot_dynamics_heads(tmp_path):
     assert saved["model_config"]["dynamics"]["kind"] == "slots"
     assert any(k.startswith("module.0.dynamics.") for k in saved["model"])  # it steps with the head
     assert "| COMPAS (tiny) |" in res.stdout and "MSE" not in res.stdout  # scored without frames
+
+
+def test_cswm_model_files_carry_their_own_optimisation():
+    from hydra import compose, initialize_config_dir
+    from hydra.core.config_store import ConfigStore
+
+    from torchrl_compas.training.config import TrainConfig
+
+    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    with initialize_config_dir(config_dir=str(CONFIG), version_base="1.3"):
+        for preset in ("cswm", "cswm_soft", "cswm_hard"):
+            o = compose("train", overrides=[f"model={preset}", "experiment=paper"]).optim
+            assert (o.batch_size, o.lr, o.warmup_steps, o.grad_clip, o.epochs) == (1024, 5e-4, 0, None, 100), preset
+        o = compose("train", overrides=["experiment=paper"]).optim  # COMPAS keeps Table 7
+        assert (o.batch_size, o.lr, o.warmup_steps) == (128, 1e-4, 30000)
