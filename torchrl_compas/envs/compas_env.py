@@ -12,6 +12,7 @@ from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
 from torchrl_compas import keys as K
+from torchrl_compas.modules.slot_encoder import fixed_slot_init
 
 
 class COMPASEnv(ModelBasedEnvBase):
@@ -93,10 +94,16 @@ class COMPASEnv(ModelBasedEnvBase):
         self._set_seed(seed)
 
     def _set_seed(self, seed: int | None) -> None:
-        self._rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
         self._seed = 0 if seed is None else int(seed)
+        self._rng = torch.Generator().manual_seed(self._seed)
 
     # --------------------------------------------------------------------------- helpers
+    @torch.no_grad()
+    def encode_pixels(self, pixels: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """A real observation ``pixels [*, 3, H, W]`` -> ``(tokens [*, N], slots [*, K, D])``,
+        slot attention started from the env's seed (what ``reset`` and the planning actor use)."""
+        return self.world_model.encode_pixels(pixels.to(self.device), generator=self._seed)
+
     def model_action(self, action: torch.Tensor) -> torch.Tensor:
         """The world model's action for a planner's float action ``[*, A]`` (one-hot of the
         argmax for discrete models)."""
@@ -133,10 +140,8 @@ class COMPASEnv(ModelBasedEnvBase):
                     )
                 i = torch.randint(0, self.observations.shape[0], (), generator=self._rng)
                 pixels = self.observations[i]
-            pixels = pixels.to(self.device)
             lead = pixels.shape[:-3]
-            with torch.no_grad():
-                tokens, slots = self.world_model.encode_pixels(pixels, generator=self._seed)
+            tokens, slots = self.encode_pixels(pixels)
         if self.token_dynamics and tokens is None:
             raise ValueError(f"reset from {keys.slots!r} needs {keys.tokens!r} too (token dynamics observe tokens).")
         return TensorDict({**self._observation(slots, tokens), **self._done(lead)}, batch_size=lead, device=self.device)
@@ -147,16 +152,9 @@ class COMPASEnv(ModelBasedEnvBase):
         lead = slots.shape[:-2]
         action = self.model_action(tensordict.get(self.action_key))
         td = TensorDict({keys.slots: slots, keys.action: action}, batch_size=lead, device=self.device)
-        encoder = getattr(self.world_model, "slot_encoder", None)
-        fixed = hasattr(encoder, "fixed_init_seed")
-        if fixed:  # re-encoding imagined tokens: one fixed slot initialisation, as in evaluation
-            old, encoder.fixed_init_seed = encoder.fixed_init_seed, self._seed + 1
-        try:
-            with torch.no_grad():
-                out = self.world_model(td).get(K.NEXT)
-        finally:
-            if fixed:
-                encoder.fixed_init_seed = old
+        # re-encoding imagined tokens: one fixed slot initialisation, as in evaluation
+        with fixed_slot_init(self.world_model, self._seed + 1), torch.no_grad():
+            out = self.world_model(td).get(K.NEXT)
         tokens = out.get(keys.tokens, None)
         obs = self._observation(out.get(keys.slots), tokens)
         reward = out.get(keys.reward).to(torch.float32)

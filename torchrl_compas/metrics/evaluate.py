@@ -19,6 +19,7 @@ from torchrl_compas.data import COMPASDataset
 from torchrl_compas.metrics.matching import slot_distance_matrix
 from torchrl_compas.metrics.pixels import fg_ari, mse, psnr
 from torchrl_compas.metrics.ranking import Ties, hits_at_k, mean_reciprocal_rank
+from torchrl_compas.modules.slot_encoder import fixed_slot_init
 
 
 def draw_starts(num_episodes: int, steps: int, max_horizon: int, seed: int) -> torch.Tensor:
@@ -95,52 +96,47 @@ def evaluate(
     was_training = getattr(world_model, "training", False)
     if hasattr(world_model, "eval"):
         world_model.eval()
-    # Encoding must be a function of the frame alone: no per-episode slot noise may link the
-    # encoding of a start frame to that of its target (that would hand the copy baseline a
-    # fingerprint); the default slot encoder draws one fixed initialisation for every frame.
-    encoder = getattr(world_model, "slot_encoder", None)
-    old_seed = getattr(encoder, "fixed_init_seed", None)
-    if encoder is not None and hasattr(encoder, "fixed_init_seed"):
-        encoder.fixed_init_seed = seed + 1
-
-    # pixel metrics need predicted tokens and a decoder (not C-SWM, not COMPAS's slot-space head);
-    # FG-ARI needs slot masks on the token grid (COMPAS)
-    decodes = callable(getattr(world_model, "decode", None))
-    labels_key = "labels" if "labels" in dataset.data.keys() and decodes else None
+    # FG-ARI needs slot masks on a token grid (COMPAS: a model with a token decoder); pixel
+    # metrics also need predicted tokens (not C-SWM, not COMPAS's slot-space head)
+    token_model = callable(getattr(world_model, "decode", None))
+    labels_key = "labels" if "labels" in dataset.data.keys() and token_model else None
+    decodes = token_model
     aris = []
     start_slots, pred_slots, pred_pixels = [], {h: [] for h in horizons}, {h: [] for h in horizons}
     target_slots, target_pixels, start_pixels = {h: [] for h in horizons}, {h: [] for h in horizons}, []
-    try:
-        for a in range(0, p, batch_size):
-            idx = chosen[a : a + batch_size]
-            s = starts[a : a + batch_size]
-            eps = episodes[idx]  # [b, steps]
-            rows = torch.arange(len(idx))
-            px0 = eps[K.PIXELS][rows, s].to(device)
-            actions = torch.stack([eps[K.ACTION][rows, s + j] for j in range(h_max)], dim=1).float().to(device)
-            if labels_key is not None and keys is not None and hasattr(world_model, "encode"):
-                # one encoding gives both the start slots and the masks scored against the labels
-                td0 = world_model.encode(TensorDict({keys.pixels: px0}, batch_size=[len(idx)]))
-                slots0 = td0.get(slots_key)
-                aris.append(_mask_ari(td0.get(keys.slot_attention), eps[labels_key][rows, s]))
-            else:
-                _, slots0 = world_model.encode_pixels(px0)
-            out = world_model.rollout(TensorDict({slots_key: slots0}, batch_size=[len(idx)]), actions)
-            decodes = decodes and tokens_key in out.keys()
-            start_slots.append(slots0.cpu())
-            start_pixels.append(px0.cpu())
-            for h in horizons:
-                pred_slots[h].append(out.get(slots_key)[:, h - 1].cpu())
-                pxh = eps[K.PIXELS][rows, s + h].to(device)
-                target_slots[h].append(world_model.encode_pixels(pxh)[1].cpu())
-                if decodes:
-                    pred_pixels[h].append(world_model.decode(out.get(tokens_key)[:, h - 1]).cpu())
-                    target_pixels[h].append(pxh.cpu())
-    finally:
-        if encoder is not None and hasattr(encoder, "fixed_init_seed"):
-            encoder.fixed_init_seed = old_seed
-        if hasattr(world_model, "train"):
-            world_model.train(was_training)
+    # Encoding must be a function of the frame alone: no per-episode slot noise may link the
+    # encoding of a start frame to that of its target (that would hand the copy baseline a
+    # fingerprint); the default slot encoder draws one fixed initialisation for every frame.
+    with fixed_slot_init(world_model, seed + 1):
+        try:
+            for a in range(0, p, batch_size):
+                idx = chosen[a : a + batch_size]
+                s = starts[a : a + batch_size]
+                eps = episodes[idx]  # [b, steps]
+                rows = torch.arange(len(idx))
+                px0 = eps[K.PIXELS][rows, s].to(device)
+                actions = torch.stack([eps[K.ACTION][rows, s + j] for j in range(h_max)], dim=1).float().to(device)
+                if labels_key is not None and keys is not None and hasattr(world_model, "encode"):
+                    # one encoding gives both the start slots and the masks scored against the labels
+                    td0 = world_model.encode(TensorDict({keys.pixels: px0}, batch_size=[len(idx)]))
+                    slots0 = td0.get(slots_key)
+                    aris.append(_mask_ari(td0.get(keys.slot_attention), eps[labels_key][rows, s]))
+                else:
+                    _, slots0 = world_model.encode_pixels(px0)
+                out = world_model.rollout(TensorDict({slots_key: slots0}, batch_size=[len(idx)]), actions)
+                decodes = decodes and tokens_key in out.keys()
+                start_slots.append(slots0.cpu())
+                start_pixels.append(px0.cpu())
+                for h in horizons:
+                    pred_slots[h].append(out.get(slots_key)[:, h - 1].cpu())
+                    pxh = eps[K.PIXELS][rows, s + h].to(device)
+                    target_slots[h].append(world_model.encode_pixels(pxh)[1].cpu())
+                    if decodes:
+                        pred_pixels[h].append(world_model.decode(out.get(tokens_key)[:, h - 1]).cpu())
+                        target_pixels[h].append(pxh.cpu())
+        finally:
+            if hasattr(world_model, "train"):
+                world_model.train(was_training)
 
     copy_slots, copy_pixels = torch.cat(start_slots), torch.cat(start_pixels)
     result: dict[str, Any] = {

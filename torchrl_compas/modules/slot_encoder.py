@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -97,3 +100,19 @@ class SlotEncoderModule(TensorDictModuleBase):
         if self.attention_key is not None:
             tensordict.set(self.attention_key, attn)
         return tensordict
+
+
+@contextmanager
+def fixed_slot_init(world_model, seed: int) -> Iterator[None]:
+    """Within the block, the world model's slot encoder (when it has ``fixed_init_seed``, as
+    :class:`SlotEncoderModule`) starts every encoding from one initialisation drawn from
+    ``seed``, so that encoding is a function of the tokens alone; the old setting is restored."""
+    encoder = getattr(world_model, "slot_encoder", None)
+    if not hasattr(encoder, "fixed_init_seed"):
+        yield
+        return
+    old, encoder.fixed_init_seed = encoder.fixed_init_seed, seed
+    try:
+        yield
+    finally:
+        encoder.fixed_init_seed = old

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
@@ -21,11 +20,9 @@ class ObservationEncoder(TensorDictModuleBase):
         self.in_keys = [keys.pixels]
         self.out_keys = [keys.slots] + ([keys.tokens] if env.token_dynamics else [])
 
-    @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         keys = self.env.keys
-        pixels = tensordict.get(keys.pixels).to(self.env.device)
-        tokens, slots = self.env.world_model.encode_pixels(pixels, generator=self.env._seed)
+        tokens, slots = self.env.encode_pixels(tensordict.get(keys.pixels))
         tensordict.set(keys.slots, slots)
         if self.env.token_dynamics:
             tensordict.set(keys.tokens, tokens)
