@@ -31,17 +31,25 @@ def _cell(value) -> str:
     return f"{value:.2f}"
 
 
+def _ranking_header(horizons: list) -> tuple[str, str]:
+    """Header and rule of a ranking table: k steps x (MRR, HITS@1), as the paper's tables."""
+    head = "| model | " + " | ".join(f"{h} step MRR | {h} step HITS@1" for h in horizons) + " |"
+    return head, "|---|" + "---|---|" * len(horizons)
+
+
+def _ranking_row(label: str, metrics: dict, horizons: list) -> str:
+    """One row: ``metrics[h]['mrr']`` and ``['hits_at_1']`` per horizon (values or (mean, std))."""
+    cells = [f"{_cell(metrics[h]['mrr'])} | {_cell(metrics[h]['hits_at_1'])}" for h in horizons]
+    return f"| {label} | " + " | ".join(cells) + " |"
+
+
 def markdown_table(result: dict[str, Any], title: str = "COMPAS", model_name: str = "COMPAS") -> str:
     """Rows model and copy baseline; columns k steps x (MRR, HITS@1), as the paper's tables; then
     the pixel errors of the decoded predictions. Takes a single result or :func:`aggregate`'s."""
     horizons = list(result["model"])
     proto = result["protocol"]
-    head = "| model | " + " | ".join(f"{h} step MRR | {h} step HITS@1" for h in horizons) + " |"
-    rule = "|---|" + "---|---|" * len(horizons)
-    rows = []
-    for name, label in (("model", model_name), ("copy", "copy baseline")):
-        cells = [f"{_cell(result[name][h]['mrr'])} | {_cell(result[name][h]['hits_at_1'])}" for h in horizons]
-        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    head, rule = _ranking_header(horizons)
+    rows = [_ranking_row(model_name, result["model"], horizons), _ranking_row("copy baseline", result["copy"], horizons)]
     pixel_table: list[str] = []
     if "mse" in result["model"][horizons[0]]:
         pix_head = "| model | " + " | ".join(f"{h} step MSE | {h} step PSNR (dB)" for h in horizons) + " |"
@@ -72,7 +80,7 @@ DISTANCE_NAMES = {
 
 def comparison_table(results: dict[str, dict[str, Any]], title: str) -> str:
     """One paper-style table over several models on one env: a row per model (name -> result,
-    single or :func:`aggregate`'d), then the copy baseline of the first model's encoder.
+    single or :func:`aggregate`'d), then the copy baseline of each model's encoder.
 
     Each model's row uses its own protocol's distance; the caption names them."""
     if not results:
@@ -82,15 +90,9 @@ def comparison_table(results: dict[str, dict[str, Any]], title: str) -> str:
     for name, res in results.items():
         if list(res["model"]) != horizons:
             raise ValueError(f"{name} was evaluated at horizons {list(res['model'])}, the others at {horizons}.")
-    head = "| model | " + " | ".join(f"{h} step MRR | {h} step HITS@1" for h in horizons) + " |"
-    rule = "|---|" + "---|---|" * len(horizons)
-    rows = []
-    for name, res in results.items():
-        cells = [f"{_cell(res['model'][h]['mrr'])} | {_cell(res['model'][h]['hits_at_1'])}" for h in horizons]
-        rows.append(f"| {name} | " + " | ".join(cells) + " |")
-    for name, res in results.items():
-        cells = [f"{_cell(res['copy'][h]['mrr'])} | {_cell(res['copy'][h]['hits_at_1'])}" for h in horizons]
-        rows.append(f"| copy baseline ({name} encoder) | " + " | ".join(cells) + " |")
+    head, rule = _ranking_header(horizons)
+    rows = [_ranking_row(name, res["model"], horizons) for name, res in results.items()]
+    rows += [_ranking_row(f"copy baseline ({name} encoder)", res["copy"], horizons) for name, res in results.items()]
     rules = {res["protocol"].get("distance_rule", "hungarian") for res in results.values()}
     counts = {res["protocol"].get("runs", 1) for res in results.values()}
     runs = counts.pop() if len(counts) == 1 else "each model's"
@@ -140,18 +142,17 @@ def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=
                 paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
                 lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
                           "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
-            steps_in_slots = getattr(world_model, "slot_dynamics", None) is getattr(world_model, "transition", 0)
-            if not callable(getattr(world_model, "decode", None)) or steps_in_slots:  # no predicted frames
-                paths["report"].write_text("\n".join(lines) + "\n")
-                return paths
+            keys = world_model.compas_keys
             actions = ep[K.ACTION][None, :steps].float()
-            start = TensorDict({world_model.compas_keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
-            out = world_model.rollout(start, actions, decode=True)
-            real, pred = ep[K.PIXELS][1 : steps + 1], out.get(K.PIXELS)[0]
-            paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))
-            side_by_side = torch.cat([real, pred.clamp(0, 1).mul(255).round().to(torch.uint8)], dim=-1)
-            paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", side_by_side)
-            lines += ["", f"Eval episode 0, {steps} steps: real frames (top), predicted (bottom); "
-                      "rollout.gif plays them side by side:", "", "![rollout](rollout.png)"]  # fmt: skip
+            start = TensorDict({keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
+            tokens = world_model.rollout(start, actions).get(keys.tokens, None)
+            if tokens is not None and callable(getattr(world_model, "decode", None)):
+                # predicted frames exist only for token dynamics (not C-SWM, not the slot-space head)
+                real, pred = ep[K.PIXELS][1 : steps + 1], world_model.decode(tokens[0])
+                paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))
+                side_by_side = torch.cat([real, pred.clamp(0, 1).mul(255).round().to(torch.uint8)], dim=-1)
+                paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", side_by_side)
+                lines += ["", f"Eval episode 0, {steps} steps: real frames (top), predicted (bottom); "
+                          "rollout.gif plays them side by side:", "", "![rollout](rollout.png)"]  # fmt: skip
     paths["report"].write_text("\n".join(lines) + "\n")
     return paths
