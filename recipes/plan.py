@@ -16,6 +16,7 @@ the planning speed in actions per second. Writes OUT/plan.json and OUT/plan.md.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -26,7 +27,6 @@ import torch  # noqa: E402
 from torchrl.data import Bounded  # noqa: E402
 
 from torchrl_compas import COMPASConfig, make_compas_world_model  # noqa: E402
-from torchrl_compas.config import DynamicsConfig  # noqa: E402
 from torchrl_compas.envs import COMPASEnv, make_env  # noqa: E402
 from torchrl_compas.planning import CEMPlanner, MPPIPlanner, control, planning_policy  # noqa: E402
 from torchrl_compas.training.runs import load_run  # noqa: E402
@@ -64,7 +64,7 @@ def main() -> None:
             from torchrl_compas.config import TokenizerConfig
 
             cfg_model.tokenizer = TokenizerConfig(image_size=32, vocab_size=32, hidden=16)
-        cfg_model.dynamics = DynamicsConfig(kind="slots", **{k: getattr(cfg_model.dynamics, k) for k in ("layers", "heads", "width")})
+        cfg_model.dynamics = dataclasses.replace(cfg_model.dynamics, kind="slots")
         world_model = make_compas_world_model(cfg_model, Bounded(-1.0, 1.0, shape=(9,))).to(args.device).eval()
         size, frames = cfg_model.tokenizer.image_size, None
     heads = args.dynamics or (["tokens", "slots"] if world_model.slot_dynamics is not None else ["tokens"])

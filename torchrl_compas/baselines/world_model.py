@@ -45,9 +45,8 @@ class ObjectEncoderModule(TensorDictModuleBase):
         """``pixels [*, C, H, W]`` -> (embeddings ``[*, K, D]``, maps ``[*, K, S * S]``)."""
         cfg = self.encoder.cfg
         x, lead = fold(check_pixels(pixels, cfg.image_size, cfg.channels), 3)
-        maps = self.encoder.feature_maps(x)
-        z = self.encoder.mlp(maps.flatten(2))
-        return unfold(z, lead), unfold(maps.flatten(2), lead)
+        maps = self.encoder.feature_maps(x).flatten(2)  # [B, K, S * S]
+        return unfold(self.encoder.mlp(maps), lead), unfold(maps, lead)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         z, maps = self.encode(get_key(tensordict, self.pixels_key, "frames [*, C, H, W]"))

@@ -264,10 +264,10 @@ def compiled_decode_step():
     """:func:`decode_step` through ``torch.compile`` (dynamic shapes, Inductor's C++ wrapper).
 
     On CPU the per-position step is ~20 small kernels per layer, so Python dispatch is a large
-    share of its time; the C++ wrapper removes it and fuses the elementwise work (1.3x on the
-    paper Pong decoder at batch 16, see ``benchmarks/bench_model.py``). It needs a C++ compiler;
-    the first call compiles (~45 s on 2 cores, seconds once Inductor's cache is warm), one graph
-    serves every batch size and position.
+    share of its time; the C++ wrapper removes it and fuses the elementwise work (1.1-1.2x for
+    one-step prediction with the paper Pong model at batch 16, ``benchmarks/bench_model.py``). It
+    needs a C++ compiler and the Python headers; the first call compiles (15-70 s on 2 cores,
+    less once Inductor's cache is warm), one graph serves every batch size and position.
     """
     global _COMPILED_STEP
     if _COMPILED_STEP is None:
@@ -447,7 +447,8 @@ class ActionSlotTransformer(nn.Module):
             caches = [KVCache(n) for _ in self.blocks]
             if compile:
                 # the compiled graph writes into existing buffers: allocate them here
-                dtype = torch.get_autocast_dtype("cpu") if torch.is_autocast_enabled("cpu") else memory.dtype
+                dev = memory.device.type
+                dtype = torch.get_autocast_dtype(dev) if torch.is_autocast_enabled(dev) else memory.dtype
                 hd = self.cfg.width // self.cfg.heads
                 for cache in caches:
                     cache.allocate(b, self.cfg.heads, hd, dtype, memory.device)

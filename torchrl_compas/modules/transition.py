@@ -36,7 +36,7 @@ class COMPASTransition(TensorDictModuleBase):
         use_cache: decode with the key/value cache (default); ``False`` recomputes the prefix at
             every position (the slow reference).
         compile: run the cached decode step through ``torch.compile`` with Inductor's C++
-            wrapper (same tokens, ~1.3x faster on CPU after a one-off compilation; needs a C++
+            wrapper (same tokens, 1.1-1.2x faster on CPU after a one-off compilation; needs a C++
             compiler). See :func:`torchrl_compas.models.transformer.compiled_decode_step`.
     """
 

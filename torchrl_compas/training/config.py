@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, List, Optional
 
-from torchrl_compas.config import COMPASConfig, DynamicsConfig, SlotEncoderConfig, TokenizerConfig
+from torchrl_compas.config import COMPASConfig, SlotEncoderConfig, TokenizerConfig
 
 
 @dataclass
@@ -208,8 +208,7 @@ def model_config(cfg: Any) -> COMPASConfig:
         init=cfg.model.slot_init,
     )
     if cfg.model.dynamics == "slots":
-        d = base.dynamics
-        base.dynamics = DynamicsConfig(kind="slots", layers=d.layers, heads=d.heads, width=d.width)
+        base.dynamics = replace(base.dynamics, kind="slots")
     o = cfg.optim
     base.tokenizer.tau_start, base.tokenizer.tau_end, base.tokenizer.tau_steps = o.tau_start, o.tau_end, o.tau_steps
     base.seed = cfg.seed
