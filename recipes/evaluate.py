@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 
 from torchrl_compas.metrics import aggregate, evaluate, markdown_table, write_evaluation
+from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
 from torchrl_compas.training.runs import load_run, model_name
 
 
@@ -31,7 +32,10 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--data-root", default=None, help="where the runs' datasets are (default: their config's)")
     parser.add_argument("--out", type=Path, default=None, help="report folder (default: the first run's)")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     args = parser.parse_args()
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
 
     results = []
     for run in args.runs:
@@ -39,6 +43,10 @@ def main() -> None:
         horizons = [h for h in args.horizons if h < dataset.steps]
         result = evaluate(world_model, dataset, horizons=horizons, pool_size=args.pool, ties=args.ties,
                           distance=args.distance, seed=args.seed, device=args.device)  # fmt: skip
+        if hasattr(world_model, "tokenizer"):  # COMPAS: collapse diagnostics beside the ranking
+            result["diagnostics"] = diagnose(world_model, dataset, seed=args.seed, device=args.device)
+            for line in collapse_warnings(result["diagnostics"]):
+                print(f"warning: {line}")
         name = model_name(cfg)
         title = f"{name} on {cfg['env']['name']}"
         paths = write_evaluation(run, result, world_model, dataset, title=title)

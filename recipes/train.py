@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
 from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation  # noqa: E402
+from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose  # noqa: E402
 from torchrl_compas.training import checkpoint as ckpt  # noqa: E402
 from torchrl_compas.training.config import (  # noqa: E402
     MODEL_NAMES,
@@ -93,6 +94,8 @@ def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:
 @hydra.main(version_base="1.3", config_path="config", config_name="train")
 def main(cfg: DictConfig) -> None:
     check_config(cfg)
+    if cfg.threads is not None:
+        torch.set_num_threads(int(cfg.threads))  # two runs with 2 threads each on 2 cores ran 5-8x slower
     ctx = init_distributed(cfg.device)
     run_dir = Path(cfg.run_dir)
     device = ctx.device
@@ -111,10 +114,10 @@ def main(cfg: DictConfig) -> None:
     world_model, loss_fn, model_cfg = build_model(cfg, action_spec_of(train_ds))
     world_model, loss_fn = world_model.to(device), loss_fn.to(device)
     o = cfg.optim
-    optimizer, scheduler = make_optimizer(world_model, o)
     params = [p for p in world_model.parameters() if p.requires_grad]
     transitions = train_ds.num_episodes * (train_ds.steps - 1)
     total_steps = int(o.max_steps) if o.max_steps is not None else math.ceil(o.epochs * transitions / o.batch_size)
+    optimizer, scheduler = make_optimizer(world_model, o, total_steps)
 
     # Resume: model, optimiser, scheduler, step and RNG states from the last checkpoint.
     step = 0
@@ -174,8 +177,13 @@ def main(cfg: DictConfig) -> None:
             torch.manual_seed(step_seed(cfg.seed, step))  # the global batch: the same on every rank
             batch = shard(train_ds.sample_transitions().reshape(-1), ctx).to(device)
             torch.manual_seed(step_seed(cfg.seed, step, stream=1 + ctx.rank))  # this rank's noise
+            if not cswm and o.codebook_coef > 0 and o.codebook_steps is not None:
+                # the codebook term fades out linearly over its first steps (an abrupt stop let
+                # the dVAE's reconstruction blow up a few dozen steps later)
+                loss_fn.codebook_coef.fill_(o.codebook_coef * max(0.0, 1.0 - step / o.codebook_steps))
             with autocast:
-                out = loss_fn(batch)
+                # a dVAE warm start trains the tokenizer alone: the slots never see unsettled tokens
+                out = loss_fn.tokenizer_losses(batch) if step < o.dvae_warmup_steps and not cswm else loss_fn(batch)
                 loss = sum(v for k, v in out.items() if k.startswith("loss_"))
             finite = torch.isfinite(loss.detach()).float()
             if ctx.distributed:
@@ -187,7 +195,10 @@ def main(cfg: DictConfig) -> None:
             loss.backward()
             average_gradients(params, ctx)
             if o.grad_clip is not None:
-                torch.nn.utils.clip_grad_norm_(params, o.grad_clip)
+                # per parameter group: one global norm would let the token losses' gradients
+                # shrink the dVAE's steps, which the paper trains from L_rec alone
+                for group in optimizer.param_groups:
+                    torch.nn.utils.clip_grad_norm_(group["params"], o.grad_clip)
             optimizer.step()
             scheduler.step()
             step += 1
@@ -217,16 +228,26 @@ def main(cfg: DictConfig) -> None:
                                     ties=cfg.validation.ties, distance=cfg.validation.distance, seed=cfg.seed,
                                     device=device)  # fmt: skip
                 val["hits_at_1"], val["mrr"] = one_step["model"][1]["hits_at_1"], one_step["model"][1]["mrr"]
+                warnings = []
+                if not cswm:  # collapse diagnostics: codebook, slot dependence, free-running recall, masks
+                    diag = diagnose(world_model, val_ds, seed=cfg.seed, device=device)
+                    val.update(diag)
+                    warnings = collapse_warnings(diag)
                 if logger is not None:
                     for k, v in val.items():
                         logger.log_scalar(f"val/{k}", v, step=step)
-                if bar is not None:
+                if ctx.is_main:
                     parts = [f"step {step}: val loss {sum(v for k, v in val.items() if k.startswith('loss_')):.4f}"]
                     if "accuracy_next_tokens" in val:
                         parts += [f"next-token accuracy {val['accuracy_next_tokens']:.3f}",
                                   f"reconstruction MSE {val['reconstruction_mse']:.5f}"]  # fmt: skip
                     parts.append(f"1-step HITS@1 {val['hits_at_1']:.2f} / MRR {val['mrr']:.2f}")
-                    bar.write(", ".join(parts))
+                    if "slot_gap_next" in val:
+                        parts += [f"slot gap {val['slot_gap_next']:.3f}", f"object recall {val['object_recall']:.2f}",
+                                  f"changed recall {val['changed_recall']:.2f}"]  # fmt: skip
+                    (bar.write if bar is not None else print)(", ".join(parts))
+                for line in warnings:
+                    print(f"warning (step {step}): {line}", file=sys.stderr)
             if step % cfg.checkpoint.every == 0 or step == total_steps:
                 save(step)
                 last_good = step
@@ -249,6 +270,10 @@ def main(cfg: DictConfig) -> None:
             horizons = [h for h in v.horizons if h < val_ds.steps]
             result = evaluate(world_model, val_ds, horizons=horizons, pool_size=v.pool_size, ties=v.ties,
                               distance=v.distance, seed=cfg.seed, device=device)  # fmt: skip
+            if not cswm:
+                result["diagnostics"] = diagnose(world_model, val_ds, seed=cfg.seed, device=device)
+                for line in collapse_warnings(result["diagnostics"]):
+                    print(f"warning: {line}", file=sys.stderr)
             title = f"{MODEL_NAMES[cfg.model.preset]} on {cfg.env.name}"
             paths = write_evaluation(run_dir, result, world_model, val_ds, title=title)
             print(markdown_table(result, title=title, model_name=MODEL_NAMES[cfg.model.preset]))

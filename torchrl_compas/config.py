@@ -85,6 +85,11 @@ class SlotEncoderConfig:
         epsilon: added to the attention before the weighted mean over inputs.
         init: ``"gaussian"`` (the paper: slots drawn from a learned diagonal Gaussian) or
             ``"learned"`` (K learned starting slots, no randomness, as BO-QSA).
+        position_std: standard deviation of the learned position embedding at initialisation
+            (the public code's 1.0, the scale of the token embedding). At 0.02 (the GPT-2
+            init) the slot-attention inputs hardly depend on where a token is: on 2D Shapes the
+            slots then carried no position and the decoder ignored them (slot-dependence gap
+            0.00 vs 0.65 nats at step 500).
     """
 
     num_slots: int = 5
@@ -94,9 +99,12 @@ class SlotEncoderConfig:
     mlp_hidden: int = 128
     epsilon: float = 1e-8
     init: str = "gaussian"
+    position_std: float = 1.0
 
     def __post_init__(self) -> None:
         _check_positive(self, "num_slots", "slot_dim", "iterations", "embed_dim", "mlp_hidden")
+        if not self.position_std >= 0:
+            raise ValueError(f"SlotEncoderConfig.position_std must be >= 0; got {self.position_std}.")
         if self.init not in ("gaussian", "learned"):
             raise ValueError(f"SlotEncoderConfig.init must be 'gaussian' or 'learned'; got {self.init!r}.")
 
@@ -111,6 +119,13 @@ class TransformerConfig:
         width: model width (paper: 128).
         mlp_ratio: hidden width of each block's MLP as a multiple of ``width``.
         dropout: dropout on attention outputs and MLPs (0 in the paper presets).
+        memory_norm: LayerNorm over the cross-attention memory (projected slots and action
+            token). The paper does not say; without it the memory enters cross-attention at
+            ~1/13 (slots) and ~1/150 (action) of the decoder stream's scale at initialisation,
+            and the decoder learns from its causal prefix long before it reads the slots.
+        input_mask: training only: each teacher-forced decoder input after BOS is replaced by
+            BOS with this probability (0: the paper's plain teacher forcing), so that the
+            decoder cannot predict a frame from its own prefix alone.
     """
 
     layers: int = 6
@@ -118,6 +133,8 @@ class TransformerConfig:
     width: int = 128
     mlp_ratio: int = 4
     dropout: float = 0.0
+    memory_norm: bool = True
+    input_mask: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive(self, "layers", "heads", "width", "mlp_ratio")
@@ -128,6 +145,8 @@ class TransformerConfig:
             )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"TransformerConfig.dropout must be in [0, 1); got {self.dropout}.")
+        if not 0.0 <= self.input_mask <= 1.0:
+            raise ValueError(f"TransformerConfig.input_mask must be in [0, 1]; got {self.input_mask}.")
 
 
 @dataclass
@@ -257,6 +276,22 @@ class COMPASConfig:
         return cls(
             tokenizer=TokenizerConfig(image_size=96),
             slots=SlotEncoderConfig(num_slots=num_slots),
+        )
+
+    @classmethod
+    def small(cls, image_size: int = 20, num_slots: int = 6) -> COMPASConfig:
+        """CPU preset (ours, not the paper's): 2D Shapes at 20x20, where each cell of the 5x5
+        grid is exactly one 4x4 token (25 tokens per frame); vocabulary 64, K = 6 (five objects
+        and the background), 3 slot-attention iterations, a 4-layer decoder of width 128.
+
+        It trains to beat the copy baseline on this 2-core CPU in minutes (README, "Results").
+        """
+        return cls(
+            tokenizer=TokenizerConfig(image_size=image_size, vocab_size=64, hidden=64, tau_steps=1000),
+            slots=SlotEncoderConfig(num_slots=num_slots, slot_dim=64, iterations=3, embed_dim=64, mlp_hidden=128),
+            transformer=TransformerConfig(layers=4, heads=4, width=128),
+            reward=RewardHeadConfig(hidden=64),
+            dynamics=DynamicsConfig(layers=2, heads=4, width=64),
         )
 
     @classmethod

@@ -20,6 +20,7 @@ seed: 0               # seeds the model init, the batches and the noise (all a f
 device: auto          # auto (CUDA if available) | cpu | cuda | cuda:N
 precision: fp32       # fp32 | bf16 (autocast; CPUs with AMX and GPUs)
 compile: false        # torch.compile the dVAE and the transformer
+threads: null         # torch CPU threads (null: torch's default); set 1 per run when several runs share the cores
 resume: false         # continue from ${run_dir}/checkpoint.pt (same config required)
 progress: true        # tqdm progress bar (rank 0)
 run_dir: runs/${env.name}-${model.preset}-seed${seed}   # config.yaml, logs/, checkpoint.pt

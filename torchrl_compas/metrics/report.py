@@ -100,6 +100,18 @@ def comparison_table(results: dict[str, dict[str, Any]], title: str) -> str:
     return "\n".join([f"### {title}", "", head, rule, *rows, "", caption(proto), ""])
 
 
+def diagnostics_table(diagnostics: dict[str, Any]) -> list[str]:
+    """Report lines: the collapse diagnostics (:func:`~torchrl_compas.metrics.diagnostics.diagnose`)
+    and the warnings they raise."""
+    from torchrl_compas.metrics.diagnostics import collapse_warnings
+
+    rows = [f"| {name} | {value:.4g} |" for name, value in diagnostics.items() if not isinstance(value, tuple)]
+    warnings = collapse_warnings(diagnostics)
+    verdict = [f"- **{w}**" for w in warnings] or ["- no collapse detected"]
+    return ["Collapse diagnostics (held-out transitions; see torchrl_compas.metrics.diagnostics):", "",
+            "| diagnostic | value |", "|---|---|", *rows, "", *verdict, ""]  # fmt: skip
+
+
 def _fmt_small(value) -> str:
     if isinstance(value, tuple):
         return f"{value[0]:.5f} ± {value[1]:.5f}"
@@ -131,6 +143,8 @@ def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=
     lines = [f"# {title}: evaluation", "", markdown_table(result, title=title, model_name=title)]
     if "fg_ari" in result:
         lines += [f"FG-ARI of the slot masks against the object label maps: {_cell(result['fg_ari'])}", ""]
+    if "diagnostics" in result:
+        lines += diagnostics_table(result["diagnostics"])
     if world_model is not None and dataset is not None and hasattr(world_model, "encode"):
         ep = dataset.episode(0)
         with torch.no_grad():

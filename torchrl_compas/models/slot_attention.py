@@ -180,7 +180,7 @@ class SlotEncoder(nn.Module):
         e = cfg.embed_dim
         self.token_embedding = nn.Embedding(vocab_size, e)
         self.position_embedding = nn.Parameter(torch.zeros(1, num_tokens, e))
-        nn.init.trunc_normal_(self.position_embedding, std=0.02)
+        nn.init.trunc_normal_(self.position_embedding, std=cfg.position_std, a=-2 * cfg.position_std, b=2 * cfg.position_std)
         self.mlp = nn.Sequential(
             nn.LayerNorm(e), nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, e)
         )

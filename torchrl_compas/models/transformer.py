@@ -320,6 +320,10 @@ class ActionSlotTransformer(nn.Module):
         self.slot_proj = nn.Linear(slot_dim, w)
         self.action_proj = nn.Sequential(nn.Linear(action_dim, w), nn.GELU(), nn.Linear(w, w))
         self.noop_embedding = nn.Parameter(torch.zeros(w))
+        # LayerNorm on the memory: un-normalised, the projected slots enter cross-attention at
+        # ~1/13 and the action token at ~1/150 of the LayerNorm'd decoder stream's scale (GPT-2
+        # init), and the decoder learns from its prefix long before it reads the slots.
+        self.memory_norm = nn.LayerNorm(w) if cfg.memory_norm else nn.Identity()
         self.input_dropout = nn.Dropout(cfg.dropout)
         self.blocks = nn.ModuleList([Block(cfg) for _ in range(cfg.layers)])
         self.norm = nn.LayerNorm(w)
@@ -354,7 +358,7 @@ class ActionSlotTransformer(nn.Module):
         """Cross-attention memory ``[B, K + 1, W]`` from ``slots: [B, K, D]`` and ``action: [B, A]``
         (None: the learned no-op token, the L_t branch)."""
         token = self.action_token(action, slots.shape[0])
-        return torch.cat([self.slot_proj(slots), token.unsqueeze(1)], dim=1)
+        return self.memory_norm(torch.cat([self.slot_proj(slots), token.unsqueeze(1)], dim=1))
 
     def _memory_kv(self, memory: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
         return [block.cross_attn.memory_kv(memory) for block in self.blocks]
@@ -386,9 +390,17 @@ class ActionSlotTransformer(nn.Module):
 
         Returns:
             ``[B, L, V]``: logits at ``i`` predict ``tokens[:, i]`` from ``tokens[:, :i]`` and the
-            memory only.
+            memory only. In training, ``cfg.input_mask`` of the inputs after BOS are hidden
+            (replaced by BOS).
         """
-        return self._decode(self.shift_right(tokens), memory)
+        input_ids = self.shift_right(tokens)
+        p = self.cfg.input_mask
+        if self.training and p > 0:
+            # hide part of the prefix (never BOS): the decoder must read the memory to predict
+            hidden = torch.rand(input_ids.shape, device=input_ids.device) < p
+            hidden[:, 0] = False
+            input_ids = input_ids.masked_fill(hidden, self.bos)
+        return self._decode(input_ids, memory)
 
     # ------------------------------------------------------------------------------ generation
     def _pick(

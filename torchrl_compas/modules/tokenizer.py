@@ -84,16 +84,19 @@ class TokenizerModule(TensorDictModuleBase):
         z, lead = fold(tokens, 1)
         return unfold(self.dvae.decode_tokens(z), lead)
 
-    def reconstruct(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def reconstruct(self, pixels: torch.Tensor, *, return_log_probs: bool = False):
         """Encode and decode frames.
 
         Args:
             pixels: ``[*, 3, H, W]``.
+            return_log_probs: also return the encoder's log-probabilities ``[B, V, h, w]``
+                (leading dims folded into ``B``; with their graph), e.g. for a codebook term.
 
         Returns:
             ``(reconstruction [*, 3, H, W], tokens int64 [*, N], target float [*, 3, H, W])``: the
             reconstruction keeps its graph to the dVAE parameters (Gumbel-softmax sample in
             training mode, hard one-hot codes in eval mode); ``target`` is the checked input.
+            With ``return_log_probs``, the log-probabilities come fourth.
         """
         target = self.to_float(pixels)
         x, lead = fold(target, 3)
@@ -104,6 +107,8 @@ class TokenizerModule(TensorDictModuleBase):
         else:
             z = self.dvae.codes_from_tokens(tokens, dtype=log_probs.dtype)
         recon = self.dvae.decode(z)
+        if return_log_probs:
+            return unfold(recon, lead), unfold(tokens, lead), target, log_probs
         return unfold(recon, lead), unfold(tokens, lead), target
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

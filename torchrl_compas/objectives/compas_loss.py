@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -29,6 +30,17 @@ class COMPASLoss(LossModule):
       predicted from the slots of **frame t** and the action a_t (the public code used the slots
       of frame t+1 here, which never trains the transition it evaluates).
 
+    An optional dVAE term against codebook collapse (not in the paper; off by default):
+
+    - ``loss_codebook`` = ``codebook_coef`` x (log V - H(q)), with ``q`` the encoder's
+      probabilities averaged over the batch and the token grid: 0 when every token is used
+      equally, log V when one token takes every patch. It reaches the dVAE only. It keeps the
+      codes soft (their argmax flips from step to step), so the recipe applies it during the
+      first steps of a dVAE warm start only (``optim.codebook_steps``) and lets the codes
+      sharpen before the transformer trains. Without it the dVAE merged two of the five 2D
+      Shapes objects into one token in 5 of 10 seeds (20 px, vocabulary 64); with 200 steps
+      at ``0.01`` then 200 without, in none of 8, and the background stayed one token.
+
     Two optional heads, each trained on detached slots (they never change the representation):
 
     - ``loss_reward`` = ``reward_coef`` x MSE between the reward head on the slots of frame t+1
@@ -51,6 +63,7 @@ class COMPASLoss(LossModule):
         next_tokens_coef: weight of L_t+1 (0.8).
         reward_coef: weight of the reward head's loss (0: off).
         slot_dynamics_coef: weight of the slot-space head's loss (used when the head exists).
+        codebook_coef: weight of the codebook-usage term (0: off, the paper).
 
     Input keys (defaults; change with :meth:`set_keys`, which the constructor first aligns with the
     world model's keys): ``pixels [*, 3, H, W]``, ``action [*, A]``, ``("next", "pixels")``.
@@ -96,6 +109,7 @@ class COMPASLoss(LossModule):
         next_tokens_coef: float = 0.8,
         reward_coef: float = 0.0,
         slot_dynamics_coef: float = 1.0,
+        codebook_coef: float = 0.0,
     ) -> None:
         if not isinstance(world_model, COMPASWorldModel):
             raise ValueError(
@@ -110,6 +124,7 @@ class COMPASLoss(LossModule):
             ("next_tokens_coef", next_tokens_coef),
             ("reward_coef", reward_coef),
             ("slot_dynamics_coef", slot_dynamics_coef),
+            ("codebook_coef", codebook_coef),
         ):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0; got {value}.")
@@ -117,6 +132,7 @@ class COMPASLoss(LossModule):
         k = world_model.compas_keys
         self.set_keys(pixels=k.pixels, action=k.action, reward=k.reward, tokens=k.tokens, slots=k.slots)
         self._reward_on = reward_coef > 0
+        self._codebook_on = codebook_coef > 0
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -135,6 +151,7 @@ class COMPASLoss(LossModule):
             "loss_reconstruction",
             "loss_current_tokens",
             "loss_next_tokens",
+            *(["loss_codebook"] if self._codebook_on else []),
             *heads,
             "reconstruction_mse",
             "ce_current_tokens",
@@ -143,6 +160,32 @@ class COMPASLoss(LossModule):
             "accuracy_next_tokens",
             "tau",
         ]
+
+    def tokenizer_losses(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The dVAE's terms alone (``loss_reconstruction``, ``loss_codebook`` when on,
+        ``reconstruction_mse``, ``tau``) on frame t: a dVAE warm start trains with these
+        before the slot encoder and the transformer see any token."""
+        pixels = get_key(tensordict, self.tensor_keys.pixels, "frame t [*, 3, H, W]")
+        out, _ = self._tokenizer_terms(pixels)
+        return out
+
+    def _tokenizer_terms(self, pixels: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor]:
+        tokenizer = self.world_model.tokenizer
+        recon, tokens, target, log_probs = tokenizer.reconstruct(pixels, return_log_probs=True)
+        mse = F.mse_loss(recon.float(), target.float())
+        out = TensorDict(
+            {
+                "loss_reconstruction": self.reconstruction_coef * mse,
+                "reconstruction_mse": mse.detach(),
+                "tau": tokenizer.tau.detach().clone(),
+            },
+            batch_size=[],
+        )
+        if self._codebook_on:
+            usage = log_probs.float().exp().mean(dim=(0, 2, 3))  # [V]
+            entropy = -(usage * usage.clamp_min(1e-12).log()).sum()
+            out.set("loss_codebook", self.codebook_coef * (math.log(usage.numel()) - entropy))
+        return out, tokens
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Compute the three weighted losses and the diagnostics.
@@ -160,16 +203,14 @@ class COMPASLoss(LossModule):
         action = get_key(tensordict, keys.action, "action a_t [*, A]")
 
         # dVAE: reconstruction of frame t, hard tokens of frames t and t+1.
-        tokenizer = wm.tokenizer
-        recon, tokens, target = tokenizer.reconstruct(pixels)
-        next_tokens = tokenizer.encode(next_pixels)
+        out, tokens = self._tokenizer_terms(pixels)
+        next_tokens = wm.tokenizer.encode(next_pixels)
         if next_tokens.shape != tokens.shape:
             raise ValueError(
                 f"frame t+1 {list(next_pixels.shape)} must have the shape of frame t {list(pixels.shape)}."
             )
         lead = tokens.shape[:-1]
         action = check_action(action, wm.action_size, lead)
-        mse = F.mse_loss(recon.float(), target.float())
 
         # Slots of frame t through the slot encoder's keys (it may be any module).
         td = tensordict.copy()
@@ -185,19 +226,15 @@ class COMPASLoss(LossModule):
             # max().indices rather than argmax: same result, 4x faster on bf16 CPU logits
             acc_t = (logits_t.max(dim=-1).indices == tokens).float().mean()
             acc_next = (logits_next.max(dim=-1).indices == next_tokens).float().mean()
-        out = TensorDict(
+        out.update(
             {
-                "loss_reconstruction": self.reconstruction_coef * mse,
                 "loss_current_tokens": self.current_tokens_coef * ce_t,
                 "loss_next_tokens": self.next_tokens_coef * ce_next,
-                "reconstruction_mse": mse.detach(),
                 "ce_current_tokens": ce_t.detach(),
                 "ce_next_tokens": ce_next.detach(),
                 "accuracy_current_tokens": acc_t,
                 "accuracy_next_tokens": acc_next,
-                "tau": tokenizer.tau.detach().clone(),
-            },
-            batch_size=[],
+            }
         )
         if self._reward_on or wm.slot_dynamics is not None:
             self._heads(out, tensordict, slots, action, next_tokens)

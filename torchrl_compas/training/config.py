@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any, List, Optional
 
-from torchrl_compas.config import COMPASConfig, SlotEncoderConfig, TokenizerConfig
+from torchrl_compas.config import COMPASConfig, TokenizerConfig
 
 
 @dataclass
@@ -21,11 +21,15 @@ class EnvConfig:
 
 @dataclass
 class ModelConfig:
-    preset: str = "paper"  # paper (Tables 5-7) | tiny | cswm | cswm_soft | cswm_hard
+    preset: str = "paper"  # paper (Tables 5-7) | small (CPU) | tiny | cswm | cswm_soft | cswm_hard
     image_size: Optional[int] = None  # None: the env's paper size (tiny: 32)
     num_slots: Optional[int] = None  # None: the preset's (Pong 5, TriFinger 6; C-SWM objects: Shapes 5, Pong 3, TriFinger 6)
     slot_init: str = "gaussian"  # gaussian (paper) | learned (deterministic)
     dynamics: str = "tokens"  # tokens (the paper's transition) | slots (adds and steps with the slot-space head)
+    # Where we differ from the paper (README); None: the preset's (ours), the paper's value in brackets
+    position_std: Optional[float] = None  # slot-encoder position embedding init std: 1.0 (the public code's) [0.02 before]
+    memory_norm: Optional[bool] = None  # LayerNorm over the decoder's slot + action memory: true [false]
+    input_mask: Optional[float] = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
     # C-SWM baselines only (None: the env's C-SWM preset, torchrl_compas.baselines.CSWMConfig)
     encoder: Optional[str] = None  # small | medium | large object extractor
     embedding_dim: Optional[int] = None
@@ -52,6 +56,10 @@ class OptimConfig:
     next_tokens_coef: float = 0.8
     reward_coef: Optional[float] = None  # reward head on ("next", "reward"); None: 1 on TriFinger (dense reward), else 0
     slot_dynamics_coef: float = 1.0  # slot-space head (model.dynamics=slots)
+    codebook_coef: float = 0.0  # dVAE codebook-usage term (0: off, the paper)
+    codebook_steps: Optional[int] = None  # the codebook term fades out linearly over these steps (None: constant)
+    dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
+    lr_schedule: str = "constant"  # constant after the warmup (the paper) | cosine (decays to 0 at the last step)
 
 
 @dataclass
@@ -89,6 +97,7 @@ class TrainConfig:
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     precision: str = "fp32"  # fp32 | bf16 (autocast)
     compile: bool = False  # torch.compile the dVAE and the transformer
+    threads: Optional[int] = None  # torch CPU threads (None: torch's default); 1 per run when runs share the cores
     resume: bool = False  # continue from RUN_DIR/checkpoint.pt
     run_dir: str = "runs/default"
     progress: bool = True
@@ -96,17 +105,19 @@ class TrainConfig:
 
 CHOICES = {
     "env.name": ("pong", "trifinger_push", "trifinger_stack", "shapes"),
-    "model.preset": ("paper", "tiny", "cswm", "cswm_soft", "cswm_hard"),
+    "model.preset": ("paper", "small", "tiny", "cswm", "cswm_soft", "cswm_hard"),
     "model.slot_init": ("gaussian", "learned"),
     "model.dynamics": ("tokens", "slots"),
     "logger.backend": ("csv", "tensorboard", "wandb", "none"),
     "precision": ("fp32", "bf16"),
+    "optim.lr_schedule": ("constant", "cosine"),
     "validation.ties": ("pessimistic", "optimistic"),
     "validation.distance": ("hungarian", "flat"),
 }
 
 MODEL_NAMES = {
     "paper": "COMPAS",
+    "small": "COMPAS (small)",
     "tiny": "COMPAS (tiny)",
     "cswm": "C-SWM",
     "cswm_soft": "C-SWM soft attention",
@@ -128,6 +139,10 @@ def check_config(cfg: Any) -> None:
             value = getattr(value, part)
         if value not in allowed:
             raise ValueError(f"{dotted}={value!r} is not one of {allowed}.")
+    if cfg.threads is not None and cfg.threads < 1:
+        raise ValueError(f"threads must be >= 1 (or null for torch's default); got {cfg.threads}.")
+    if cfg.optim.dvae_warmup_steps < 0:
+        raise ValueError(f"optim.dvae_warmup_steps must be >= 0; got {cfg.optim.dvae_warmup_steps}.")
     if cfg.optim.batch_size < 1:
         raise ValueError(f"optim.batch_size must be >= 1; got {cfg.optim.batch_size}.")
 
@@ -139,7 +154,11 @@ def image_size(cfg: Any) -> int:
     model, env = cfg["model"], cfg["env"]
     if model["image_size"] is not None:
         return int(model["image_size"])
-    return 32 if model["preset"] == "tiny" else DEFAULT_IMAGE_SIZE[env["name"]]
+    if model["preset"] == "tiny":
+        return 32
+    if model["preset"] == "small" and env["name"] == "shapes":
+        return 20  # one 4x4 token per grid cell
+    return DEFAULT_IMAGE_SIZE[env["name"]]
 
 
 def dataset_path(cfg: Any, split: str):
@@ -191,22 +210,22 @@ def model_config(cfg: Any) -> COMPASConfig:
     if cfg.model.preset == "tiny":
         base = COMPASConfig.tiny()
         base.tokenizer = TokenizerConfig(image_size=size, vocab_size=64, hidden=32)
+    elif cfg.model.preset == "small":
+        base = COMPASConfig.small(image_size=size)
     elif cfg.env.name.startswith("trifinger"):
         base = COMPASConfig.paper_trifinger()
     else:
         base = COMPASConfig.paper_pong()
     if base.tokenizer.image_size != size:
-        t = base.tokenizer
-        base.tokenizer = TokenizerConfig(image_size=size, vocab_size=t.vocab_size, hidden=t.hidden)
-    s = base.slots
-    base.slots = SlotEncoderConfig(
-        num_slots=cfg.model.num_slots or s.num_slots,
-        slot_dim=s.slot_dim,
-        iterations=s.iterations,
-        embed_dim=s.embed_dim,
-        mlp_hidden=s.mlp_hidden,
-        init=cfg.model.slot_init,
-    )
+        base.tokenizer = replace(base.tokenizer, image_size=size)
+    m = cfg.model
+    slot_changes: dict[str, Any] = {"num_slots": m.num_slots or base.slots.num_slots, "init": m.slot_init}
+    if m.position_std is not None:
+        slot_changes["position_std"] = float(m.position_std)
+    base.slots = replace(base.slots, **slot_changes)
+    decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}
+    if decoder_changes:
+        base.transformer = replace(base.transformer, **decoder_changes)
     if cfg.model.dynamics == "slots":
         base.dynamics = replace(base.dynamics, kind="slots")
     o = cfg.optim

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
@@ -46,26 +47,46 @@ def build_model(cfg: Any, action_spec) -> tuple[Any, Any, Any]:
         next_tokens_coef=o.next_tokens_coef,
         reward_coef=reward_coef(cfg),
         slot_dynamics_coef=o.slot_dynamics_coef,
+        codebook_coef=o.codebook_coef,
     )
     return world_model, loss_fn, model_cfg
 
 
-def make_optimizer(world_model, optim_cfg: Any) -> tuple[torch.optim.Adam, LambdaLR]:
+def make_optimizer(world_model, optim_cfg: Any, total_steps: int | None = None) -> tuple[torch.optim.Adam, LambdaLR]:
     """Adam with the paper's two groups: the dVAE at ``dvae_lr`` without warmup, everything
     else at ``lr`` with a linear warmup over ``warmup_steps``. A model without a dVAE (C-SWM)
-    gets one group at ``lr`` (C-SWM: 5e-4, no warmup)."""
+    gets one group at ``lr`` (C-SWM: 5e-4, no warmup).
+
+    ``optim_cfg.lr_schedule="cosine"`` (needs ``total_steps``) multiplies every group by a cosine
+    decay from 1 at the end of the warmup to 0 at ``total_steps``; ``"constant"`` (the paper,
+    and the default when the field is absent) keeps the rates. With ``dvae_warmup_steps`` the
+    warmup of the second group starts after the dVAE warm start."""
     warmup = int(optim_cfg.warmup_steps)
+    schedule = getattr(optim_cfg, "lr_schedule", "constant")
+    offset = int(getattr(optim_cfg, "dvae_warmup_steps", 0) or 0)  # the rest starts after a dVAE warm start
+    if schedule == "cosine" and not total_steps:
+        raise ValueError("lr_schedule='cosine' needs total_steps (the run's length in optimiser steps).")
+
+    def decay(step: int, start: int = 0) -> float:
+        if schedule != "cosine":
+            return 1.0
+        t = min(max(step - start, 0) / max(total_steps - start, 1), 1.0)
+        return 0.5 * (1.0 + math.cos(math.pi * t))
+
+    def rest_factor(step: int) -> float:
+        return linear_warmup(step - offset, warmup) * decay(step, offset + warmup)
+
     if not hasattr(world_model, "tokenizer"):
         params = [p for p in world_model.parameters() if p.requires_grad]
         optimizer = torch.optim.Adam([{"params": params, "lr": optim_cfg.lr, "name": "all"}])
-        return optimizer, LambdaLR(optimizer, lambda s: linear_warmup(s, warmup))
+        return optimizer, LambdaLR(optimizer, rest_factor)
     dvae = list(world_model.tokenizer.parameters())
     ids = {id(p) for p in dvae}
     rest = [p for p in world_model.parameters() if id(p) not in ids]
     optimizer = torch.optim.Adam(
         [{"params": dvae, "lr": optim_cfg.dvae_lr, "name": "dvae"}, {"params": rest, "lr": optim_cfg.lr, "name": "rest"}]
     )
-    scheduler = LambdaLR(optimizer, [lambda s: 1.0, lambda s: linear_warmup(s, warmup)])
+    scheduler = LambdaLR(optimizer, [decay, rest_factor])
     return optimizer, scheduler
 
 

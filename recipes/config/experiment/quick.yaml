@@ -1,18 +1,28 @@
 # @package _global_
-# The README's quick CPU demo: a small Pong dataset, the paper model, a few minutes of training
-# with the warmup and the temperature annealing shrunk to the run.
+# The README's main job (the default): COMPAS learns 2D Shapes on a laptop CPU in about ten
+# minutes and is ranked against the copy baseline on 200 held-out episodes (full pool,
+# pessimistic ties). The CPU preset model=small at 20x20 (one token per grid cell); warmup and
+# temperature annealing sized to the run. Other envs/models: override env=... model=...
+defaults:
+  - override /env: shapes
+  - override /model: small
 env:
-  train_episodes: 60
-  eval_episodes: 10
+  train_episodes: 1000
+  eval_episodes: 200
 optim:
-  batch_size: 16
-  max_steps: 240
+  batch_size: 64
+  max_steps: 4200
+  dvae_lr: 1.0e-3
   lr: 3.0e-4
-  warmup_steps: 40
-  tau_end: 0.5
-  tau_steps: 240
+  warmup_steps: 200
+  tau_end: 0.1
+  tau_steps: 800
+  dvae_warmup_steps: 800
+  lr_schedule: cosine
+  codebook_coef: 0.01
+  codebook_steps: 500
 validation:
-  every: 80
+  every: 500
   batches: 2
 checkpoint:
-  every: 120
+  every: 500

@@ -4,3 +4,6 @@ image_size: null      # null: 32
 num_slots: null       # null: 3
 slot_init: gaussian
 dynamics: tokens      # tokens (the paper's transition) | slots (adds and steps with the slot-space dynamics head)
+position_std: null    # null: 1.0 (the public code's); 0.02: GPT-2 init
+memory_norm: null     # null: true; false: the memory enters cross-attention un-normalised
+input_mask: null      # null: 0.0; share of teacher-forced decoder inputs hidden in training

@@ -1,0 +1,10 @@
+# CPU preset (ours): 2D Shapes at 20x20 (one 4x4 token per grid cell, 25 tokens), vocabulary 64,
+# 6 slots of width 64, 3 slot-attention iterations, a 4-layer decoder of width 128.
+preset: small
+image_size: null      # null: 20 on shapes, else the env's paper size
+num_slots: null       # null: 6 (five objects and the background)
+slot_init: gaussian   # gaussian (paper) | learned (deterministic starting slots)
+dynamics: tokens      # tokens (the paper's transition) | slots (adds and steps with the slot-space dynamics head)
+position_std: null    # null: 1.0 (the public code's); 0.02: GPT-2 init
+memory_norm: null     # null: true; false: the memory enters cross-attention un-normalised
+input_mask: null      # null: 0.0; share of teacher-forced decoder inputs hidden in training
