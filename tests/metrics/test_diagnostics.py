@@ -13,7 +13,7 @@ from torchrl_compas.metrics.diagnostics import THRESHOLDS, _usage, collapse_warn
 def test_foreground_patches_against_the_mode_colour():
     px = torch.full((2, 3, 8, 8), 90, dtype=torch.uint8)  # a grey background, not black
     px[0, :, 0, 0] = 200  # patch 0 of frame 0
-    px[1, 1, 7, 7] = 110  # 20/255 > 0.1 in one channel: patch 3 of frame 1
+    px[1, 1, 7, 7] = 120  # 30/255 > 0.1 in one channel: patch 3 of frame 1
     px[1, 2, 4, 0] = 100  # 10/255 < 0.1: not foreground
     assert foreground_patches(px, 4).tolist() == [[True, False, False, False], [False, False, False, True]]
 
@@ -59,10 +59,12 @@ def test_diagnose_reports_every_figure_and_restores_state():
     d = diagnose(wm, ds, batch_size=8, batches=2)
     assert torch.equal(torch.get_rng_state(), rng) and wm.training
     for key in ("tokens_distinct", "fg_non_background_share", "accuracy_object", "slot_gap_next",
-                "object_recall", "changed_recall", "mask_entropy", "slot_distance_rel"):  # fmt: skip
+                "object_recall", "mask_entropy", "slot_distance_rel"):  # fmt: skip
         assert math.isfinite(d[key]), key
+    assert "changed_recall" in d  # NaN when no token changes (an untrained dVAE: one token)
     assert 0.0 <= d["mask_entropy"] <= 1.0 + 1e-6
-    assert d == diagnose(wm, ds, batch_size=8, batches=2)  # seeded: the same numbers twice
+    again = diagnose(wm, ds, batch_size=8, batches=2)  # seeded: the same numbers twice
+    assert all(again[k] == d[k] or (again[k] != again[k] and d[k] != d[k]) for k in d)
 
 
 def test_slot_gap_is_zero_for_a_decoder_without_cross_attention():

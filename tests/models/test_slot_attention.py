@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import pytest
 import torch
 
 from torchrl_compas.config import SlotEncoderConfig
@@ -94,3 +95,14 @@ def test_learned_init_is_deterministic_and_trained():
     assert torch.equal(a, b)
     a.sum().backward()
     assert sa.slots_init.grad.abs().sum() > 0
+
+
+def test_position_embedding_at_token_scale():
+    torch.manual_seed(0)
+    enc = SlotEncoder(SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=64), 32, 256)
+    pos, tok = enc.position_embedding.std().item(), enc.token_embedding.weight.std().item()
+    assert 0.8 < pos / tok < 1.2  # positions as large as tokens: slots can carry where an object is
+    gpt2 = SlotEncoder(SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=64, position_std=0.02), 32, 256)
+    assert gpt2.position_embedding.std().item() < 0.03
+    with pytest.raises(ValueError, match="position_std"):
+        SlotEncoderConfig(position_std=-1.0)

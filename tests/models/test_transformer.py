@@ -61,7 +61,8 @@ def test_noop_is_its_own_embedding_not_a_zero_action():
     slots = torch.randn(2, 3, 16)
     noop = net.memory(slots, None)[:, -1]
     zero = net.memory(slots, torch.zeros(2, 6))[:, -1]
-    assert torch.equal(noop, net.noop_embedding.expand(2, -1))
+    assert torch.equal(net.action_token(None, 2), net.noop_embedding.expand(2, -1))
+    assert torch.allclose(noop, net.memory_norm(net.noop_embedding).expand(2, -1))  # per entry LayerNorm
     assert not torch.allclose(noop, zero)
     assert net.noop_embedding.requires_grad
 
@@ -150,3 +151,40 @@ def test_low_precision_attention_matches_fp32(causal, memory):
     torch.testing.assert_close(out.float(), ref, atol=3e-2, rtol=3e-2)
     for a, b in zip(grads, ref_grads):
         torch.testing.assert_close(a, b, atol=6e-2, rtol=6e-2)
+
+
+def test_memory_norm_puts_slots_and_action_at_the_decoder_scale():
+    """With the GPT-2 init the raw memory is ~100x smaller than a LayerNorm'd stream; normalised,
+    every memory entry (slots and the action token) has unit scale."""
+    torch.manual_seed(0)
+    cfg = TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2)
+    on = ActionSlotTransformer(cfg, 32, 16, 16, 6)
+    off = ActionSlotTransformer(TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2, memory_norm=False), 32, 16, 16, 6)
+    slots, action = torch.randn(4, 3, 16), torch.eye(6)[:4]
+    m_on, m_off = on.memory(slots, action), off.memory(slots, action)
+    assert torch.allclose(m_on[:, :-1].std(dim=-1, unbiased=False), torch.ones(4, 3), atol=1e-2)
+    assert m_off[:, -1].std() < 0.01 and m_off[:, :-1].std() < 0.2  # action token and slots far below 1
+    # the raw action token's variance is below LayerNorm's eps at init, so it is not yet at unit
+    # scale, but ~100x larger than without the norm
+    assert m_on[:, -1].std() > 100 * m_off[:, -1].std()
+
+
+def test_input_mask_hides_the_prefix_in_training_only():
+    net = _net()
+    mem = _memory(net)
+    tokens = torch.randint(0, 32, (3, 16))
+    net.cfg.input_mask = 1.0
+    eval_logits = net(mem, tokens)
+    other = tokens.clone()
+    other[:, :-1] = (other[:, :-1] + 1) % 32  # another prefix everywhere
+    assert not torch.allclose(eval_logits, net(mem, other), atol=1e-4)  # eval: the prefix matters
+    net.train()
+    masked = net(mem, tokens)
+    assert torch.allclose(masked, net(mem, other), atol=1e-6)  # every input after BOS hidden
+    net.cfg.input_mask = 0.0
+    assert torch.allclose(net(mem, tokens), eval_logits, atol=1e-6)  # no dropout: train == eval
+
+
+def test_input_mask_must_be_a_probability():
+    with pytest.raises(ValueError, match="input_mask"):
+        TransformerConfig(input_mask=1.5)

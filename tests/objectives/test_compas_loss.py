@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -222,3 +224,39 @@ def test_slot_dynamics_head_learns_a_batch_and_steps_the_world_model():
     assert "tokens" not in out.keys() and out["slots"].shape == (8, 2, 3, 16)
     with pytest.raises(ValueError, match="steps in slot space"):
         wm.rollout(td.select("pixels"), torch.eye(6)[:2].expand(8, 2, 6), decode=True)
+
+
+def test_codebook_term_known_answers_and_dvae_only_gradient(cfg):
+    """log V - H(mean usage): 0 for uniform usage; the term reaches the dVAE only."""
+    torch.manual_seed(0)
+    wm = make_compas_world_model(cfg, OneHot(6))
+    loss_fn = COMPASLoss(wm, codebook_coef=0.5)
+    td = make_batch(cfg)
+    out = loss_fn(td)
+    assert "loss_codebook" in out.keys() and "loss_codebook" in loss_fn.out_keys
+    dvae = wm.tokenizer.dvae
+    with torch.no_grad():  # a constant encoder output: every token equally likely everywhere
+        dvae.encoder[-1].weight.zero_()
+        dvae.encoder[-1].bias.zero_()
+    assert loss_fn(td)["loss_codebook"].item() == pytest.approx(0.0, abs=1e-6)
+    with torch.no_grad():  # every patch certain of token 0: usage one-hot, the term is 0.5 log V
+        dvae.encoder[-1].bias[0] = 100.0
+    term = loss_fn(td)["loss_codebook"]
+    assert term.item() == pytest.approx(0.5 * math.log(cfg.tokenizer.vocab_size), rel=1e-4)
+    with torch.no_grad():
+        dvae.encoder[-1].bias[0] = 1.0
+    term = loss_fn(td)["loss_codebook"]
+    rest = [p for n, p in wm.named_parameters() if not n.startswith("module.0")]
+    tok = list(wm.tokenizer.parameters())
+    assert any(g.abs().sum() > 0 for g in _grads(term, tok))
+    assert all(g.abs().sum() == 0 for g in _grads(term, [p for p in rest if all(p is not q for q in tok)]))
+    assert "loss_codebook" not in COMPASLoss(wm).out_keys  # off by default (the paper)
+
+
+def test_tokenizer_losses_are_the_dvae_terms_of_the_full_loss(world_model, cfg):
+    loss_fn = COMPASLoss(world_model, codebook_coef=0.1).eval()
+    td = make_batch(cfg)
+    alone, full = loss_fn.tokenizer_losses(td), loss_fn(td)
+    assert set(alone.keys()) == {"loss_reconstruction", "loss_codebook", "reconstruction_mse", "tau"}
+    for key in alone.keys():
+        assert torch.allclose(alone[key], full[key]), key

@@ -29,7 +29,7 @@ def test_cswm_trains_resumes_and_reports(tmp_path):
     run = tmp_path / "cswm"
     saved = torch.load(run / "checkpoint.pt", weights_only=True)
     assert saved["model_config"]["encoder"] == "small" and saved["model_config"]["action_binding"] == "per_object"
-    assert saved["config"]["optim"]["warmup_steps"] == 40  # experiment=quick shrinks C-SWM's optimisation too
+    assert saved["config"]["optim"]["warmup_steps"] == 200  # experiment=quick shrinks C-SWM's optimisation too
     for tag in ("train/loss_transition", "train/loss_negative", "train/energy_positive", "val/hits_at_1"):
         assert (run / "logs" / "scalars" / f"{tag}.csv").exists(), tag
     assert "### C-SWM on shapes" in res.stdout and "| C-SWM |" in res.stdout and "MSE" not in res.stdout

@@ -30,6 +30,9 @@ def _args(tmp: Path, run: str, *extra: str) -> list[str]:
         f"run_dir={tmp / run}",
         "optim.batch_size=4",
         "optim.max_steps=6",
+        "optim.dvae_warmup_steps=2",  # both phases of the quick experiment's schedule in 6 steps
+        "optim.codebook_steps=2",
+        "optim.tau_steps=4",
         "validation.every=3",
         "validation.batches=1",
         "validation.horizons=[1,3]",
@@ -69,11 +72,14 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
 
 
 def test_resume_gives_the_same_run(tmp_path):
-    straight = _run(_args(tmp_path, "straight"))
+    # the interruption is simulated by a shorter first run; a cosine schedule depends on the run's
+    # length, so this test keeps the rates constant (a real interruption keeps the config)
+    const = "optim.lr_schedule=constant"
+    straight = _run(_args(tmp_path, "straight", const))
     assert straight.returncode == 0, straight.stderr[-3000:]
-    first = _run(_args(tmp_path, "resumed", "optim.max_steps=3"))
+    first = _run(_args(tmp_path, "resumed", "optim.max_steps=3", const))
     assert first.returncode == 0, first.stderr[-3000:]
-    second = _run(_args(tmp_path, "resumed", "resume=true"))
+    second = _run(_args(tmp_path, "resumed", "resume=true", const))
     assert second.returncode == 0, second.stderr[-3000:]
     a, b = _final_params(tmp_path / "straight"), _final_params(tmp_path / "resumed")
     assert a.keys() == b.keys()
@@ -141,8 +147,14 @@ def test_every_yaml_composes():
                 OmegaConf.to_container(cfg, resolve=True)
         paper = compose("train", overrides=["experiment=paper", "env=trifinger_stack"])
         assert paper.optim.batch_size == 128 and paper.optim.epochs == 150 and paper.env.train_episodes == 1200
-        quick = compose("train")
-        assert quick.env.name == "pong" and quick.optim.max_steps == 240
+        quick = compose("train")  # the README's main job: COMPAS (small) on 2D Shapes at 20 px
+        assert (quick.env.name, quick.model.preset, quick.optim.max_steps) == ("shapes", "small", 3400)
+        assert quick.env.eval_episodes >= 200 and quick.validation.pool_size is None and quick.validation.ties == "pessimistic"
+        pong = compose("train", overrides=["experiment=pong_quick"])
+        assert (pong.env.name, pong.model.preset, pong.optim.max_steps) == ("pong", "paper", 240)
+        paper = compose("train", overrides=["experiment=paper"])  # the paper's settings, untouched
+        assert (paper.env.name, paper.model.preset, paper.optim.codebook_coef, paper.optim.dvae_warmup_steps) == ("pong", "paper", 0.0, 0)
+        assert paper.optim.lr_schedule == "constant" and paper.model.position_std is None
         with pytest.raises(Exception, match="nonexistent"):
             compose("train", overrides=["optim.nonexistent=1"])
 

@@ -11,9 +11,9 @@ env:
   eval_episodes: 200
 optim:
   batch_size: 64
-  max_steps: 4200
+  max_steps: 3400
   dvae_lr: 1.0e-3
-  lr: 3.0e-4
+  lr: 5.0e-4
   warmup_steps: 200
   tau_end: 0.1
   tau_steps: 800
