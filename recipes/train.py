@@ -178,12 +178,13 @@ def main(cfg: DictConfig) -> None:
             batch = shard(train_ds.sample_transitions().reshape(-1), ctx).to(device)
             torch.manual_seed(step_seed(cfg.seed, step, stream=1 + ctx.rank))  # this rank's noise
             if not cswm and o.codebook_coef > 0 and o.codebook_steps is not None:
-                # the codebook term fades out linearly over its first steps (an abrupt stop let
-                # the dVAE's reconstruction blow up a few dozen steps later)
+                # the codebook term fades out linearly over its first steps: it separates the
+                # objects' codes early, but held on it keeps every code soft and unstable
                 loss_fn.codebook_coef.fill_(o.codebook_coef * max(0.0, 1.0 - step / o.codebook_steps))
             with autocast:
                 # a dVAE warm start trains the tokenizer alone: the slots never see unsettled tokens
-                out = loss_fn.tokenizer_losses(batch) if step < o.dvae_warmup_steps and not cswm else loss_fn(batch)
+                warm = step < o.dvae_warmup_steps and not cswm
+                out = loss_fn.tokenizer_losses(batch) if warm else loss_fn(batch)
                 loss = sum(v for k, v in out.items() if k.startswith("loss_"))
             finite = torch.isfinite(loss.detach()).float()
             if ctx.distributed:
@@ -193,7 +194,8 @@ def main(cfg: DictConfig) -> None:
                 raise TrainingDiverged(f"Non-finite loss ({loss.item()}) at step {step}; stopping. {where}.")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            average_gradients(params, ctx)
+            # in the dVAE warm start only the dVAE has gradients; the rest must not take Adam steps
+            average_gradients(list(world_model.tokenizer.parameters()) if warm else params, ctx)
             if o.grad_clip is not None:
                 # per parameter group: one global norm would let the token losses' gradients
                 # shrink the dVAE's steps, which the paper trains from L_rec alone
@@ -210,7 +212,8 @@ def main(cfg: DictConfig) -> None:
                 t_last, samples = now, 0
                 scalars = {f"train/{k}": v.detach().item() for k, v in out.items()}
                 scalars.update({"train/loss": loss.detach().item(), "time/samples_per_s": rate})
-                history.append((step, scalars["train/loss"]))
+                if cswm or step > o.dvae_warmup_steps:  # the summary compares losses of the whole model
+                    history.append((step, scalars["train/loss"]))
                 scalars.update({f"train/lr_{g['name']}": g["lr"] for g in optimizer.param_groups})
                 if logger is not None:
                     for name, value in scalars.items():

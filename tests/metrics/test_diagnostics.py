@@ -58,7 +58,7 @@ def test_diagnose_reports_every_figure_and_restores_state():
     rng = torch.get_rng_state()
     d = diagnose(wm, ds, batch_size=8, batches=2)
     assert torch.equal(torch.get_rng_state(), rng) and wm.training
-    for key in ("tokens_distinct", "fg_non_background_share", "accuracy_object", "slot_gap_next",
+    for key in ("tokens_distinct", "fg_non_background_share", "fg_fill_mse", "accuracy_object", "slot_gap_next",
                 "object_recall", "mask_entropy", "slot_distance_rel"):  # fmt: skip
         assert math.isfinite(d[key]), key
     assert "changed_recall" in d  # NaN when no token changes (an untrained dVAE: one token)
@@ -84,6 +84,9 @@ def test_collapse_warnings_name_each_failure():
     healthy = {"tokens_distinct": 6, "fg_non_background_share": 1.0, "slot_gap_next": 0.5, "mask_entropy": 0.3,
                "slot_distance_rel": 0.8, "object_recall": 0.9, "copy_object_recall": 0.8}  # fmt: skip
     assert collapse_warnings(healthy) == []
+    assert collapse_warnings({**healthy, "fg_reconstruction_mse": 0.001, "fg_fill_mse": 0.3}) == []
+    lost = collapse_warnings({**healthy, "fg_reconstruction_mse": 0.29, "fg_fill_mse": 0.3})
+    assert len(lost) == 1 and "objects are lost" in lost[0]
     cases = {
         "tokens_distinct": (1, "dVAE codebook collapse"),
         "fg_non_background_share": (0.0, "dVAE codebook collapse"),

@@ -35,6 +35,21 @@ THRESHOLDS = {
 """Limits below (above, for ``mask_entropy``) which :func:`collapse_warnings` warns."""
 
 
+def _background(pixels: torch.Tensor) -> torch.Tensor:
+    """The most common colour of each frame ``uint8 [B, 3, H, W]`` as ``int64 [B, 3, 1, 1]``."""
+    px = pixels.to(torch.int64)
+    code = (px[:, 0] << 16) | (px[:, 1] << 8) | px[:, 2]  # [B, H, W]
+    mode = code.flatten(1).mode(dim=1).values  # [B]
+    return torch.stack([(mode >> 16) & 255, (mode >> 8) & 255, mode & 255], dim=1).view(-1, 3, 1, 1)
+
+
+def foreground_pixels(pixels: torch.Tensor, threshold: float = 0.1) -> torch.Tensor:
+    """``bool [B, H, W]``: pixels that differ from their frame's most common colour by more than
+    ``threshold`` (in [0, 1] units) in some channel."""
+    diff = (pixels.to(torch.int64) - _background(pixels)).abs().amax(dim=1).float() / 255.0
+    return diff > threshold
+
+
 def foreground_patches(pixels: torch.Tensor, patch: int, threshold: float = 0.1) -> torch.Tensor:
     """``bool [B, N]``: patches of ``pixels uint8 [B, 3, H, W]`` that differ from the frame's most
     common colour by more than ``threshold`` (in [0, 1] units) somewhere.
@@ -44,13 +59,8 @@ def foreground_patches(pixels: torch.Tensor, patch: int, threshold: float = 0.1)
         >>> foreground_patches(px, 4).tolist()
         [[False, False, False, True]]
     """
-    px = pixels.to(torch.int64)
-    b = px.shape[0]
-    code = (px[:, 0] << 16) | (px[:, 1] << 8) | px[:, 2]  # [B, H, W]
-    mode = code.flatten(1).mode(dim=1).values  # [B]
-    background = torch.stack([(mode >> 16) & 255, (mode >> 8) & 255, mode & 255], dim=1)  # [B, 3]
-    diff = (px - background.view(b, 3, 1, 1)).abs().amax(dim=1).float() / 255.0  # [B, H, W]
-    return F.max_pool2d(diff.unsqueeze(1), patch).flatten(1) > threshold
+    fg = foreground_pixels(pixels, threshold).float().unsqueeze(1)
+    return F.max_pool2d(fg, patch).flatten(1) > 0
 
 
 def _usage(tokens: torch.Tensor, vocab: int) -> tuple[int, float]:
@@ -91,6 +101,9 @@ def diagnose(
           ``fg_tokens_distinct``, ``fg_tokens_perplexity``: over foreground patches;
           ``fg_non_background_share``: foreground patches whose token differs from their frame's
           most common token (0: the objects are painted as background);
+        - ``fg_reconstruction_mse``: the dVAE's error on foreground pixels (hard tokens), beside
+          ``fg_fill_mse``, the error of painting them with the background colour (a dVAE that
+          drops the objects has the first about as large as the second);
         - ``accuracy_background``, ``accuracy_object``: teacher-forced next-frame token accuracy
           on background and on foreground patches of frame t+1;
         - ``slot_gap_current``, ``slot_gap_next``: teacher-forced cross-entropy with the slots
@@ -138,6 +151,17 @@ def diagnose(
             out["fg_tokens_distinct"], out["fg_tokens_perplexity"] = _usage(tokens[fg], vocab)
             mode_token = tokens.mode(dim=1).values.unsqueeze(1)
             out["fg_non_background_share"] = _share((tokens != mode_token)[fg])
+            # does the dVAE keep the objects? its error on foreground pixels against painting them
+            # with the frame's background colour
+            x = pixels.float() / 255.0
+            fg_px = foreground_pixels(pixels)  # [B, H, W]
+            if fg_px.any():
+                recon = tokenizer.decode(tokens).float()
+                fill = (_background(pixels).float() / 255.0).expand_as(x)
+                out["fg_reconstruction_mse"] = float((recon - x).pow(2).mean(1)[fg_px].mean())
+                out["fg_fill_mse"] = float((fill - x).pow(2).mean(1)[fg_px].mean())
+            else:
+                out["fg_reconstruction_mse"] = out["fg_fill_mse"] = float("nan")
 
             ce = {}
             for name, s in (("own", slots), ("shuffled", shuffled)):
@@ -194,12 +218,16 @@ def collapse_warnings(diagnostics: dict[str, Any]) -> list[str]:
             return False
         return value > t[name] if above else value < t[name]
 
-    if d.get("tokens_distinct", 2) <= 1 or bad("fg_non_background_share"):
+    fill = d.get("fg_fill_mse")
+    drops = fill is not None and fill == fill and d.get("fg_reconstruction_mse", 0.0) > 0.5 * fill
+    if d.get("tokens_distinct", 2) <= 1 or bad("fg_non_background_share") or drops:
         found.append(
             "dVAE codebook collapse: "
             f"{d.get('tokens_distinct')} distinct token(s), "
             f"{d.get('fg_non_background_share', float('nan')):.2f} of foreground patches get a non-background "
-            f"token (< {t['fg_non_background_share']}): the objects are painted as background."
+            f"token (< {t['fg_non_background_share']}), foreground reconstruction error "
+            f"{d.get('fg_reconstruction_mse', float('nan')):.4f} vs {d.get('fg_fill_mse', float('nan')):.4f} "
+            "for painting the background: the objects are lost."
         )
     if bad("slot_gap_next"):
         found.append(
