@@ -2,10 +2,10 @@
 object in its own token, a decoder that depends on the slots, and ranks held-out 1-step
 predictions far above chance under pessimistic ties (issue 11, point 5).
 
-Beating the copy baseline at 3 steps takes longer than a test may: 1500 steps of this model gave
-HITS@1 0.82 / 0.37 at 1 / 3 steps against copy's 0.97 / 0.80 on this data (about 4 minutes);
-the main job (11 minutes) beats copy at 5 and 10 steps (README, "Results"). On the code before
-the fixes the dVAE merged objects and the slot-dependence gap was 0.00."""
+Beating the copy baseline at 3 steps takes longer than a test may: here (850 steps, 95 s on the
+2-core machine) HITS@1 is 0.94 / 0.68 at 1 / 3 steps against copy's 0.94 / 0.76; the main job
+(11 minutes) beats copy at 5 and 10 steps (README, "Results"). On the code before the fixes the
+dVAE merged objects and the slot-dependence gap was 0.00."""
 
 from __future__ import annotations
 
@@ -25,10 +25,10 @@ from torchrl_compas.training.helpers import action_spec_of
 from torchrl_compas.training.schedules import cosine_tau, linear_warmup
 
 BF16 = torch.backends.mkldnn.is_available() and os.environ.get("LEARNING_TEST_BF16", "1") == "1"
-STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "1000"))  # after the dVAE warm start
+STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
 
 
-def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 500, lr: float = 5e-4):
+def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr: float = 5e-4):
     """The CPU main job's recipe in miniature: a dVAE warm start with the codebook term fading
     out, then the whole model with a linear warmup and a cosine decay."""
     torch.manual_seed(seed)
@@ -57,7 +57,7 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 500, lr:
 
 
 @pytest.mark.slow
-def test_small_compas_beats_the_copy_baseline_on_shapes(tmp_path):
+def test_small_compas_reads_its_slots_and_ranks_far_above_chance(tmp_path):
     t0 = time.perf_counter()
     train = collect_dataset("shapes", tmp_path / "train", episodes=300, steps=30, seed=0, image_size=20, progress=False)
     held_out = collect_dataset("shapes", tmp_path / "eval", episodes=100, steps=10, seed=1, image_size=20, progress=False)
@@ -72,4 +72,4 @@ def test_small_compas_beats_the_copy_baseline_on_shapes(tmp_path):
     assert diag["tokens_distinct"] >= 6, (summary, diag)  # background + five objects, none merged
     assert diag["slot_gap_next"] > 0.5, (summary, diag)  # the decoder reads the slots
     assert diag["mask_entropy"] < 0.9, (summary, diag)  # slot masks are not uniform
-    assert summary[1][0] > 0.4, (summary, diag, elapsed)  # chance is 0.01 (pool 100)
+    assert summary[1][0] > 0.6, (summary, diag, elapsed)  # chance is 0.01 (pool 100)

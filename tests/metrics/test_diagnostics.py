@@ -7,7 +7,13 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
-from torchrl_compas.metrics.diagnostics import THRESHOLDS, _usage, collapse_warnings, diagnose, foreground_patches
+from torchrl_compas.metrics.diagnostics import (
+    THRESHOLDS,
+    _usage,
+    collapse_warnings,
+    diagnose,
+    foreground_patches,
+)
 
 
 def test_foreground_patches_against_the_mode_colour():

@@ -114,6 +114,7 @@ def test_ddp_two_processes_match_one(tmp_path):
     deterministic = [
         "model.slot_init=learned", "optim.gumbel_noise=false", "validation.every=0",
         "validation.final_eval=false", "optim.max_steps=3",
+        "optim.codebook_coef=0",  # the codebook term is the entropy of the per-rank usage: not additive
     ]  # fmt: skip
     single = _run(_args(tmp_path, "single", *deterministic))
     assert single.returncode == 0, single.stderr[-3000:]

@@ -39,7 +39,9 @@ class COMPASLoss(LossModule):
       first steps of a dVAE warm start only (``optim.codebook_steps``) and lets the codes
       sharpen before the transformer trains. Without it the dVAE merged two of the five 2D
       Shapes objects into one token in 5 of 10 seeds (20 px, vocabulary 64); with 200 steps
-      at ``0.01`` then 200 without, in none of 8, and the background stayed one token.
+      at ``0.01`` then 200 without, in none of 8, and the background stayed one token. Under
+      data parallelism each rank averages the usage over its own shard (like BatchNorm
+      statistics), so a DDP run with this term differs slightly from a single-process one.
 
     Two optional heads, each trained on detached slots (they never change the representation):
 
