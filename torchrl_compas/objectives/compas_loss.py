@@ -38,7 +38,7 @@ class COMPASLoss(LossModule):
       codes soft (their argmax flips from step to step), so the recipe applies it during the
       first steps of a dVAE warm start only (``optim.codebook_steps``) and lets the codes
       sharpen before the transformer trains. Without it the dVAE merged two of the five 2D
-      Shapes objects into one token in 5 of 10 seeds (20 px, vocabulary 64); with 200 steps
+      Shapes objects into one token in 2 of 4 seeds (20 px, vocabulary 64; 2 of 4 at 512); with 200 steps
       at ``0.01`` then 200 without, in none of 8, and the background stayed one token. Under
       data parallelism each rank averages the usage over its own shard (like BatchNorm
       statistics), so a DDP run with this term differs slightly from a single-process one.
