@@ -18,6 +18,7 @@ import json
 import os
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -26,8 +27,8 @@ import torch  # noqa: E402
 from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model  # noqa: E402
 from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose  # noqa: E402
-from torchrl_compas.training.helpers import action_spec_of  # noqa: E402
-from torchrl_compas.training.schedules import cosine_tau, linear_warmup  # noqa: E402
+from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer  # noqa: E402
+from torchrl_compas.training.schedules import cosine_tau, linear_fade  # noqa: E402
 
 
 def main() -> None:
@@ -60,10 +61,9 @@ def main() -> None:
     torch.manual_seed(0)
     wm = make_compas_world_model(cfg, action_spec_of(splits["train"])).to(device)
     loss_fn = COMPASLoss(wm, codebook_coef=0.0 if args.paper else 0.01).to(device)
-    dvae = list(wm.tokenizer.parameters())
-    rest = [q for q in wm.parameters() if all(q is not d for d in dvae)]
-    opt = torch.optim.Adam([{"params": dvae, "lr": 1e-3}, {"params": rest, "lr": 3e-4}])
     warm, codebook_steps, tau_steps = (0, 0, 30_000) if args.paper else (800, 500, 800)
+    schedule = SimpleNamespace(dvae_lr=1e-3, lr=3e-4, warmup_steps=200, lr_schedule="constant", dvae_warmup_steps=warm)
+    opt, scheduler = make_optimizer(wm, schedule)
     autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.precision == "bf16")
     if device.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
@@ -72,17 +72,16 @@ def main() -> None:
     while time.perf_counter() < end:
         wm.tokenizer.set_tau(cosine_tau(step, 1.0, 0.1, tau_steps))
         if codebook_steps:
-            loss_fn.codebook_coef.fill_(0.01 * max(0.0, 1.0 - step / codebook_steps))
-        opt.param_groups[1]["lr"] = 3e-4 * linear_warmup(step - warm, 200)
+            loss_fn.codebook_coef.fill_(0.01 * linear_fade(step, codebook_steps))
         batch = splits["train"].sample_transitions().reshape(-1).to(device)
         with autocast:
             out = loss_fn.tokenizer_losses(batch) if step < warm else loss_fn(batch)
             loss = sum(v for k, v in out.items() if k.startswith("loss_"))
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        for group in opt.param_groups:
-            torch.nn.utils.clip_grad_norm_(group["params"], 1.0)
+        clip_grad_norm_per_group(opt, 1.0)
         opt.step()
+        scheduler.step()
         step += 1
         samples += args.batch
         if step % args.every == 0 or time.perf_counter() >= end:

@@ -47,12 +47,13 @@ from torchrl_compas.training.distributed import (  # noqa: E402
 from torchrl_compas.training.helpers import (  # noqa: E402
     action_spec_of,
     build_model,
+    clip_grad_norm_per_group,
     make_logger,
     make_optimizer,
     step_seed,
     validate,
 )
-from torchrl_compas.training.schedules import cosine_tau  # noqa: E402
+from torchrl_compas.training.schedules import cosine_tau, linear_fade  # noqa: E402
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
 
@@ -177,10 +178,10 @@ def main(cfg: DictConfig) -> None:
             torch.manual_seed(step_seed(cfg.seed, step))  # the global batch: the same on every rank
             batch = shard(train_ds.sample_transitions().reshape(-1), ctx).to(device)
             torch.manual_seed(step_seed(cfg.seed, step, stream=1 + ctx.rank))  # this rank's noise
-            if not cswm and o.codebook_coef > 0 and o.codebook_steps is not None:
+            if not cswm and o.codebook_coef > 0:
                 # the codebook term fades out linearly over its first steps: it separates the
                 # objects' codes early, but held on it keeps every code soft and unstable
-                loss_fn.codebook_coef.fill_(o.codebook_coef * max(0.0, 1.0 - step / o.codebook_steps))
+                loss_fn.codebook_coef.fill_(o.codebook_coef * linear_fade(step, o.codebook_steps))
             with autocast:
                 # a dVAE warm start trains the tokenizer alone: the slots never see unsettled tokens
                 warm = step < o.dvae_warmup_steps and not cswm
@@ -197,10 +198,7 @@ def main(cfg: DictConfig) -> None:
             # in the dVAE warm start only the dVAE has gradients; the rest must not take Adam steps
             average_gradients(list(world_model.tokenizer.parameters()) if warm else params, ctx)
             if o.grad_clip is not None:
-                # per parameter group: one global norm would let the token losses' gradients
-                # shrink the dVAE's steps, which the paper trains from L_rec alone
-                for group in optimizer.param_groups:
-                    torch.nn.utils.clip_grad_norm_(group["params"], o.grad_clip)
+                clip_grad_norm_per_group(optimizer, o.grad_clip)
             optimizer.step()
             scheduler.step()
             step += 1

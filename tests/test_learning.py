@@ -3,15 +3,15 @@ object in its own token, a decoder that depends on the slots, and ranks held-out
 predictions far above chance under pessimistic ties (issue 11, point 5).
 
 Beating the copy baseline at 3 steps takes longer than a test may: here (850 steps, 95 s on the
-2-core machine) HITS@1 is 0.94 / 0.68 at 1 / 3 steps against copy's 0.94 / 0.76; the main job
+2-core machine) HITS@1 is 0.93 / 0.60 at 1 / 3 steps against copy's 0.92 / 0.73; the main job
 (11 minutes) beats copy at 5 and 10 steps (README, "Results"). On the code before the fixes the
 dVAE merged objects and the slot-dependence gap was 0.00."""
 
 from __future__ import annotations
 
-import math
 import os
 import time
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -21,8 +21,8 @@ from torchrl_compas.config import TransformerConfig
 from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import diagnose
-from torchrl_compas.training.helpers import action_spec_of
-from torchrl_compas.training.schedules import cosine_tau, linear_warmup
+from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer
+from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 BF16 = torch.backends.mkldnn.is_available() and os.environ.get("LEARNING_TEST_BF16", "1") == "1"
 STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
@@ -36,23 +36,20 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr:
     cfg.transformer = TransformerConfig(layers=2, heads=4, width=128)
     wm = make_compas_world_model(cfg, action_spec_of(train))
     loss_fn = COMPASLoss(wm, codebook_coef=0.01)
-    dvae = list(wm.tokenizer.parameters())
-    rest = [p for p in wm.parameters() if all(p is not q for q in dvae)]
-    opt = torch.optim.Adam([{"params": dvae, "lr": 1e-3}, {"params": rest, "lr": lr}])
+    schedule = SimpleNamespace(dvae_lr=1e-3, lr=lr, warmup_steps=100, lr_schedule="cosine", dvae_warmup_steps=warm)
+    opt, scheduler = make_optimizer(wm, schedule, total_steps=warm + steps)
     for step in range(warm + steps):
         wm.tokenizer.set_tau(cosine_tau(step, 1.0, 0.1, warm))
-        loss_fn.codebook_coef.fill_(0.01 * max(0.0, 1.0 - step / 300))
-        s = step - warm
-        opt.param_groups[1]["lr"] = lr * linear_warmup(s, 100) * 0.5 * (1 + math.cos(math.pi * min(max(s, 0) / steps, 1)))
+        loss_fn.codebook_coef.fill_(0.01 * linear_fade(step, 300))
         batch = train.sample_transitions().reshape(-1)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16):
             out = loss_fn.tokenizer_losses(batch) if step < warm else loss_fn(batch)
             loss = sum(v for k, v in out.items() if k.startswith("loss_"))
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        for group in opt.param_groups:
-            torch.nn.utils.clip_grad_norm_(group["params"], 1.0)
+        clip_grad_norm_per_group(opt, 1.0)
         opt.step()
+        scheduler.step()
     return wm.eval()
 
 

@@ -43,11 +43,19 @@ def _background(pixels: torch.Tensor) -> torch.Tensor:
     return torch.stack([(mode >> 16) & 255, (mode >> 8) & 255, mode & 255], dim=1).view(-1, 3, 1, 1)
 
 
-def foreground_pixels(pixels: torch.Tensor, threshold: float = 0.1) -> torch.Tensor:
-    """``bool [B, H, W]``: pixels that differ from their frame's most common colour by more than
-    ``threshold`` (in [0, 1] units) in some channel."""
-    diff = (pixels.to(torch.int64) - _background(pixels)).abs().amax(dim=1).float() / 255.0
+def foreground_pixels(
+    pixels: torch.Tensor, threshold: float = 0.1, background: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``bool [B, H, W]``: pixels that differ from their frame's most common colour (or the given
+    ``background [B, 3, 1, 1]``) by more than ``threshold`` (in [0, 1] units) in some channel."""
+    background = _background(pixels) if background is None else background
+    diff = (pixels.to(torch.int64) - background).abs().amax(dim=1).float() / 255.0
     return diff > threshold
+
+
+def _patches(foreground: torch.Tensor, patch: int) -> torch.Tensor:
+    """``bool [B, N]``: ``patch x patch`` cells of ``foreground [B, H, W]`` holding a True pixel."""
+    return F.max_pool2d(foreground.float().unsqueeze(1), patch).flatten(1) > 0
 
 
 def foreground_patches(pixels: torch.Tensor, patch: int, threshold: float = 0.1) -> torch.Tensor:
@@ -59,8 +67,7 @@ def foreground_patches(pixels: torch.Tensor, patch: int, threshold: float = 0.1)
         >>> foreground_patches(px, 4).tolist()
         [[False, False, False, True]]
     """
-    fg = foreground_pixels(pixels, threshold).float().unsqueeze(1)
-    return F.max_pool2d(fg, patch).flatten(1) > 0
+    return _patches(foreground_pixels(pixels, threshold), patch)
 
 
 def _usage(tokens: torch.Tensor, vocab: int) -> tuple[int, float]:
@@ -142,7 +149,9 @@ def diagnose(
             tokens, next_tokens = tokenizer.encode(pixels), tokenizer.encode(next_pixels)
             n = tokens.shape[-1]
             patch = pixels.shape[-1] // int(round(math.sqrt(n)))
-            fg, next_fg = foreground_patches(pixels, patch), foreground_patches(next_pixels, patch)
+            background = _background(pixels)
+            fg_px = foreground_pixels(pixels, background=background)  # [B, H, W]
+            fg, next_fg = _patches(fg_px, patch), foreground_patches(next_pixels, patch)
             slots, attn = encoder.encode(tokens)
             shuffled = slots.roll(1, dims=0)  # every row gets another transition's slots
 
@@ -154,10 +163,9 @@ def diagnose(
             # does the dVAE keep the objects? its error on foreground pixels against painting them
             # with the frame's background colour
             x = pixels.float() / 255.0
-            fg_px = foreground_pixels(pixels)  # [B, H, W]
             if fg_px.any():
                 recon = tokenizer.decode(tokens).float()
-                fill = (_background(pixels).float() / 255.0).expand_as(x)
+                fill = (background.float() / 255.0).expand_as(x)
                 out["fg_reconstruction_mse"] = float((recon - x).pow(2).mean(1)[fg_px].mean())
                 out["fg_fill_mse"] = float((fill - x).pow(2).mean(1)[fg_px].mean())
             else:

@@ -90,6 +90,13 @@ def make_optimizer(world_model, optim_cfg: Any, total_steps: int | None = None) 
     return optimizer, scheduler
 
 
+def clip_grad_norm_per_group(optimizer: torch.optim.Optimizer, max_norm: float) -> None:
+    """Clip the gradient norm of each parameter group on its own: one global norm would let the
+    token losses' gradients shrink the dVAE's steps, which the paper trains from L_rec alone."""
+    for group in optimizer.param_groups:
+        torch.nn.utils.clip_grad_norm_(group["params"], max_norm)
+
+
 def step_seed(seed: int, step: int, stream: int = 0) -> int:
     """A seed for one (step, stream): batches and noise are a function of the step, so that a
     resumed run draws exactly what an uninterrupted one would."""

@@ -26,3 +26,16 @@ def linear_warmup(step: int, warmup_steps: int) -> float:
     if warmup_steps <= 0:
         return 1.0
     return min(1.0, (step + 1) / warmup_steps)
+
+
+def linear_fade(step: int, steps: int | None) -> float:
+    """Factor falling linearly from 1 at step 0 to 0 at ``steps`` (1 throughout when None): the
+    codebook term's schedule, on during the first steps of a dVAE warm start only.
+
+    Examples:
+        >>> linear_fade(0, 4), linear_fade(2, 4), linear_fade(9, 4), linear_fade(9, None)
+        (1.0, 0.5, 0.0, 1.0)
+    """
+    if steps is None:
+        return 1.0
+    return max(0.0, 1.0 - step / max(steps, 1))
