@@ -25,7 +25,7 @@ import torch  # noqa: E402
 from hydra.core.config_store import ConfigStore  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
-from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
+from torchrl_compas.data import collect_dataset, load_dataset, split_seed  # noqa: E402
 from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation  # noqa: E402
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose  # noqa: E402
 from torchrl_compas.training import checkpoint as ckpt  # noqa: E402
@@ -33,6 +33,7 @@ from torchrl_compas.training.config import (  # noqa: E402
     MODEL_NAMES,
     TrainConfig,
     check_config,
+    collect_hint,
     dataset_path,
     image_size,
     is_cswm,
@@ -53,6 +54,7 @@ from torchrl_compas.training.helpers import (  # noqa: E402
     step_seed,
     validate,
 )
+from torchrl_compas.training.runs import claim_run_dir, truncate_scalar_logs  # noqa: E402
 from torchrl_compas.training.schedules import cosine_tau, linear_fade  # noqa: E402
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
@@ -63,18 +65,19 @@ class TrainingDiverged(RuntimeError):
 
 
 def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
-    """Load a split, collecting it first (on rank 0) when missing and ``env.collect`` is true."""
+    """Load a split, collecting it first (on rank 0) when missing (or always, with
+    ``env.overwrite``) and ``env.collect`` is true."""
     path = dataset_path(cfg, split)
-    if ctx.is_main and not (path / "metadata.json").exists():
+    if ctx.is_main and (cfg.env.overwrite or not (path / "metadata.json").exists()):
         if not cfg.env.collect:
             raise FileNotFoundError(
                 f"No {split} dataset at {str(path)!r} and env.collect=false. Collect it with "
-                f"`python recipes/collect.py --env {cfg.env.name}` or run with env.collect=true."
+                f"`{collect_hint(cfg, split)}`, or run with env.collect=true."
             )
         episodes = cfg.env.train_episodes if split == "train" else cfg.env.eval_episodes
         collect_dataset(
-            cfg.env.name, path, episodes=episodes, steps=cfg.env.steps, seed=cfg.seed * 2 + (split != "train"),
-            image_size=image_size(cfg), workers=cfg.env.workers, progress=cfg.progress,
+            cfg.env.name, path, episodes=episodes, steps=cfg.env.steps, seed=split_seed(split, cfg.env.data_seed),
+            image_size=image_size(cfg), workers=cfg.env.workers, progress=cfg.progress, overwrite=cfg.env.overwrite,
         )  # fmt: skip
     if ctx.distributed:
         torch.distributed.barrier()
@@ -82,13 +85,27 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
 
 
 def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:
-    mismatched = [k for k in ("env", "model") if saved["config"][k] != OmegaConf.to_container(cfg[k], resolve=True)]
+    """A resumed run must continue exactly the run in the checkpoint: the same env, model,
+    optimisation, seed and precision (refused otherwise, naming the keys). Only the length may
+    change (``optim.max_steps`` / ``optim.epochs``), and only with a constant learning rate,
+    because a cosine schedule is drawn over the whole length."""
+    now = OmegaConf.to_container(cfg, resolve=True)
+    then = saved["config"]
+    differ = [k for k in ("env", "model") if then.get(k) != now[k]]
     if saved["model_config"] != model_cfg.to_dict():
-        mismatched.append("model architecture")
-    if mismatched:
+        differ.append("model architecture")
+    length = ("max_steps", "epochs")
+    for k, value in now["optim"].items():
+        old = then["optim"].get(k)
+        if old != value and (k not in length or now["optim"]["lr_schedule"] != "constant"):
+            why = f" (lr_schedule={now['optim']['lr_schedule']} spreads its rates over the run's length)" if k in length else ""
+            differ.append(f"optim.{k} {old!r} -> {value!r}{why}")
+    differ += [f"{k} {then.get(k)!r} -> {now[k]!r}" for k in ("seed", "precision") if then.get(k) != now[k]]
+    if differ:
         raise ValueError(
-            f"The checkpoint in {cfg.run_dir!r} comes from another config ({', '.join(mismatched)} differ). "
-            f"Resume with the run's own config.yaml, or pick a new run_dir."
+            f"The checkpoint in {cfg.run_dir!r} comes from another config ({'; '.join(differ)}). A resumed run "
+            f"continues the same run: resume with the run's own config.yaml, or start a new run_dir "
+            f"(overwrite=true replaces this one)."
         )
 
 
@@ -100,6 +117,8 @@ def main(cfg: DictConfig) -> None:
     ctx = init_distributed(cfg.device)
     run_dir = Path(cfg.run_dir)
     device = ctx.device
+    # before any work: a new run never lands on an old one, a resume needs a checkpoint
+    claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite, delete=ctx.is_main)
 
     # Data: (t, t+1) transitions from the train split, held-out episodes for validation.
     train_ds = get_dataset(cfg, "train", ctx, cfg.optim.batch_size)
@@ -122,8 +141,11 @@ def main(cfg: DictConfig) -> None:
 
     # Resume: model, optimiser, scheduler, step and RNG states from the last checkpoint.
     step = 0
+    train_seconds = 0.0  # wall time in training steps, without validation and checkpoints
     ckpt_path = run_dir / ckpt.LATEST
-    if cfg.resume and ckpt_path.exists():
+    if cfg.resume:
+        if not ckpt_path.exists():  # a kill between the two renames of a save leaves only the previous one
+            os.replace(run_dir / ckpt.PREVIOUS, ckpt_path)
         saved = ckpt.load_checkpoint(ckpt_path, map_location=device)
         check_resumable(saved, cfg, model_cfg)
         world_model.load_state_dict(saved["model"])
@@ -131,6 +153,7 @@ def main(cfg: DictConfig) -> None:
         scheduler.load_state_dict(saved["scheduler"])
         ckpt.set_rng_state(saved["rng"])
         step = int(saved["step"])
+        train_seconds = float(saved.get("train_seconds", 0.0))
     broadcast_parameters(world_model, ctx)
     if cfg.compile and cswm:
         world_model.encoder.encoder.compile()
@@ -144,6 +167,8 @@ def main(cfg: DictConfig) -> None:
         if ctx.distributed:
             print(f"data parallel: {ctx.world_size} ranks, {len(range(0, o.batch_size, ctx.world_size))} samples per rank")
         run_dir.mkdir(parents=True, exist_ok=True)
+        if step > 0:  # resumed: the steps after the checkpoint are logged again, each step once
+            truncate_scalar_logs(run_dir, step)
         (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
         logger = make_logger(cfg.logger.backend, str(run_dir), cfg.logger.project)
 
@@ -155,11 +180,18 @@ def main(cfg: DictConfig) -> None:
             "optimizer": optimizer.state_dict(),
             "scheduler": scheduler.state_dict(),
             "step": at_step,
+            "train_seconds": train_seconds,
             "rng": ckpt.rng_state(),
             "config": OmegaConf.to_container(cfg, resolve=True),
             "model_config": model_cfg.to_dict(),
         }
-        ckpt.save_checkpoint(ckpt_path, state)
+        bad = ckpt.non_finite({"model": state["model"], "optimizer": state["optimizer"]})
+        if bad:  # a checkpoint is good only when its weights and optimiser moments are finite
+            raise TrainingDiverged(
+                f"Non-finite values after step {at_step} in {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}; "
+                f"not saved"
+            )
+        ckpt.save_checkpoint(ckpt_path, state, keep_previous=True)
 
     bar = None
     if ctx.is_main and cfg.progress:
@@ -167,10 +199,30 @@ def main(cfg: DictConfig) -> None:
 
         bar = tqdm(total=total_steps, initial=step, desc=f"train {cfg.env.name}", dynamic_ncols=True)
     autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
-    last_good = step if ckpt_path.exists() else None
+    last_saved = step if cfg.resume else None  # the step of checkpoint.pt
+
+    def last_good(diverged_at: int) -> str:
+        """Where the last good checkpoint is after a divergence at ``diverged_at``. The checkpoint
+        of that very step holds the weights whose loss is non-finite: it is set aside (as
+        checkpoint.bad.pt) and the previous one restored."""
+        if last_saved is None or not ctx.is_main:
+            return "no checkpoint had been written yet"
+        if last_saved < diverged_at:
+            return f"the last good checkpoint (step {last_saved}) is kept at {ckpt_path}"
+        os.replace(ckpt_path, run_dir / "checkpoint.bad.pt")
+        prev = run_dir / ckpt.PREVIOUS
+        if not prev.exists():
+            return (f"the checkpoint of step {last_saved} gives this loss and there is no earlier one; it was "
+                    f"moved to checkpoint.bad.pt. Start again with overwrite=true")  # fmt: skip
+        os.replace(prev, ckpt_path)
+        good = int(ckpt.load_checkpoint(ckpt_path)["step"])
+        return (f"the checkpoint of step {last_saved} gives this loss (moved to checkpoint.bad.pt); the previous "
+                f"one, step {good}, is restored at {ckpt_path}")  # fmt: skip
+
     world_model.train()
     t_last, samples = time.perf_counter(), 0
     history: list[tuple[int, float]] = []  # (step, total loss) as logged
+    t_clock = time.perf_counter()
     try:
         while step < total_steps:
             if not cswm:
@@ -191,8 +243,7 @@ def main(cfg: DictConfig) -> None:
             if ctx.distributed:
                 torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
             if finite.item() < 1:
-                where = f"the last good checkpoint (step {last_good}) is kept at {ckpt_path}" if last_good is not None else "no checkpoint had been written yet"
-                raise TrainingDiverged(f"Non-finite loss ({loss.item()}) at step {step}; stopping. {where}.")
+                raise TrainingDiverged(f"Non-finite loss ({loss.item()}) at step {step}; stopping. {last_good(step)}.")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             # in the dVAE warm start only the dVAE has gradients; the rest must not take Adam steps
@@ -224,11 +275,22 @@ def main(cfg: DictConfig) -> None:
                 bar.update(1)
             every = cfg.validation.every
             if every > 0 and ctx.is_main and (step % every == 0 or step == total_steps):
+                now = time.perf_counter()
+                train_seconds += now - t_clock
                 val = validate(loss_fn, val_ds, cfg.validation.batches, device, cfg.seed)
                 one_step = evaluate(world_model, val_ds, horizons=[1], pool_size=min(50, val_ds.num_episodes),
                                     ties=cfg.validation.ties, distance=cfg.validation.distance, seed=cfg.seed,
                                     device=device)  # fmt: skip
                 val["hits_at_1"], val["mrr"] = one_step["model"][1]["hits_at_1"], one_step["model"][1]["mrr"]
+                curve = sorted({h for h in cfg.validation.curve_horizons if h < val_ds.steps})
+                if curve:  # a quality-vs-time curve: the final evaluation's protocol at these horizons
+                    ranked = evaluate(world_model, val_ds, horizons=curve, pool_size=cfg.validation.pool_size,
+                                      ties=cfg.validation.ties, distance=cfg.validation.distance, seed=cfg.seed,
+                                      device=device)  # fmt: skip
+                    for h in curve:
+                        val[f"hits_at_1_h{h}"] = ranked["model"][h]["hits_at_1"]
+                        val[f"copy_hits_at_1_h{h}"] = ranked["copy"][h]["hits_at_1"]
+                val["train_minutes"] = train_seconds / 60
                 warnings = []
                 if not cswm:  # collapse diagnostics: codebook, slot dependence, free-running recall, masks
                     diag = diagnose(world_model, val_ds, seed=cfg.seed, device=device)
@@ -243,15 +305,22 @@ def main(cfg: DictConfig) -> None:
                         parts += [f"next-token accuracy {val['accuracy_next_tokens']:.3f}",
                                   f"reconstruction MSE {val['reconstruction_mse']:.5f}"]  # fmt: skip
                     parts.append(f"1-step HITS@1 {val['hits_at_1']:.2f} / MRR {val['mrr']:.2f}")
+                    parts += [f"{h}-step HITS@1 {val[f'hits_at_1_h{h}']:.2f} (copy {val[f'copy_hits_at_1_h{h}']:.2f})" for h in curve]
                     if "slot_gap_next" in val:
                         parts += [f"slot gap {val['slot_gap_next']:.3f}", f"object recall {val['object_recall']:.2f}",
                                   f"changed recall {val['changed_recall']:.2f}"]  # fmt: skip
                     (bar.write if bar is not None else print)(", ".join(parts))
                 for line in warnings:
                     print(f"warning (step {step}): {line}", file=sys.stderr)
+                t_clock = time.perf_counter()
             if step % cfg.checkpoint.every == 0 or step == total_steps:
-                save(step)
-                last_good = step
+                train_seconds += time.perf_counter() - t_clock
+                try:
+                    save(step)
+                except TrainingDiverged as err:
+                    raise TrainingDiverged(f"{err}; stopping. {last_good(step + 1)}.") from err
+                last_saved = step
+                t_clock = time.perf_counter()
     except TrainingDiverged as err:
         if bar is not None:
             bar.close()

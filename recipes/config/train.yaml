@@ -22,6 +22,7 @@ precision: fp32       # fp32 | bf16 (autocast; CPUs with AMX and GPUs)
 compile: false        # torch.compile the dVAE and the transformer
 threads: null         # torch CPU threads (null: torch's default); set 1 per run when several runs share the cores
 resume: false         # continue from ${run_dir}/checkpoint.pt (same config required)
+overwrite: false      # start afresh in a run_dir that holds a run (deletes its checkpoints, logs, reports); else refused
 progress: true        # tqdm progress bar (rank 0)
 run_dir: runs/${env.name}-${model.preset}-seed${seed}   # config.yaml, logs/, checkpoint.pt
 

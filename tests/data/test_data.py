@@ -116,7 +116,7 @@ def test_incomplete_and_corrupt_folders(tmp_path):
     (path / "metadata.json").write_text(json.dumps(meta))
     for f in (path / "storage").glob("pixels*"):
         f.unlink()
-    with pytest.raises(ValueError, match=r"Corrupt storage"):
+    with pytest.raises(ValueError, match=r"Missing .*pixels.memmap"):
         load_dataset(path)
 
 

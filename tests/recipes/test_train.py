@@ -11,6 +11,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from torchrl_compas.training.checkpoint import non_finite
+from torchrl_compas.training.runs import quality_curve
+
 pytest.importorskip("hydra")
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,7 +58,7 @@ def _final_params(run_dir: Path) -> dict[str, torch.Tensor]:
 
 
 def test_smoke_run_writes_a_run_folder(tmp_path):
-    res = _run(_args(tmp_path, "run"))
+    res = _run(_args(tmp_path, "run", "validation.curve_horizons=[3]"))
     assert res.returncode == 0, res.stderr[-3000:]
     run = tmp_path / "run"
     assert (run / "config.yaml").exists() and (run / "checkpoint.pt").exists()
@@ -65,6 +68,13 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     for tag in ("train/loss_reconstruction", "train/loss_next_tokens", "train/tau", "time/samples_per_s",
                 "val/accuracy_next_tokens", "val/hits_at_1", "val/mrr"):  # fmt: skip
         assert (logs / f"{tag}.csv").exists(), tag
+    # the time-to-quality curve: the final protocol at horizon 3 at both validations, against
+    # training minutes that grow and that the checkpoint carries
+    curve = quality_curve(run, 3)
+    assert curve["steps"] == [3, 6] and 0 < curve["minutes"][0] < curve["minutes"][1]
+    assert all(0 <= v <= 1 for v in curve["model"] + curve["copy"])
+    assert saved["train_seconds"] == pytest.approx(curve["minutes"][1] * 60, rel=0.5)
+    assert "3-step HITS@1" in res.stdout
     assert "loss " in res.stdout and "done: 6 steps" in res.stdout
     assert "| copy baseline |" in res.stdout and "report: " in res.stdout
     for name in ("metrics.json", "report.md", "slot_masks.png", "rollout.png"):
@@ -87,12 +97,51 @@ def test_resume_gives_the_same_run(tmp_path):
         assert torch.equal(a[k], b[k]), k
 
 
-def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
-    res = _run(_args(tmp_path, "nan", "optim.lr=1e30", "optim.dvae_lr=1e30", "checkpoint.every=1", "optim.grad_clip=null"))
+def test_a_divergence_names_a_checkpoint_that_is_good(tmp_path):
+    # lr 1e30 with a checkpoint at every step: the update after step 1 already breaks the weights
+    res = _run(_args(tmp_path, "nan", "optim.lr=1e30", "optim.dvae_lr=1e30", "checkpoint.every=1", "optim.grad_clip=null",
+                     "optim.warmup_steps=0", "optim.dvae_warmup_steps=0"))  # fmt: skip
     assert res.returncode == 1
-    assert "Non-finite loss" in res.stderr and "at step" in res.stderr and "last good checkpoint" in res.stderr
-    saved = torch.load(tmp_path / "nan" / "checkpoint.pt", weights_only=True)
-    assert saved["step"] >= 1
+    assert "Non-finite" in res.stderr and "stopping" in res.stderr, res.stderr[-2000:]
+    run = tmp_path / "nan"
+    if (run / "checkpoint.pt").exists():  # whatever is kept as checkpoint.pt is finite
+        saved = torch.load(run / "checkpoint.pt", weights_only=True)
+        assert non_finite({"model": saved["model"], "optimizer": saved["optimizer"]}) == []
+        assert f"step {saved['step']}" in res.stderr
+    else:
+        assert "no checkpoint had been written yet" in res.stderr or "no earlier one" in res.stderr
+
+
+def test_a_new_run_never_lands_on_an_old_one(tmp_path):
+    assert _run(_args(tmp_path, "run", "optim.max_steps=4")).returncode == 0
+    before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
+    again = _run(_args(tmp_path, "run", "optim.max_steps=2"))
+    assert again.returncode != 0 and "already holds a run" in again.stderr and "overwrite=true" in again.stderr
+    assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before  # untouched
+    fresh = _run(_args(tmp_path, "run", "optim.max_steps=2", "overwrite=true"))
+    assert fresh.returncode == 0, fresh.stderr[-3000:]
+    assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["step"] == 2
+    steps = [int(line.split(",")[0]) for line in (tmp_path / "run" / "logs" / "scalars" / "train" / "loss.csv").read_text().split()]
+    assert steps == [1, 2]  # the old run's rows are gone, not mixed in
+    res = _run(_args(tmp_path, "typo", "resume=true"))
+    assert res.returncode != 0 and "holds no checkpoint" in res.stderr and not (tmp_path / "typo" / "checkpoint.pt").exists()
+
+
+def test_resume_is_exact_or_refused(tmp_path):
+    const = "optim.lr_schedule=constant"
+    assert _run(_args(tmp_path, "run", "optim.max_steps=5", const)).returncode == 0  # checkpoints at 3 and 5
+    for change, named in (("optim.lr=0.01", "optim.lr"), ("seed=5", "seed 0 -> 5"), ("optim.batch_size=8", "optim.batch_size")):
+        res = _run(_args(tmp_path, "run", "resume=true", const, change))
+        assert res.returncode != 0 and "comes from another config" in res.stderr and named in res.stderr, (change, res.stderr[-1500:])
+    cosine = _run(_args(tmp_path, "run", "resume=true", "optim.max_steps=8"))
+    assert cosine.returncode != 0 and "optim.lr_schedule" in cosine.stderr
+    # a kill after step 5 was logged but before its checkpoint: the step-3 checkpoint is the latest
+    run = tmp_path / "run"
+    (run / "checkpoint.prev.pt").replace(run / "checkpoint.pt")
+    res = _run(_args(tmp_path, "run", "resume=true", const))
+    assert res.returncode == 0, res.stderr[-3000:]
+    steps = [int(line.split(",")[0]) for line in (run / "logs" / "scalars" / "train" / "loss.csv").read_text().split()]
+    assert steps == [1, 2, 3, 4, 5, 6]  # steps 4 and 5 ran twice but are logged once
 
 
 def test_bad_config_and_missing_data(tmp_path):

@@ -27,6 +27,7 @@ from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase, StepCounter, TransformedEnv
 
+from torchrl_compas.data.integrity import checksums
 from torchrl_compas.envs import DEFAULT_IMAGE_SIZE, ENV_NAMES, make_env
 
 logger = logging.getLogger(__name__)
@@ -35,13 +36,6 @@ METADATA = "metadata.json"
 STORAGE = "storage"
 FORMAT_VERSION = 1
 
-SPLITS: dict[str, dict[str, dict[str, int]]] = {
-    "pong": {"train": {"episodes": 1200, "steps": 100, "seed": 0}, "eval": {"episodes": 1000, "steps": 100, "seed": 1}},
-    "trifinger_push": {"train": {"episodes": 1200, "steps": 100, "seed": 0}, "eval": {"episodes": 1000, "steps": 100, "seed": 1}},
-    "trifinger_stack": {"train": {"episodes": 1200, "steps": 100, "seed": 0}, "eval": {"episodes": 1000, "steps": 100, "seed": 1}},
-    "shapes": {"train": {"episodes": 1000, "steps": 100, "seed": 0}, "eval": {"episodes": 1000, "steps": 100, "seed": 1}},
-}
-"""The paper's splits (Shapes: C-SWM's); train and eval use different seeds."""
 
 PREPROCESSING = {
     "pong": {"id": "ALE/Pong-v5", "frame_skip": 8, "repeat_action_probability": 0.0, "crop_rows": [35, 190], "resize": "bicubic, antialiased, torch"},
@@ -147,8 +141,8 @@ def collect_dataset(
     if path.exists() and any(path.iterdir()):
         if not overwrite:
             raise FileExistsError(
-                f"Dataset folder {str(path)!r} already holds data; pass overwrite=True (--overwrite) "
-                f"to replace it, or choose another folder."
+                f"Dataset folder {str(path)!r} already holds data; pass overwrite=True (recipes/collect.py "
+                f"--overwrite, train.py env.overwrite=true) to replace it, or choose another folder."
             )
         shutil.rmtree(path)
     path.mkdir(parents=True, exist_ok=True)
@@ -171,72 +165,79 @@ def collect_dataset(
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
     write_metadata(path, metadata)
-
-    if custom:
-        make = functools.partial(_make_custom_env, env, steps, workers > 1)
-    else:
-        make = functools.partial(_make_collection_env, env, size, steps, env_kwargs, workers > 1)
-    torch.manual_seed(seed)  # the random policy of a single-process collector
-    # A batch holds up to 10 episodes per worker (fewer transfers between processes); episodes
-    # cut short shift the later ones, which the trajectory bookkeeping below handles.
-    per_worker = min(10, -(-episodes // workers))
-    frames_per_batch = steps * workers * per_worker
-    common = {"policy": None, "frames_per_batch": frames_per_batch, "total_frames": -1}
-    if workers > 1:
-        collector = MultiSyncCollector([make] * workers, cat_results="stack", **common)
-    else:
-        collector = Collector(make, **common)
-    collector.set_seed(seed)
-
-    storage = LazyMemmapStorage(episodes * steps, scratch_dir=path / STORAGE, auto_cleanup=False)
-    buffer = TensorDictReplayBuffer(storage=storage)
-    pending: dict[tuple[int, int], list[TensorDictBase]] = {}
-    written = dropped = 0
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=episodes * steps, unit="frame", desc=f"collect {name}", dynamic_ncols=True, mininterval=1.0)
-    t0 = time.perf_counter()
-    t_first = None  # worker start-up ends with the first batch
     try:
-        for batch in collector:
-            if t_first is None:
-                t_first = time.perf_counter() - t0
-            batch = batch.cpu()
-            for rows in _episode_rows(batch, steps):
-                key = (id(collector), int(rows.get(("collector", "traj_ids"))[0]))
-                chunks = pending.setdefault(key, [])
-                chunks.append(rows)
-                length = sum(c.shape[0] for c in chunks)
-                done = bool(rows.get(("next", "done"))[-1].any())
-                if not done:
-                    continue
-                del pending[key]
-                if length != steps or bool(torch.cat([c.get(("next", "terminated")) for c in chunks]).any()):
-                    dropped += 1
-                    continue
-                if written < episodes:
-                    ep = torch.cat(chunks)
-                    buffer.extend(_clean(ep, written, steps))
-                    written += 1
-                    if bar is not None:
-                        bar.update(steps)
-            if written >= episodes:
-                break
-    finally:
-        collector.shutdown()
-        if bar is not None:
-            bar.close()
-    metadata.update(
-        dropped_episodes=dropped,
-        complete=True,
-        seconds=round(time.perf_counter() - t0, 2),
-        first_batch_seconds=round(t_first or 0.0, 2),
-        first_batch_frames=frames_per_batch,
-        finished=time.strftime("%Y-%m-%dT%H:%M:%S"),
-    )
-    write_metadata(path, metadata)
+
+        if custom:
+            make = functools.partial(_make_custom_env, env, steps, workers > 1)
+        else:
+            make = functools.partial(_make_collection_env, env, size, steps, env_kwargs, workers > 1)
+        torch.manual_seed(seed)  # the random policy of a single-process collector
+        # A batch holds up to 10 episodes per worker (fewer transfers between processes); episodes
+        # cut short shift the later ones, which the trajectory bookkeeping below handles.
+        per_worker = min(10, -(-episodes // workers))
+        frames_per_batch = steps * workers * per_worker
+        common = {"policy": None, "frames_per_batch": frames_per_batch, "total_frames": -1}
+        if workers > 1:
+            collector = MultiSyncCollector([make] * workers, cat_results="stack", **common)
+        else:
+            collector = Collector(make, **common)
+        collector.set_seed(seed)
+
+        storage = LazyMemmapStorage(episodes * steps, scratch_dir=path / STORAGE, auto_cleanup=False)
+        buffer = TensorDictReplayBuffer(storage=storage)
+        pending: dict[tuple[int, int], list[TensorDictBase]] = {}
+        written = dropped = 0
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=episodes * steps, unit="frame", desc=f"collect {name}", dynamic_ncols=True, mininterval=1.0)
+        t0 = time.perf_counter()
+        t_first = None  # worker start-up ends with the first batch
+        try:
+            for batch in collector:
+                if t_first is None:
+                    t_first = time.perf_counter() - t0
+                batch = batch.cpu()
+                for rows in _episode_rows(batch, steps):
+                    key = (id(collector), int(rows.get(("collector", "traj_ids"))[0]))
+                    chunks = pending.setdefault(key, [])
+                    chunks.append(rows)
+                    length = sum(c.shape[0] for c in chunks)
+                    done = bool(rows.get(("next", "done"))[-1].any())
+                    if not done:
+                        continue
+                    del pending[key]
+                    if length != steps or bool(torch.cat([c.get(("next", "terminated")) for c in chunks]).any()):
+                        dropped += 1
+                        continue
+                    if written < episodes:
+                        ep = torch.cat(chunks)
+                        buffer.extend(_clean(ep, written, steps))
+                        written += 1
+                        if bar is not None:
+                            bar.update(steps)
+                if written >= episodes:
+                    break
+        finally:
+            collector.shutdown()
+            if bar is not None:
+                bar.close()
+        metadata.update(
+            dropped_episodes=dropped,
+            checksums=checksums(path / STORAGE),  # verified by load_dataset(verify=True), collect.py --verify
+            complete=True,
+            seconds=round(time.perf_counter() - t0, 2),
+            first_batch_seconds=round(t_first or 0.0, 2),
+            first_batch_frames=frames_per_batch,
+            finished=time.strftime("%Y-%m-%dT%H:%M:%S"),
+        )
+        write_metadata(path, metadata)
+    except BaseException:
+        # a collection that fails (a bad image size, an env error, Ctrl-C) leaves no folder behind
+        # whose "incomplete" error would hide the real cause at the next run
+        shutil.rmtree(path, ignore_errors=True)
+        raise
     logger.info("collected %d episodes of %s into %s (%d dropped)", episodes, name, path, dropped)
     return path
 
@@ -252,30 +253,40 @@ def _clean(ep: TensorDictBase, episode: int, steps: int) -> TensorDictBase:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m torchrl_compas.data.collect --env pong --split train --root data``."""
+    """``python -m torchrl_compas.data.collect --env pong --split train --root data``: the split
+    goes to :func:`~torchrl_compas.data.splits.split_path`, the folder ``recipes/train.py`` reads."""
+    from torchrl_compas.data.dataset import load_dataset
+    from torchrl_compas.data.splits import SPLITS, split_path, split_seed
+
     parser = argparse.ArgumentParser(description="Collect the paper's random-policy datasets.")
     parser.add_argument("--env", choices=ENV_NAMES, required=True)
     parser.add_argument("--split", choices=("train", "eval", "both"), default="both")
-    parser.add_argument("--root", type=Path, default=Path("data"), help="datasets go to ROOT/ENV/SPLIT")
+    parser.add_argument("--root", type=Path, default=Path("data"),
+                        help="datasets go to ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED (train.py's env.data_root)")  # fmt: skip
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--episodes", type=int, default=None, help="override the split's episode count")
     parser.add_argument("--steps", type=int, default=None, help="override the split's episode length")
     parser.add_argument("--image-size", type=int, default=None)
-    parser.add_argument("--overwrite", action="store_true")
+    parser.add_argument("--data-seed", type=int, default=0, help="train seed 2*S, eval seed 2*S+1 (train.py's env.data_seed)")
+    parser.add_argument("--overwrite", action="store_true", help="replace a folder that already holds data")
+    parser.add_argument("--verify", action="store_true",
+                        help="collect nothing: check the split(s) against their sizes and checksums")  # fmt: skip
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    size = args.image_size or DEFAULT_IMAGE_SIZE[args.env]
     for split in ("train", "eval") if args.split == "both" else (args.split,):
         spec = SPLITS[args.env][split]
+        episodes, steps = args.episodes or spec["episodes"], args.steps or spec["steps"]
+        seed = split_seed(split, args.data_seed)
+        path = split_path(args.root, args.env, split, image_size=size, episodes=episodes, steps=steps, seed=seed)
+        if args.verify:
+            load_dataset(path, env=args.env, verify=True)
+            logger.info("%s: sizes and checksums match", path)
+            continue
         collect_dataset(
-            args.env,
-            args.root / args.env / split,
-            episodes=args.episodes or spec["episodes"],
-            steps=args.steps or spec["steps"],
-            seed=spec["seed"],
-            image_size=args.image_size,
-            workers=args.workers,
-            overwrite=args.overwrite,
-        )
+            args.env, path, episodes=episodes, steps=steps, seed=seed, image_size=size,
+            workers=args.workers, overwrite=args.overwrite,
+        )  # fmt: skip
 
 
 if __name__ == "__main__":

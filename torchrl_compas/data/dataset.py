@@ -6,11 +6,13 @@ import json
 from pathlib import Path
 from typing import Any
 
+import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import SliceSampler, TensorDictReplayBuffer, TensorStorage
 
 from torchrl_compas import keys as K
 from torchrl_compas.data.collect import FORMAT_VERSION, METADATA, STORAGE
+from torchrl_compas.data.integrity import CorruptDataset, check_storage, verify_checksums
 
 
 class COMPASDataset:
@@ -93,54 +95,88 @@ def to_transitions(slices: TensorDictBase) -> TensorDictBase:
 
 
 def load_dataset(
-    path: str | Path, horizon: int = 1, *, batch_size: int = 32, env: str | None = None
+    path: str | Path, horizon: int = 1, *, batch_size: int = 32, env: str | None = None, verify: bool = False
 ) -> COMPASDataset:
     """Open a dataset folder.
+
+    Nothing in the folder is unpickled: the storage must hold tensor files only, each of the
+    size its shape and dtype declare, and ``metadata.json`` must agree with it (rows, episode
+    and step ids, image size).
 
     Args:
         path: the folder given to :func:`collect_dataset`.
         horizon: slices of ``horizon + 1`` consecutive steps (1: (t, t+1) pairs).
         batch_size: slices per sample.
         env: when given, the env the dataset must come from (e.g. the training config's).
+        verify: also check every storage file against the SHA-256 recorded at collection
+            (reads the whole dataset once).
 
     Raises:
         FileNotFoundError: no dataset there.
-        ValueError: an incomplete or corrupt folder, or a dataset of another env.
+        ValueError: an incomplete or corrupt folder (:class:`CorruptDataset`), or a dataset of
+            another env.
     """
     path = Path(path)
     meta_path = path / METADATA
+    again = "Collect it again (collect_dataset(..., overwrite=True), recipes/collect.py --overwrite, or train.py env.overwrite=true)"
     if not meta_path.exists():
         raise FileNotFoundError(
             f"No dataset at {str(path)!r} (no {METADATA}). Collect one with "
-            f"collect_dataset(...) or python -m torchrl_compas.data.collect."
+            f"collect_dataset(...) or python recipes/collect.py."
         )
     try:
         metadata = json.loads(meta_path.read_text())
     except json.JSONDecodeError as err:
-        raise ValueError(f"Corrupt {meta_path}: {err}. Collect the dataset again (overwrite=True).") from err
-    if not metadata.get("complete", False):
-        raise ValueError(
-            f"The dataset at {str(path)!r} is incomplete (its collection did not finish). Collect it "
-            f"again with overwrite=True."
-        )
+        raise CorruptDataset(f"Corrupt {meta_path}: {err}. {again}.") from err
+    if not isinstance(metadata, dict) or not metadata.get("complete", False):
+        raise CorruptDataset(f"The dataset at {str(path)!r} is incomplete (its collection did not finish). {again}.")
     if metadata.get("format_version") != FORMAT_VERSION:
-        raise ValueError(
+        raise CorruptDataset(
             f"The dataset at {str(path)!r} has format version {metadata.get('format_version')!r}; this "
-            f"version of torchrl_compas reads {FORMAT_VERSION}. Collect it again."
+            f"version of torchrl_compas reads {FORMAT_VERSION}. {again}."
         )
     if env is not None and metadata["env"] != env:
         raise ValueError(
             f"The dataset at {str(path)!r} was collected on {metadata['env']!r}, not {env!r}. Point the "
             f"config at a {env!r} dataset, or collect one."
         )
+    check_storage(path / STORAGE)  # only tensor files, none truncated: before anything is mapped
+    if verify:
+        verify_checksums(path / STORAGE, metadata.get("checksums"))
     try:
-        data = TensorDict.load_memmap(path / STORAGE)
+        data = TensorDict.load_memmap(path / STORAGE, allow_pickle=False)
     except Exception as err:
-        raise ValueError(f"Corrupt storage in {str(path / STORAGE)!r} ({err}). Collect the dataset again.") from err
+        raise CorruptDataset(f"Corrupt storage in {str(path / STORAGE)!r} ({err}). {again}.") from err
+    _check_against_metadata(path, data, metadata, again)
     n = int(metadata["episodes"]) * int(metadata["steps"])
-    if data.shape[0] < n or "episode" not in data.keys() or K.PIXELS not in data.keys():
-        raise ValueError(
-            f"Corrupt storage in {str(path / STORAGE)!r}: {data.shape[0]} rows for {n} expected. Collect "
-            f"the dataset again."
-        )
     return COMPASDataset(data[:n], metadata, horizon=horizon, batch_size=batch_size)
+
+
+def _check_against_metadata(path: Path, data: TensorDictBase, metadata: dict[str, Any], again: str) -> None:
+    """``metadata.json`` must describe the storage: enough rows, episode/step ids in order, and
+    frames of the recorded image size."""
+    where = str(path / STORAGE)
+    try:
+        episodes, steps = int(metadata["episodes"]), int(metadata["steps"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise CorruptDataset(f"{path / METADATA} lacks a valid episodes/steps entry ({err}). {again}.") from err
+    n = episodes * steps
+    missing = [k for k in ("episode", "step", K.PIXELS, K.ACTION) if k not in data.keys()]
+    if missing:
+        raise CorruptDataset(f"Corrupt storage in {where!r}: no {missing} entries. {again}.")
+    if data.shape[0] < n:
+        raise CorruptDataset(f"Corrupt storage in {where!r}: {data.shape[0]} rows for {n} expected ({episodes} x {steps}). {again}.")
+    ids = data.get("episode")[:n].as_subclass(torch.Tensor)
+    if not torch.equal(ids, torch.arange(episodes).repeat_interleave(steps)) or not torch.equal(
+        data.get("step")[:n].as_subclass(torch.Tensor), torch.arange(steps).repeat(episodes)
+    ):
+        raise CorruptDataset(
+            f"The storage in {where!r} does not hold {episodes} episodes of {steps} steps in order, as "
+            f"{METADATA} says (edited metadata, or storage from another dataset?). {again}."
+        )
+    size = metadata.get("image_size")
+    if size is not None and tuple(data.get(K.PIXELS).shape[-2:]) != (int(size), int(size)):
+        raise CorruptDataset(
+            f"{METADATA} in {str(path)!r} says image_size {size}, but the stored frames are "
+            f"{list(data.get(K.PIXELS).shape[-2:])}. {again}."
+        )

@@ -228,15 +228,21 @@ def collapse_warnings(diagnostics: dict[str, Any]) -> list[str]:
 
     fill = d.get("fg_fill_mse")
     drops = fill is not None and fill == fill and d.get("fg_reconstruction_mse", 0.0) > 0.5 * fill
-    if d.get("tokens_distinct", 2) <= 1 or bad("fg_non_background_share") or drops:
-        found.append(
-            "dVAE codebook collapse: "
-            f"{d.get('tokens_distinct')} distinct token(s), "
-            f"{d.get('fg_non_background_share', float('nan')):.2f} of foreground patches get a non-background "
-            f"token (< {t['fg_non_background_share']}), foreground reconstruction error "
-            f"{d.get('fg_reconstruction_mse', float('nan')):.4f} vs {d.get('fg_fill_mse', float('nan')):.4f} "
-            "for painting the background: the objects are lost."
+    failed = []  # name only the parts of the codebook check that failed
+    if d.get("tokens_distinct", 2) <= 1:
+        failed.append(f"{d.get('tokens_distinct')} distinct token(s)")
+    if bad("fg_non_background_share"):
+        failed.append(
+            f"{d['fg_non_background_share']:.2f} of foreground patches get a non-background token "
+            f"(< {t['fg_non_background_share']})"
         )
+    if drops:
+        failed.append(
+            f"foreground reconstruction error {d['fg_reconstruction_mse']:.4f} vs {fill:.4f} for painting "
+            "the background (> half of it)"
+        )
+    if failed:
+        found.append("dVAE codebook collapse: " + ", ".join(failed) + ": the objects are lost.")
     if bad("slot_gap_next"):
         found.append(
             f"the decoder ignores the slots: slot-dependence gap {d['slot_gap_next']:.4f} nats "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +12,8 @@ import numpy as np
 import torch
 
 LATEST = "checkpoint.pt"
+PREVIOUS = "checkpoint.prev.pt"
+"""The checkpoint before :data:`LATEST`, kept until a later one has given a finite loss."""
 
 
 def rng_state() -> dict[str, Any]:
@@ -42,15 +45,59 @@ def set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
+def state_bytes(state: Any) -> int:
+    """Bytes of the tensors in a (nested) checkpoint state: about its size on disk."""
+    if isinstance(state, torch.Tensor):
+        return state.numel() * state.element_size()
+    if isinstance(state, dict):
+        return sum(state_bytes(v) for v in state.values())
+    if isinstance(state, (list, tuple)):
+        return sum(state_bytes(v) for v in state)
+    return 0
+
+
+def non_finite(state: Any, prefix: str = "") -> list[str]:
+    """Names of the floating-point tensors of a (nested) state that hold a NaN or an inf (e.g.
+    ``["optimizer.state.3.exp_avg_sq"]``); empty when the state is finite."""
+    if isinstance(state, torch.Tensor):
+        return [prefix.rstrip(".")] if state.is_floating_point() and not bool(torch.isfinite(state).all()) else []
+    if isinstance(state, dict):
+        return [n for k, v in state.items() for n in non_finite(v, f"{prefix}{k}.")]
+    if isinstance(state, (list, tuple)):
+        return [n for i, v in enumerate(state) for n in non_finite(v, f"{prefix}{i}.")]
+    return []
+
+
+def save_checkpoint(path: str | Path, state: dict[str, Any], keep_previous: bool = False) -> Path:
     """Write ``state`` to ``path`` atomically: a temporary file in the same folder, then a rename,
-    so that a kill during the write leaves the previous checkpoint intact."""
+    so that a kill during the write leaves the previous checkpoint intact.
+
+    Args:
+        path: the checkpoint file.
+        state: tensors and plain types (loadable with ``weights_only=True``).
+        keep_previous: move the checkpoint already at ``path`` to :data:`PREVIOUS` beside it
+            (after the new one is written), so one older checkpoint survives.
+
+    Raises:
+        OSError: the write failed (e.g. a full disk): the message names the file, the free space
+            and the space needed; the previous checkpoint is left as it was.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
+    try:
+        torch.save(state, tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+    except (OSError, RuntimeError) as err:
+        tmp.unlink(missing_ok=True)
+        free = shutil.disk_usage(path.parent).free
+        raise OSError(
+            f"Could not write the checkpoint {str(path)!r} ({err}). It needs about {state_bytes(state) / 1e6:.1f} MB; "
+            f"{free / 1e6:.1f} MB are free on that disk. The previous checkpoint (if any) is intact."
+        ) from err
+    if keep_previous and path.exists():
+        os.replace(path, path.with_name(PREVIOUS))
     os.replace(tmp, path)
     return path
 

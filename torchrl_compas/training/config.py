@@ -11,12 +11,14 @@ from torchrl_compas.config import COMPASConfig, TokenizerConfig
 @dataclass
 class EnvConfig:
     name: str = "pong"  # pong | trifinger_push | trifinger_stack | shapes
-    data_root: str = "data"  # datasets live in DATA_ROOT/NAME-SIZE/{train,eval}
+    data_root: str = "data"  # datasets live in DATA_ROOT/NAME-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED
     train_episodes: int = 1200
     eval_episodes: int = 1000
     steps: int = 100  # steps per episode
     collect: bool = True  # collect the dataset when it is missing
     workers: int = 2  # collector processes
+    data_seed: int = 0  # collection seeds: train 2*data_seed, eval 2*data_seed+1 (the paper's 0 / 1); not the model seed
+    overwrite: bool = False  # collect the splits again even when present (replaces an incomplete or corrupt one)
 
 
 @dataclass
@@ -83,6 +85,7 @@ class ValidationConfig:
     pool_size: Optional[int] = None  # ranking pool (None: every eval episode)
     ties: str = "pessimistic"  # pessimistic | optimistic (the public code's rule)
     distance: str = "hungarian"  # hungarian | flat (C-SWM's flattened L2, objects in their own order)
+    curve_horizons: List[int] = field(default_factory=list)  # also rank these horizons (full pool) at every validation
 
 
 @dataclass
@@ -99,6 +102,7 @@ class TrainConfig:
     compile: bool = False  # torch.compile the dVAE and the transformer
     threads: Optional[int] = None  # torch CPU threads (None: torch's default); 1 per run when runs share the cores
     resume: bool = False  # continue from RUN_DIR/checkpoint.pt
+    overwrite: bool = False  # start afresh in a RUN_DIR that holds a run (its checkpoints, logs and reports are deleted)
     run_dir: str = "runs/default"
     progress: bool = True
 
@@ -162,12 +166,25 @@ def image_size(cfg: Any) -> int:
 
 
 def dataset_path(cfg: Any, split: str):
-    """``DATA_ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS`` of a training config's split."""
-    from pathlib import Path
+    """The folder of a training config's split: :func:`~torchrl_compas.data.splits.split_path`
+    (``DATA_ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED``), the folder recipes/collect.py writes."""
+    from torchrl_compas.data.splits import split_path, split_seed
 
-    episodes = cfg["env"]["train_episodes"] if split == "train" else cfg["env"]["eval_episodes"]
     env = cfg["env"]
-    return Path(env["data_root"]) / f"{env['name']}-{image_size(cfg)}px" / f"{split}-{episodes}x{env['steps']}"
+    episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
+    seed = split_seed(split, int(env.get("data_seed", 0)))
+    return split_path(env["data_root"], env["name"], split, image_size=image_size(cfg), episodes=episodes,
+                      steps=env["steps"], seed=seed)  # fmt: skip
+
+
+def collect_hint(cfg: Any, split: str) -> str:
+    """The recipes/collect.py command that writes :func:`dataset_path`'s folder."""
+    from torchrl_compas.data.splits import collect_command
+
+    env = cfg["env"]
+    episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
+    return collect_command(env["data_root"], env["name"], split, image_size=image_size(cfg), episodes=episodes,
+                           steps=env["steps"], data_seed=int(env.get("data_seed", 0)))  # fmt: skip
 
 
 def cswm_config(cfg: Any):

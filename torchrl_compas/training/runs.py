@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
 from torchrl_compas.training.checkpoint import LATEST, load_checkpoint
-from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
+from torchrl_compas.training.config import MODEL_NAMES, collect_hint, dataset_path, is_cswm
 
 
 def load_run(run_dir: str | Path, device: str = "cpu", data_root: str | None = None) -> tuple[Any, Any, dict]:
@@ -28,7 +29,17 @@ def load_run(run_dir: str | Path, device: str = "cpu", data_root: str | None = N
     cfg = saved["config"]
     if data_root is not None:
         cfg["env"]["data_root"] = data_root
-    dataset = load_dataset(dataset_path(cfg, "eval"), env=cfg["env"]["name"])
+    split = dataset_path(cfg, "eval")
+    if not (split / "metadata.json").is_file():
+        # the checkpoint's data_root is a plain string from the run folder: it is followed only to
+        # a real dataset (load_dataset then checks its env and storage, and never unpickles)
+        origin = "--data-root" if data_root is not None else f"the checkpoint's env.data_root {cfg['env']['data_root']!r}"
+        raise FileNotFoundError(
+            f"The eval split of run {str(run_dir)!r} is not at {str(split.resolve())!r} (from {origin}, "
+            f"relative to {str(Path.cwd())!r}). Pass the folder that holds it with --data-root (data_root=), "
+            f"or collect it: {collect_hint(cfg, 'eval')}"
+        )
+    dataset = load_dataset(split, env=cfg["env"]["name"])
     if is_cswm(cfg):
         from torchrl_compas.baselines import CSWMConfig, make_cswm_world_model
 
@@ -42,3 +53,98 @@ def load_run(run_dir: str | Path, device: str = "cpu", data_root: str | None = N
 def model_name(cfg: dict) -> str:
     """Display name of a run's model (``"C-SWM soft attention"``, ...)."""
     return MODEL_NAMES.get(cfg["model"]["preset"], cfg["model"]["preset"])
+
+
+def read_scalars(run_dir: str | Path, tag: str) -> list[tuple[int, float]]:
+    """``[(step, value), ...]`` of one scalar of a run's CSV log (``logger=csv``), e.g.
+    ``read_scalars(run, "val/hits_at_1_h5")``; a value logged twice at a step (a resumed run)
+    keeps the last."""
+    path = Path(run_dir) / "logs" / "scalars" / f"{tag}.csv"
+    if not path.exists():
+        raise FileNotFoundError(
+            f"No scalar log {str(path)!r}: was {str(run_dir)!r} trained with logger=csv"
+            + (" and validation.curve_horizons including that horizon?" if "_h" in tag else "?")
+        )
+    values: dict[int, float] = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            step, value = line.split(",")[:2]
+            values[int(float(step))] = float(value)
+    return sorted(values.items())
+
+
+def quality_curve(run_dir: str | Path, horizon: int) -> dict[str, list[float]]:
+    """HITS@1 at ``horizon`` against training minutes (validation excluded) of a run trained
+    with ``validation.curve_horizons`` containing ``horizon``: ``{"minutes", "model", "copy"}``,
+    one entry per validation."""
+    minutes = dict(read_scalars(run_dir, "val/train_minutes"))
+    model = dict(read_scalars(run_dir, f"val/hits_at_1_h{horizon}"))
+    copy = dict(read_scalars(run_dir, f"val/copy_hits_at_1_h{horizon}"))
+    steps = sorted(set(minutes) & set(model) & set(copy))
+    return {"steps": steps, "minutes": [minutes[s] for s in steps], "model": [model[s] for s in steps],
+            "copy": [copy[s] for s in steps]}  # fmt: skip
+
+
+RUN_ARTIFACTS = ("checkpoint.pt", "checkpoint.prev.pt", "checkpoint.pt.tmp", "checkpoint.bad.pt", "config.yaml", "logs", "metrics.json",
+                 "report.md", "slot_masks.png", "rollout.png", "rollout.gif", "eval")  # fmt: skip
+"""What recipes/train.py writes into a run folder (and ``overwrite=true`` deletes)."""
+
+
+def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete: bool = True) -> None:
+    """Make sure a new run never lands silently on an old one.
+
+    * ``resume``: the folder must hold a checkpoint to continue from.
+    * otherwise a folder holding a run (:data:`RUN_ARTIFACTS`) is refused, unless ``overwrite``,
+      which deletes those artifacts (only them) so that the new run starts clean.
+
+    Args:
+        run_dir: the run folder.
+        resume, overwrite: the training config's flags (both true is an error).
+        delete: carry out the deletion (False on the non-main ranks of a distributed run, which
+            only check).
+
+    Raises:
+        ValueError: ``resume`` and ``overwrite`` together.
+        FileNotFoundError: ``resume`` without a checkpoint.
+        FileExistsError: a run is already there.
+    """
+    from torchrl_compas.training.checkpoint import PREVIOUS
+
+    run_dir = Path(run_dir)
+    if resume and overwrite:
+        raise ValueError("resume=true and overwrite=true contradict each other: pick one.")
+    if resume:
+        if not (run_dir / LATEST).exists() and not (run_dir / PREVIOUS).exists():
+            raise FileNotFoundError(
+                f"resume=true, but {str(run_dir)!r} holds no checkpoint ({LATEST}) to resume from: is run_dir "
+                f"misspelt? Start a new run without resume=true."
+            )
+        return
+    present = [name for name in RUN_ARTIFACTS if (run_dir / name).exists()]
+    if not present:
+        return
+    if not overwrite:
+        raise FileExistsError(
+            f"{str(run_dir)!r} already holds a run ({', '.join(present)}). Continue it with resume=true, "
+            f"replace it with overwrite=true, or pick a new run_dir=..."
+        )
+    if delete:
+        for name in present:
+            target = run_dir / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            else:
+                target.unlink()
+
+
+def truncate_scalar_logs(run_dir: str | Path, step: int) -> int:
+    """Drop the rows after ``step`` from a run's CSV scalar logs (a resumed run logs the steps
+    after its checkpoint again, and each step must appear once); returns the rows dropped."""
+    dropped = 0
+    for path in sorted((Path(run_dir) / "logs" / "scalars").rglob("*.csv")):
+        lines = path.read_text().splitlines()
+        kept = [line for line in lines if line.strip() and int(float(line.split(",")[0])) <= step]
+        if len(kept) != len(lines):
+            dropped += len(lines) - len(kept)
+            path.write_text("".join(line + "\n" for line in kept))
+    return dropped

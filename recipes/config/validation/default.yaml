@@ -5,3 +5,4 @@ final_eval: true      # evaluate at the end: metrics.json, report.md, slot_masks
 horizons: [1, 5, 10]  # prediction horizons of the final evaluation
 pool_size: null       # ranking pool (null: every eval episode; 30: the public code's)
 ties: pessimistic     # pessimistic | optimistic (the public code's rule)
+curve_horizons: []    # also rank these horizons on the final protocol at every validation (val/hits_at_1_hH; docs/ time-to-quality plot)

@@ -1,0 +1,58 @@
+"""Where a dataset split lives: the one naming rule that collection, training and evaluation share.
+
+A split is named by everything that makes its content: the env, the frame size, the split
+(train or eval), its episode count and length, and the seed it was collected with::
+
+    ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED      e.g. data/shapes-20px/train-1000x100-seed0
+
+so two configs share a folder only when they would collect the same data.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+SPLITS: dict[str, dict[str, dict[str, int]]] = {
+    "pong": {"train": {"episodes": 1200, "steps": 100}, "eval": {"episodes": 1000, "steps": 100}},
+    "trifinger_push": {"train": {"episodes": 1200, "steps": 100}, "eval": {"episodes": 1000, "steps": 100}},
+    "trifinger_stack": {"train": {"episodes": 1200, "steps": 100}, "eval": {"episodes": 1000, "steps": 100}},
+    "shapes": {"train": {"episodes": 1000, "steps": 100}, "eval": {"episodes": 1000, "steps": 100}},
+}
+"""The paper's split sizes (Shapes: C-SWM's). Seeds: :func:`split_seed`."""
+
+SPLIT_NAMES = ("train", "eval")
+
+
+def split_seed(split: str, data_seed: int = 0) -> int:
+    """The collection seed of a split: ``2 * data_seed`` for train, ``2 * data_seed + 1`` for eval
+    (data seed 0: the paper's train seed 0 and eval seed 1), so train and eval never share one.
+
+    Examples:
+        >>> split_seed("train"), split_seed("eval"), split_seed("eval", data_seed=3)
+        (0, 1, 7)
+    """
+    if split not in SPLIT_NAMES:
+        raise ValueError(f"split must be one of {SPLIT_NAMES}; got {split!r}.")
+    if not isinstance(data_seed, int) or isinstance(data_seed, bool) or data_seed < 0:
+        raise ValueError(f"data_seed must be an int >= 0; got {data_seed!r}.")
+    return 2 * data_seed + (split == "eval")
+
+
+def split_path(root: str | Path, env: str, split: str, *, image_size: int, episodes: int, steps: int, seed: int) -> Path:
+    """The folder of a split (see the module docstring).
+
+    Examples:
+        >>> split_path("data", "shapes", "train", image_size=20, episodes=1000, steps=100, seed=0).as_posix()
+        'data/shapes-20px/train-1000x100-seed0'
+    """
+    if split not in SPLIT_NAMES:
+        raise ValueError(f"split must be one of {SPLIT_NAMES}; got {split!r}.")
+    return Path(root) / f"{env}-{int(image_size)}px" / f"{split}-{int(episodes)}x{int(steps)}-seed{int(seed)}"
+
+
+def collect_command(root: str | Path, env: str, split: str, *, image_size: int, episodes: int, steps: int, data_seed: int) -> str:
+    """The ``recipes/collect.py`` command that writes exactly :func:`split_path`'s folder."""
+    return (
+        f"python recipes/collect.py --env {env} --split {split} --root {root} --image-size {image_size} "
+        f"--episodes {episodes} --steps {steps} --data-seed {data_seed}"
+    )
