@@ -24,7 +24,7 @@ import torch
 
 from torchrl_compas.metrics import aggregate, comparison_table, evaluate
 from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
-from torchrl_compas.training.runs import load_run, model_name
+from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
 
 ENV_ORDER = ("pong", "trifinger_push", "trifinger_stack", "shapes")
 ENV_TITLES = {"pong": "Atari Pong", "trifinger_push": "TriFinger Push", "trifinger_stack": "TriFinger Stack", "shapes": "2D Shapes"}
@@ -38,13 +38,15 @@ def _int_keys(result: dict) -> dict:
 
 
 def _cached(run: Path, protocol: dict) -> dict | None:
+    """The run's metrics.json when it was computed under ``protocol`` from the checkpoint now in
+    the run folder (its step and SHA-256); None otherwise."""
     path = run / "metrics.json"
     if not path.exists():
         return None
     result = _int_keys(json.loads(path.read_text()))
     saved = result.get("protocol", {})
     same = all(saved.get(k) == v for k, v in protocol.items()) and saved.get("distance_rule", "hungarian") == protocol["distance_rule"]
-    return result if same else None
+    return result if same and result.get("checkpoint") == checkpoint_identity(run) else None
 
 
 def main() -> None:
@@ -69,13 +71,16 @@ def main() -> None:
             continue  # e.g. the output folder itself under runs/*
         world_model, dataset, cfg = load_run(run, args.device, args.data_root)
         distance = args.cswm_distance if is_cswm(cfg) else "hungarian"
-        horizons = sorted(h for h in args.horizons if h < dataset.steps)
+        horizons = sorted(args.horizons)
+        if horizons[-1] >= dataset.steps:
+            raise SystemExit(f"--horizons {horizons}: the eval episodes of {run} have {dataset.steps} steps; horizons must be below that.")
         pool = args.pool if args.pool is not None else dataset.num_episodes
         protocol = {"pool_size": pool, "ties": args.ties, "seed": args.seed, "horizons": horizons, "distance_rule": distance}
         result = None if args.fresh else _cached(run, protocol)
         if result is None:
             result = evaluate(world_model, dataset, horizons=horizons, pool_size=pool, ties=args.ties,
                               distance=distance, seed=args.seed, device=args.device)  # fmt: skip
+            result["checkpoint"] = checkpoint_identity(run)
         split = dataset_path(cfg, "eval")
         grouped[(cfg["env"]["name"], f"{split.parent.name}/{split.name}")][model_name(cfg)].append(result)
         print(f"{run}: {model_name(cfg)} on {cfg['env']['name']}, 1-step HITS@1 {result['model'][horizons[0]]['hits_at_1']:.2f}")

@@ -4,6 +4,9 @@
     python recipes/evaluate.py runs/pong-paper-seed{0,1,2} --out runs/pong  # mean ± std over seeds
     python recipes/evaluate.py runs/pong-paper-seed0 --pool 30 --ties optimistic   # the public code's protocol
 
+A run's own report (metrics.json, report.md, figures) is rewritten only under the protocol it was
+computed with; any other protocol writes RUN/eval/<protocol>/ (e.g. eval/pool30-optimistic-...).
+
 Each run's checkpoint is read with ``torch.load(weights_only=True)``; its eval split is the one its
 config names (collected by the training run). Runs of several models or envs: recipes/compare.py.
 """
@@ -11,13 +14,29 @@ config names (collected by the training run). Runs of several models or envs: re
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import torch
 
 from torchrl_compas.metrics import aggregate, evaluate, markdown_table, write_evaluation
+from torchrl_compas.metrics.report import protocol_folder
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
-from torchrl_compas.training.runs import load_run, model_name
+from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
+
+
+PROTOCOL_KEYS = ("pool_size", "ties", "seed", "horizons", "distance_rule")
+
+
+def _same_protocol(metrics: Path, protocol: dict) -> bool:
+    """True when there is no report at ``metrics`` yet, or it was computed under ``protocol``."""
+    if not metrics.exists():
+        return True
+    try:
+        saved = json.loads(metrics.read_text()).get("protocol", {})
+    except json.JSONDecodeError:
+        return False
+    return all(saved.get(k, "hungarian" if k == "distance_rule" else None) == protocol[k] for k in PROTOCOL_KEYS)
 
 
 def main() -> None:
@@ -40,16 +59,24 @@ def main() -> None:
     results = []
     for run in args.runs:
         world_model, dataset, cfg = load_run(run, args.device, args.data_root)
-        horizons = [h for h in args.horizons if h < dataset.steps]
-        result = evaluate(world_model, dataset, horizons=horizons, pool_size=args.pool, ties=args.ties,
+        too_long = [h for h in args.horizons if h >= dataset.steps]
+        if too_long:
+            raise SystemExit(
+                f"--horizons {too_long}: the eval episodes of {run} have {dataset.steps} steps, so horizons must be "
+                f"below {dataset.steps}."
+            )
+        result = evaluate(world_model, dataset, horizons=args.horizons, pool_size=args.pool, ties=args.ties,
                           distance=args.distance, seed=args.seed, device=args.device)  # fmt: skip
+        result["checkpoint"] = checkpoint_identity(run)
         if hasattr(world_model, "tokenizer"):  # COMPAS: collapse diagnostics beside the ranking
             result["diagnostics"] = diagnose(world_model, dataset, seed=args.seed, device=args.device)
             for line in collapse_warnings(result["diagnostics"]):
                 print(f"warning: {line}")
         name = model_name(cfg)
         title = f"{name} on {cfg['env']['name']}"
-        paths = write_evaluation(run, result, world_model, dataset, title=title)
+        # the training-time report stays unless this is its protocol: others go to RUN/eval/<protocol>/
+        out = run if _same_protocol(run / "metrics.json", result["protocol"]) else run / "eval" / protocol_folder(result["protocol"])
+        paths = write_evaluation(out, result, world_model, dataset, title=title)
         results.append(result)
         print(markdown_table(result, title=f"{title} ({run})", model_name=name))
         print(f"report: {paths['report']}")

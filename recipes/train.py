@@ -54,7 +54,7 @@ from torchrl_compas.training.helpers import (  # noqa: E402
     step_seed,
     validate,
 )
-from torchrl_compas.training.runs import claim_run_dir, truncate_scalar_logs  # noqa: E402
+from torchrl_compas.training.runs import checkpoint_identity, claim_run_dir, truncate_scalar_logs  # noqa: E402
 from torchrl_compas.training.schedules import cosine_tau, linear_fade  # noqa: E402
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
@@ -282,7 +282,7 @@ def main(cfg: DictConfig) -> None:
                                     ties=cfg.validation.ties, distance=cfg.validation.distance, seed=cfg.seed,
                                     device=device)  # fmt: skip
                 val["hits_at_1"], val["mrr"] = one_step["model"][1]["hits_at_1"], one_step["model"][1]["mrr"]
-                curve = sorted({h for h in cfg.validation.curve_horizons if h < val_ds.steps})
+                curve = sorted(set(cfg.validation.curve_horizons))
                 if curve:  # a quality-vs-time curve: the final evaluation's protocol at these horizons
                     ranked = evaluate(world_model, val_ds, horizons=curve, pool_size=cfg.validation.pool_size,
                                       ties=cfg.validation.ties, distance=cfg.validation.distance, seed=cfg.seed,
@@ -337,9 +337,9 @@ def main(cfg: DictConfig) -> None:
         v = cfg.validation
         if v.final_eval and val_ds is not None:
             # Multi-step prediction ranked by HITS@1 / MRR against the copy baseline (DESIGN 5).
-            horizons = [h for h in v.horizons if h < val_ds.steps]
-            result = evaluate(world_model, val_ds, horizons=horizons, pool_size=v.pool_size, ties=v.ties,
+            result = evaluate(world_model, val_ds, horizons=list(v.horizons), pool_size=v.pool_size, ties=v.ties,
                               distance=v.distance, seed=cfg.seed, device=device)  # fmt: skip
+            result["checkpoint"] = checkpoint_identity(run_dir)  # the report belongs to this checkpoint
             if not cswm:
                 result["diagnostics"] = diagnose(world_model, val_ds, seed=cfg.seed, device=device)
                 for line in collapse_warnings(result["diagnostics"]):

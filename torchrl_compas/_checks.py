@@ -70,9 +70,13 @@ def check_pixels(pixels: torch.Tensor, image_size: int, channels: int = 3, name:
 
 
 def check_action(
-    action: torch.Tensor, action_dim: int, batch_shape: torch.Size, name: str = "action"
+    action: torch.Tensor, action_dim: int, batch_shape: torch.Size, name: str = "action", one_hot: bool = False
 ) -> torch.Tensor:
-    """Validate an action ``[*, A]`` against the frames' leading dims ``[*]``; return it as float."""
+    """Validate an action ``[*, A]`` against the frames' leading dims ``[*]``; return it as float.
+
+    Every value must be finite; with ``one_hot`` (a model built for a ``OneHot`` spec) every row
+    must hold zeros and a single one.
+    """
     expected = f"{list(batch_shape) + [action_dim]}"
     if not isinstance(action, torch.Tensor):
         raise ValueError(f"{name} must be a torch.Tensor of shape {expected}; got {type(action).__name__}.")
@@ -92,7 +96,21 @@ def check_action(
             hint = "the action's leading dims must match the frames' leading dims"
         raise ValueError(f"{name} must have shape {expected}; got {action.dtype} {shape} ({hint}).")
     if action.dtype == torch.bool or not action.is_floating_point():
-        return action.float()
+        action = action.float()
+    if action.numel():
+        if not bool(torch.isfinite(action).all()):
+            raise ValueError(f"{name} holds NaN or inf values ({action.dtype} {shape}); actions must be finite.")
+        if one_hot:
+            binary = bool(((action == 0) | (action == 1)).all())
+            rows = action.sum(-1)
+            if not binary or not bool((rows == 1).all()):
+                bad = int((~((action == 0) | (action == 1)).all(-1) | (rows != 1)).sum())
+                raise ValueError(
+                    f"{name} must be one-hot (zeros and a single one per row) for a model built with a OneHot "
+                    f"action spec; {bad} of {rows.numel()} rows are not (e.g. continuous, all-zero or several "
+                    f"ones). One-hot encode indices with torch.nn.functional.one_hot(action, {action_dim}), or "
+                    f"build the model with the continuous action spec of your env."
+                )
     return action
 
 
@@ -105,6 +123,13 @@ def check_tokens(tokens: torch.Tensor, num_tokens: int, vocab_size: int, name: s
         raise ValueError(
             f"{name} must have shape [*, {num_tokens}] (N tokens per frame); got {list(tokens.shape)}."
         )
+    if tokens.numel():
+        lo, hi = tokens.aminmax()
+        if int(lo) < 0 or int(hi) >= vocab_size:
+            raise ValueError(
+                f"{name} must be token ids in [0, {vocab_size}) (the dVAE's vocabulary); got values in "
+                f"[{int(lo)}, {int(hi)}]."
+            )
     return tokens.long()
 
 

@@ -11,6 +11,8 @@ number of slots; our choice per preset is documented on the constructors.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -105,6 +107,8 @@ class SlotEncoderConfig:
         _check_positive(self, "num_slots", "slot_dim", "iterations", "embed_dim", "mlp_hidden")
         if not self.position_std >= 0:
             raise ValueError(f"SlotEncoderConfig.position_std must be >= 0; got {self.position_std}.")
+        if not (self.epsilon > 0 and math.isfinite(self.epsilon)):
+            raise ValueError(f"SlotEncoderConfig.epsilon must be a small positive number (1e-8); got {self.epsilon}.")
         if self.init not in ("gaussian", "learned"):
             raise ValueError(f"SlotEncoderConfig.init must be 'gaussian' or 'learned'; got {self.init!r}.")
 

@@ -71,7 +71,7 @@ def test_coefficients_are_buffers(world_model):
     loss_fn = COMPASLoss(world_model, next_tokens_coef=0.7)
     buffers = dict(loss_fn.named_buffers())
     assert float(buffers["next_tokens_coef"]) == pytest.approx(0.7)
-    with pytest.raises(ValueError, match="current_tokens_coef must be >= 0; got -1"):
+    with pytest.raises(ValueError, match="current_tokens_coef must be a finite number >= 0; got -1"):
         COMPASLoss(world_model, current_tokens_coef=-1)
 
 

@@ -24,7 +24,8 @@ def _script(name, *args):
 
 
 def test_cswm_trains_resumes_and_reports(tmp_path):
-    res = _run(_cswm(tmp_path, "cswm"))
+    const = "optim.lr_schedule=constant"  # the resume below is simulated by a shorter first run
+    res = _run(_cswm(tmp_path, "cswm", "cswm", const))
     assert res.returncode == 0, res.stderr[-3000:]
     run = tmp_path / "cswm"
     saved = torch.load(run / "checkpoint.pt", weights_only=True)
@@ -35,9 +36,9 @@ def test_cswm_trains_resumes_and_reports(tmp_path):
     assert "### C-SWM on shapes" in res.stdout and "| C-SWM |" in res.stdout and "MSE" not in res.stdout
     assert (run / "metrics.json").exists() and (run / "slot_masks.png").exists() and not (run / "rollout.png").exists()
 
-    first = _run(_cswm(tmp_path, "resumed", "cswm", "optim.max_steps=3"))
+    first = _run(_cswm(tmp_path, "resumed", "cswm", "optim.max_steps=3", const))
     assert first.returncode == 0, first.stderr[-3000:]
-    second = _run(_cswm(tmp_path, "resumed", "cswm", "resume=true"))
+    second = _run(_cswm(tmp_path, "resumed", "cswm", "resume=true", const))
     assert second.returncode == 0, second.stderr[-3000:]
     a, b = _final_params(run), _final_params(tmp_path / "resumed")
     for k in a:  # parameters and BatchNorm statistics
@@ -46,7 +47,10 @@ def test_cswm_trains_resumes_and_reports(tmp_path):
     res = _script("evaluate.py", run, "--distance", "flat", "--horizons", 1, 3)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "objects in their own order" in res.stdout and "| C-SWM |" in res.stdout
-    assert json.loads((run / "metrics.json").read_text())["protocol"]["distance_rule"] == "flat"
+    # another protocol than training's: written beside the training-time report, never over it
+    other = run / "eval" / "pool2-pessimistic-flat-seed0-h1_3" / "metrics.json"
+    assert json.loads(other.read_text())["protocol"]["distance_rule"] == "flat"
+    assert json.loads((run / "metrics.json").read_text())["protocol"]["distance_rule"] == "hungarian"
 
 
 def test_compare_tables_every_model_with_seeds(tmp_path):
@@ -58,11 +62,33 @@ def test_compare_tables_every_model_with_seeds(tmp_path):
     res = _script("compare.py", *runs, "--horizons", 1, 3, "--cswm-distance", "flat", "--out", tmp_path / "cmp")
     assert res.returncode == 0, res.stderr[-3000:]
     table = (tmp_path / "cmp" / "compare.md").read_text()
-    assert "### 2D Shapes, eval split shapes-32px/eval-2x10 (runs: COMPAS (tiny) 1, C-SWM soft attention 1, C-SWM hard attention 2)" in table
+    assert "### 2D Shapes, eval split shapes-32px/eval-2x10-seed1 (runs: COMPAS (tiny) 1, C-SWM soft attention 1, C-SWM hard attention 2)" in table
     rows = [line.split(" | ")[0] for line in table.splitlines() if line.startswith("| ") and "---" not in line][1:]
     assert rows == ["| COMPAS (tiny)", "| C-SWM soft attention", "| C-SWM hard attention",
                     "| copy baseline (COMPAS (tiny) encoder)", "| copy baseline (C-SWM soft attention encoder)",
                     "| copy baseline (C-SWM hard attention encoder)"]  # fmt: skip
     assert "mean ± std over each model's runs" in table and "Hungarian-matched slots for COMPAS, objects in their own order" in table
-    hard = json.loads((tmp_path / "cmp" / "compare.json").read_text())["shapes/shapes-32px/eval-2x10"]["C-SWM hard attention"]
+    hard = json.loads((tmp_path / "cmp" / "compare.json").read_text())["shapes/shapes-32px/eval-2x10-seed1"]["C-SWM hard attention"]
     assert hard["protocol"]["runs"] == 2
+
+
+def test_reports_follow_the_checkpoint(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("compare_recipe", ROOT / "recipes" / "compare.py")
+    compare = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(compare)
+    const = "optim.lr_schedule=constant"
+    assert _run(_args(tmp_path, "run", "optim.max_steps=3", const)).returncode == 0
+    run = tmp_path / "run"
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["checkpoint"]["step"] == 3 and len(metrics["checkpoint"]["sha256"]) == 64
+    protocol = {k: metrics["protocol"][k] for k in ("pool_size", "ties", "seed", "horizons", "distance_rule")}
+    assert compare._cached(run, protocol) is not None  # the report of the checkpoint in the folder
+    # the run moves on without a final evaluation: its metrics.json now belongs to an older checkpoint
+    res = _run(_args(tmp_path, "run", "resume=true", const, "validation.final_eval=false"))
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert json.loads((run / "metrics.json").read_text())["checkpoint"]["step"] == 3
+    assert compare._cached(run, protocol) is None  # re-evaluated, not reused
+    bad = _script("evaluate.py", run, "--horizons", 1, 200)
+    assert bad.returncode != 0 and "horizons must be below 10" in bad.stderr

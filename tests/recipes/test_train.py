@@ -153,6 +153,23 @@ def test_bad_config_and_missing_data(tmp_path):
     assert res.returncode != 0 and "precision='fp8' is not one of" in res.stderr
 
 
+def test_the_collect_hint_works_as_printed(tmp_path):
+    import re
+    import shlex
+
+    args = _args(tmp_path, "run", "env.collect=false", "validation.final_eval=false")
+    for split in ("train", "eval"):
+        res = _run(args)
+        assert res.returncode != 0 and f"No {split} dataset at" in res.stderr, res.stderr[-2000:]
+        (hint,) = re.findall(r"Collect it with `([^`]+)`", res.stderr)
+        cmd = shlex.split(hint)
+        assert cmd[:2] == ["python", "recipes/collect.py"]
+        done = subprocess.run([sys.executable, *cmd[1:]], capture_output=True, text=True, cwd=ROOT, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+    res = _run(args)  # both splits are where train.py looks
+    assert res.returncode == 0, res.stderr[-3000:]
+
+
 def test_checkpoint_from_another_config(tmp_path):
     assert _run(_args(tmp_path, "run", "optim.max_steps=3")).returncode == 0
     res = _run(_args(tmp_path, "run", "resume=true", "model.num_slots=4"))
@@ -236,3 +253,34 @@ def test_cswm_model_files_carry_their_own_optimisation():
             assert (o.batch_size, o.lr, o.warmup_steps, o.grad_clip, o.epochs) == (1024, 5e-4, 0, None, 100), preset
         o = compose("train", overrides=["experiment=paper"]).optim  # COMPAS keeps Table 7
         assert (o.batch_size, o.lr, o.warmup_steps) == (128, 1e-4, 30000)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("validation.pool_size=100", r"validation.pool_size=100 must lie in \[1, env.eval_episodes=2\]"),
+        ("checkpoint.every=0", r"checkpoint.every must be >= 1; got 0"),
+        ("logger.every=0", r"logger.every must be >= 1; got 0"),
+        ("model.num_slots=0", r"model.num_slots must be >= 1"),
+        ("validation.horizons=[1,200]", r"every horizon must lie in \[1, env.steps\) = \[1, 10\) \(bad: \[200\]\)"),
+        ("model.image_size=30", r"image_size must be a multiple of 4 and at least 20"),
+        ("model.image_size=20 model.preset=small model.num_slots=-2", r"model.num_slots must be >= 1"),
+    ],
+)
+def test_config_errors_come_before_any_work(tmp_path, override, message):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.config_store import ConfigStore
+
+    from torchrl_compas.training.config import TrainConfig, check_config
+
+    ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+    with initialize_config_dir(config_dir=str(CONFIG), version_base="1.3"):
+        cfg = compose("train", overrides=[a for a in _args(tmp_path, "run") if "=" in a] + override.split())
+    with pytest.raises(ValueError, match=message):
+        check_config(cfg)  # recipes/train.py runs it first: no data collected, no run folder touched
+
+
+def test_a_bad_config_fails_before_collecting(tmp_path):
+    res = _run(_args(tmp_path, "run", "model.image_size=30"))
+    assert res.returncode != 0 and "image_size must be a multiple of 4" in res.stderr
+    assert not (tmp_path / "data").exists() and not (tmp_path / "run" / "checkpoint.pt").exists()

@@ -23,3 +23,46 @@ def test_quality_curve_pairs_minutes_with_hits(tmp_path):
     _log(tmp_path, "val/hits_at_1_h5", [(100, 0.2), (200, 0.6), (300, 0.8)])
     _log(tmp_path, "val/copy_hits_at_1_h5", [(200, 0.5), (300, 0.5)])  # a validation without copy: dropped
     assert quality_curve(tmp_path, 5) == {"steps": [200, 300], "minutes": [3.0, 4.5], "model": [0.6, 0.8], "copy": [0.5, 0.5]}
+
+
+def _run_folder(tmp_path, data_root):
+    import torch
+
+    cfg = {"env": {"name": "shapes", "data_root": str(data_root), "train_episodes": 3, "eval_episodes": 3, "steps": 6,
+                   "data_seed": 0}, "model": {"preset": "tiny", "image_size": 20}}  # fmt: skip
+    run = tmp_path / "run"
+    run.mkdir()
+    torch.save({"config": cfg, "model_config": {}, "model": {}}, run / "checkpoint.pt")
+    return run
+
+
+def test_load_run_follows_a_checkpoint_data_root_only_to_a_real_dataset(tmp_path):
+    from tensordict import TensorDict
+
+    from torchrl_compas.data import CorruptDataset, collect_dataset, split_path
+    from torchrl_compas.training.runs import load_run
+
+    run = _run_folder(tmp_path, tmp_path / "nowhere")
+    with pytest.raises(FileNotFoundError, match=r"eval split of run .* is not at .*nowhere/shapes-20px/eval-3x6-seed1.*--data-root"):
+        load_run(run)
+    # a run folder that ships a poisoned dataset and points its checkpoint at it
+    split = split_path(run / "data", "shapes", "eval", image_size=20, episodes=3, steps=6, seed=1)
+    collect_dataset("shapes", split, episodes=3, steps=6, seed=1, image_size=20, progress=False)
+    marker = tmp_path / "MARKER"
+    data = TensorDict.load_memmap(split / "storage", allow_pickle=False).to_tensordict()
+    data.set_non_tensor("note", _Marker(str(marker)))
+    import shutil
+
+    shutil.rmtree(split / "storage")
+    data.memmap(split / "storage")
+    with pytest.raises(CorruptDataset, match="Unexpected file"):
+        load_run(run, data_root=str(run / "data"))
+    assert not marker.exists()
+
+
+class _Marker:
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import random
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -69,3 +71,37 @@ def test_a_kill_during_a_write_keeps_the_previous_checkpoint(tmp_path, monkeypat
     assert ckpt.load_checkpoint(path)["step"] == 1
     with pytest.raises(FileNotFoundError, match="No checkpoint at"):
         ckpt.load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_a_full_disk_names_the_file_and_keeps_the_old_checkpoint(tmp_path):
+    # the disk fills up: a per-process file-size limit (SIGXFSZ ignored, so writes fail with EFBIG)
+    script = f"""
+import resource, signal, torch
+from torchrl_compas.training import checkpoint as ckpt
+ckpt.save_checkpoint({str(tmp_path / "c.pt")!r}, {{"step": 1}})
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
+try:
+    ckpt.save_checkpoint({str(tmp_path / "c.pt")!r}, {{"step": 2, "w": torch.zeros(100000)}}, keep_previous=True)
+except OSError as err:
+    print("ERROR", err)
+"""
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert "ERROR Could not write the checkpoint" in res.stdout, res.stdout + res.stderr
+    assert "needs about 0.4 MB" in res.stdout and "MB are free on that disk" in res.stdout
+    assert ckpt.load_checkpoint(tmp_path / "c.pt")["step"] == 1
+    assert not (tmp_path / "c.pt.tmp").exists() and not (tmp_path / ckpt.PREVIOUS).exists()
+
+
+def test_keep_previous_and_non_finite():
+    state = {"model": {"w": torch.ones(2)}, "optimizer": {"state": {3: {"exp_avg_sq": torch.tensor([1.0, float("inf")])}}}}
+    assert ckpt.non_finite(state) == ["optimizer.state.3.exp_avg_sq"]
+    assert ckpt.non_finite({"model": {"w": torch.ones(2)}, "step": 3, "ids": torch.arange(3)}) == []
+    assert ckpt.state_bytes(state) == 16
+
+
+def test_save_keeps_one_previous_checkpoint(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    for step in (1, 2, 3):
+        ckpt.save_checkpoint(path, {"step": step}, keep_previous=True)
+    assert ckpt.load_checkpoint(path)["step"] == 3 and ckpt.load_checkpoint(tmp_path / ckpt.PREVIOUS)["step"] == 2

@@ -7,6 +7,7 @@ from typing import Any
 from torchrl.envs import EnvBase
 
 from torchrl_compas.envs.compas_env import COMPASEnv
+from torchrl_compas.envs.sizes import check_image_size
 
 ENV_NAMES = ("pong", "trifinger_push", "trifinger_stack", "shapes")
 DEFAULT_IMAGE_SIZE = {"pong": 64, "trifinger_push": 96, "trifinger_stack": 96, "shapes": 64}
@@ -38,4 +39,4 @@ def make_env(name: str, image_size: int | None = None, *, seed: int | None = Non
     return make_trifinger_env(name.split("_")[1], size, seed=seed, **kwargs)
 
 
-__all__ = ["COMPASEnv", "DEFAULT_IMAGE_SIZE", "ENV_NAMES", "make_env"]
+__all__ = ["COMPASEnv", "DEFAULT_IMAGE_SIZE", "ENV_NAMES", "check_image_size", "make_env"]

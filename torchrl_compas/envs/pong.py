@@ -10,6 +10,7 @@ from torchrl.data import Bounded
 from torchrl.envs import GymEnv
 
 from torchrl_compas import keys as K
+from torchrl_compas.envs.sizes import check_image_size
 from torchrl_compas.envs.transforms import crop_resize
 
 PONG_ID = "ALE/Pong-v5"
@@ -69,10 +70,7 @@ def make_pong_env(
         max_episode_steps: truncate episodes after this many steps (gymnasium's ``TimeLimit``,
             cheaper than a ``StepCounter`` transform).
     """
-    if not isinstance(image_size, int) or image_size <= 0 or image_size % 4:
-        raise ValueError(
-            f"image_size must be a positive multiple of 4 (the dVAE downsamples by 4); got {image_size!r}."
-        )
+    check_image_size("pong", image_size)
     if not isinstance(frame_skip, int) or frame_skip < 1:
         raise ValueError(f"frame_skip must be an int >= 1; got {frame_skip!r}.")
     try:

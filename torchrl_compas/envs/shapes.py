@@ -11,6 +11,7 @@ from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_compas import keys as K
+from torchrl_compas.envs.sizes import check_image_size
 
 NUM_OBJECTS = 5
 GRID = 5
@@ -51,10 +52,7 @@ class Shapes2DEnv(EnvBase):
     """
 
     def __init__(self, image_size: int = 64, max_steps: int | None = None, seed: int | None = None) -> None:
-        if not isinstance(image_size, int) or image_size % 4 or image_size < 20:
-            raise ValueError(
-                f"image_size must be a multiple of 4 and at least 20 (5 cells of 4+ pixels); got {image_size!r}."
-            )
+        check_image_size("shapes", image_size)
         super().__init__(batch_size=torch.Size([]))
         self.image_size = image_size
         self.max_steps = max_steps

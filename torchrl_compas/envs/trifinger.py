@@ -17,6 +17,8 @@ from typing import Any, Literal  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from torchrl_compas.envs.sizes import check_image_size  # noqa: E402
+
 try:  # noqa: SIM105
     import gymnasium as gym
 except ImportError:  # pragma: no cover - the mujoco extra brings gymnasium
@@ -143,8 +145,7 @@ class TriFingerEnv(_GymBase):
             raise ValueError(f"Unknown TriFinger task {task!r}; expected one of {TASKS}.")
         if action_mode not in ("absolute", "delta"):
             raise ValueError(f"action_mode must be 'absolute' or 'delta'; got {action_mode!r}.")
-        if not isinstance(image_size, int) or image_size % 4 or not 16 <= image_size <= 256:
-            raise ValueError(f"image_size must be a multiple of 4 in [16, 256]; got {image_size!r}.")
+        check_image_size(f"trifinger_{task}", image_size)
         import mujoco
 
         self._mujoco = mujoco

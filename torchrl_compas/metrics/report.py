@@ -124,6 +124,20 @@ def _jsonable(result: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps(result, default=float))
 
 
+def protocol_folder(protocol: dict[str, Any]) -> str:
+    """A folder name for an evaluation protocol, e.g. ``pool30-optimistic-hungarian-seed0-h1_5_10``
+    (``poolall`` for every episode): reports under other protocols than the training-time one
+    go to ``RUN/eval/<this>/``.
+
+    Examples:
+        >>> protocol_folder({"pool_size": 30, "ties": "optimistic", "distance_rule": "hungarian", "seed": 0, "horizons": [1, 5, 10]})
+        'pool30-optimistic-hungarian-seed0-h1_5_10'
+    """
+    pool = protocol.get("pool_size")
+    return (f"pool{pool if pool is not None else 'all'}-{protocol['ties']}-{protocol.get('distance_rule', 'hungarian')}"
+            f"-seed{protocol['seed']}-h{'_'.join(str(h) for h in protocol['horizons'])}")  # fmt: skip
+
+
 def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=None, title: str = "COMPAS") -> dict:
     """Write ``metrics.json``, ``report.md`` and (given the model and data) the figures
     ``slot_masks.png`` and ``rollout.png`` into ``run_dir``. Returns the written paths."""

@@ -22,6 +22,7 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
     Args:
         transformer: the network.
         slots_key, action_key, tokens_key, logits_key: keys read and written by ``forward``.
+        one_hot_actions: actions must be one-hot rows (a model built for a ``OneHot`` spec).
     """
 
     def __init__(
@@ -32,9 +33,11 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
         action_key: NestedKey = K.ACTION,
         tokens_key: NestedKey = K.TOKENS,
         logits_key: NestedKey = K.TOKEN_LOGITS,
+        one_hot_actions: bool = False,
     ) -> None:
         super().__init__()
         self.transformer = transformer
+        self.one_hot_actions = one_hot_actions
         self.slots_key = slots_key
         self.action_key = action_key
         self.tokens_key = tokens_key
@@ -45,7 +48,7 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
     def _memory(self, slots: torch.Tensor, action: torch.Tensor | None) -> tuple[torch.Tensor, torch.Size]:
         flat, lead = fold(slots, 2)
         if action is not None:
-            action = fold(check_action(action, self.transformer.action_dim, lead), 1)[0]
+            action = fold(check_action(action, self.transformer.action_dim, lead, one_hot=self.one_hot_actions), 1)[0]
         return self.transformer.memory(flat, action), lead
 
     def logits(
@@ -82,7 +85,7 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
         """
         net = self.transformer
         flat, lead = fold(slots, 2)
-        action = fold(check_action(action, net.action_dim, lead), 1)[0]
+        action = fold(check_action(action, net.action_dim, lead, one_hot=self.one_hot_actions), 1)[0]
         memory = torch.cat([net.memory(flat, None), net.memory(flat, action)], dim=0)
         targets = torch.cat(
             [

@@ -54,7 +54,10 @@ def action_size_from_spec(action_spec: TensorSpec | int) -> tuple[int, bool]:
             f"action_spec must be a TensorSpec with shape [..., A] (OneHot for discrete actions, "
             f"Bounded/Unbounded for continuous ones) or an int A; got {action_spec!r}."
         )
-    return int(action_spec.shape[-1]), isinstance(action_spec, OneHot)
+    size = int(action_spec.shape[-1])
+    if size < 1:
+        raise ValueError(f"action_spec has {size} actions ({action_spec!r}); a world model needs at least one.")
+    return size, isinstance(action_spec, OneHot)
 
 
 class COMPASWorldModel(WorldModelWrapper):
@@ -314,6 +317,7 @@ def make_compas_world_model(
         action_key=action_key,
         tokens_key=tokens_key,
         logits_key=token_logits_key,
+        one_hot_actions=discrete,
     )
     token_transition = COMPASTransition(
         transformer, slot_encoder, slots_key=slots_key, action_key=action_key, tokens_key=tokens_key

@@ -128,8 +128,8 @@ class COMPASLoss(LossModule):
             ("slot_dynamics_coef", slot_dynamics_coef),
             ("codebook_coef", codebook_coef),
         ):
-            if not value >= 0:
-                raise ValueError(f"{name} must be >= 0; got {value}.")
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number >= 0; got {value}.")
             self.register_buffer(name, torch.tensor(float(value)))
         k = world_model.compas_keys
         self.set_keys(pixels=k.pixels, action=k.action, reward=k.reward, tokens=k.tokens, slots=k.slots)
@@ -168,6 +168,8 @@ class COMPASLoss(LossModule):
         ``reconstruction_mse``, ``tau``) on frame t: a dVAE warm start trains with these
         before the slot encoder and the transformer see any token."""
         pixels = get_key(tensordict, self.tensor_keys.pixels, "frame t [*, 3, H, W]")
+        if pixels.ndim > 3 and pixels[..., 0, 0, 0].numel() == 0:
+            raise ValueError(f"COMPASLoss got an empty batch (pixels {list(pixels.shape)}): every loss would be NaN.")
         out, _ = self._tokenizer_terms(pixels)
         return out
 
@@ -203,6 +205,8 @@ class COMPASLoss(LossModule):
         pixels = get_key(tensordict, keys.pixels, "frame t [*, 3, H, W]")
         next_pixels = get_key(tensordict, next_key(keys.pixels), "frame t+1 [*, 3, H, W]")
         action = get_key(tensordict, keys.action, "action a_t [*, A]")
+        if pixels.ndim > 3 and pixels[..., 0, 0, 0].numel() == 0:
+            raise ValueError(f"COMPASLoss got an empty batch (pixels {list(pixels.shape)}): every loss would be NaN.")
 
         # dVAE: reconstruction of frame t, hard tokens of frames t and t+1.
         out, tokens = self._tokenizer_terms(pixels)
@@ -212,7 +216,7 @@ class COMPASLoss(LossModule):
                 f"frame t+1 {list(next_pixels.shape)} must have the shape of frame t {list(pixels.shape)}."
             )
         lead = tokens.shape[:-1]
-        action = check_action(action, wm.action_size, lead)
+        action = check_action(action, wm.action_size, lead, one_hot=wm.discrete)
 
         # Slots of frame t through the slot encoder's keys (it may be any module).
         td = tensordict.copy()
@@ -261,6 +265,11 @@ class COMPASLoss(LossModule):
             td = TensorDict({next_key(ck.slots): next_slots}, batch_size=next_slots.shape[:-2])
             pred = wm.reward_model(td).get(next_key(ck.reward))
             if pred.shape != target.shape:
+                if target.numel() != pred.numel():
+                    raise ValueError(
+                        f"('next', reward) must hold one reward per transition, shape {list(pred.shape)} (or "
+                        f"{list(pred.shape[:-1])}); got {list(target.shape)}."
+                    )
                 target = target.reshape(pred.shape)
             out.set("loss_reward", self.reward_coef * F.mse_loss(pred.float(), target))
         if wm.slot_dynamics is not None:

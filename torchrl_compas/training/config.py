@@ -149,6 +149,35 @@ def check_config(cfg: Any) -> None:
         raise ValueError(f"optim.dvae_warmup_steps must be >= 0; got {cfg.optim.dvae_warmup_steps}.")
     if cfg.optim.batch_size < 1:
         raise ValueError(f"optim.batch_size must be >= 1; got {cfg.optim.batch_size}.")
+    # everything the run would only trip over later: checked before any data or training
+    for dotted, value, low in (("checkpoint.every", cfg.checkpoint.every, 1), ("logger.every", cfg.logger.every, 1),
+                               ("validation.every", cfg.validation.every, 0), ("validation.batches", cfg.validation.batches, 1),
+                               ("env.steps", cfg.env.steps, 2), ("env.train_episodes", cfg.env.train_episodes, 1),
+                               ("env.eval_episodes", cfg.env.eval_episodes, 1), ("env.workers", cfg.env.workers, 1),
+                               ("env.data_seed", cfg.env.data_seed, 0)):  # fmt: skip
+        if value < low:
+            raise ValueError(f"{dotted} must be >= {low}; got {value}.")
+    if cfg.optim.max_steps is not None and cfg.optim.max_steps < 1:
+        raise ValueError(f"optim.max_steps must be >= 1 (or null: optim.epochs decides); got {cfg.optim.max_steps}.")
+    if cfg.model.num_slots is not None and cfg.model.num_slots < 1:
+        raise ValueError(f"model.num_slots must be >= 1 (or null for the preset's); got {cfg.model.num_slots}.")
+    v, steps = cfg.validation, cfg.env.steps
+    for name, horizons in (("validation.horizons", list(v.horizons)), ("validation.curve_horizons", list(v.curve_horizons))):
+        bad = [h for h in horizons if not 1 <= h < steps]
+        if bad or (name == "validation.horizons" and v.final_eval and not horizons):
+            raise ValueError(f"{name}={horizons}: every horizon must lie in [1, env.steps) = [1, {steps}) (bad: {bad}).")
+    if v.pool_size is not None and not 1 <= v.pool_size <= cfg.env.eval_episodes:
+        raise ValueError(
+            f"validation.pool_size={v.pool_size} must lie in [1, env.eval_episodes={cfg.env.eval_episodes}] "
+            f"(or null: every eval episode)."
+        )
+    if cfg.resume and cfg.overwrite:
+        raise ValueError("resume=true and overwrite=true contradict each other: pick one.")
+    # the model's own checks (sizes, slots, widths) and the env's frame size, before collection
+    from torchrl_compas.envs import check_image_size
+
+    check_image_size(cfg.env.name, image_size(cfg))
+    cswm_config(cfg) if is_cswm(cfg) else model_config(cfg)
 
 
 def image_size(cfg: Any) -> int:
@@ -236,7 +265,7 @@ def model_config(cfg: Any) -> COMPASConfig:
     if base.tokenizer.image_size != size:
         base.tokenizer = replace(base.tokenizer, image_size=size)
     m = cfg.model
-    slot_changes: dict[str, Any] = {"num_slots": m.num_slots or base.slots.num_slots, "init": m.slot_init}
+    slot_changes: dict[str, Any] = {"num_slots": base.slots.num_slots if m.num_slots is None else m.num_slots, "init": m.slot_init}
     if m.position_std is not None:
         slot_changes["position_std"] = float(m.position_std)
     base.slots = replace(base.slots, **slot_changes)
