@@ -195,3 +195,16 @@ def test_trifinger_fixed_reset_and_delta_mode():
     before = env.data.ctrl.copy()
     env.step(np.ones(9, dtype=np.float32))
     assert np.allclose(env.data.ctrl, np.minimum(before + 0.01, env._ctrl_hi))
+
+
+def test_shapes_with_fewer_objects():
+    env = Shapes2DEnv(20, num_objects=3, seed=0)
+    td = env.reset()
+    assert td["positions"].shape == (3, 2) and env.action_spec.shape == (12,)
+    colours = {tuple(c) for c in td["pixels"].flatten(1).T.tolist()} - {(0, 0, 0)}
+    assert colours == {tuple(c) for c in COLORS[:3].tolist()}  # the first three objects only
+    rollout = env.rollout(20)
+    moved = (rollout["next", "positions"] != rollout["positions"]).any(-1).sum(-1)
+    assert int(moved.max()) <= 1  # one object per step at most
+    with pytest.raises(ValueError, match=r"num_objects must be an int in \[1, 5\]; got 0"):
+        Shapes2DEnv(20, num_objects=0)

@@ -260,3 +260,27 @@ def test_tokenizer_losses_are_the_dvae_terms_of_the_full_loss(world_model, cfg):
     assert set(alone.keys()) == {"loss_reconstruction", "loss_codebook", "reconstruction_mse", "tau"}
     for key in alone.keys():
         assert torch.allclose(alone[key], full[key]), key
+
+
+def test_changed_tokens_weight_is_a_weighted_mean_over_the_changed_tokens(cfg):
+    from dataclasses import replace
+
+    cfg.slots = replace(cfg.slots, init="learned")  # no slot noise: every pass sees the same slots
+    world_model = make_compas_world_model(cfg, OneHot(6)).eval()  # hard codes, no Gumbel noise
+    td = make_batch(cfg)
+    plain = COMPASLoss(world_model)(td)
+    heavy = COMPASLoss(world_model, changed_tokens_weight=5.0)(td)
+    # recompute by hand from the same teacher-forced logits
+    tokens = world_model.tokenizer.encode(td["pixels"])
+    next_tokens = world_model.tokenizer.encode(td["next", "pixels"])
+    slots = world_model.encode(td.select("pixels").clone())["slots"]
+    _, logits = world_model.transformer.paired_logits(slots, td["action"], tokens, next_tokens)
+    ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]).float(), next_tokens.reshape(-1), reduction="none")
+    changed = (next_tokens != tokens).reshape(-1).float()
+    assert 0 < changed.mean() < 1  # the batch has both kinds
+    assert torch.allclose(plain["ce_next_tokens"], ce.mean(), atol=1e-5)
+    w = 1 + 4 * changed
+    assert torch.allclose(heavy["ce_next_tokens"], (w * ce).sum() / w.sum(), atol=1e-5)
+    assert torch.allclose(heavy["loss_next_tokens"], 0.8 * heavy["ce_next_tokens"])
+    with pytest.raises(ValueError, match="changed_tokens_weight must be a finite number >= 0"):
+        COMPASLoss(world_model, changed_tokens_weight=float("nan"))

@@ -40,8 +40,8 @@ class Shapes2DEnv(EnvBase):
     """C-SWM's 2D Shapes grid world as a TorchRL env (batch size ``[]``).
 
     Observation: ``pixels uint8 [3, image_size, image_size]`` (a black 5x5 grid, each object a
-    coloured shape in its cell) and ``positions int64 [5, 2]`` (row, col of every object). Action:
-    one-hot of 20 = object x direction (up, right, down, left); a move into a wall or another
+    coloured shape in its cell) and ``positions int64 [n, 2]`` (row, col of every object). Action:
+    one-hot of 4n = object x direction (up, right, down, left); a move into a wall or another
     object leaves the scene unchanged. Reward 0, never done (cap episodes with ``max_steps`` or a
     ``StepCounter``).
 
@@ -49,10 +49,17 @@ class Shapes2DEnv(EnvBase):
         image_size: frame side; a multiple of 4 and at least 20 (64 for the paper splits).
         max_steps: truncate episodes after this many steps (None: never).
         seed: seeds the random initial placements.
+        num_objects: n, the first n of the five objects (5: C-SWM's; fewer make a smaller task,
+            e.g. for tests).
     """
 
-    def __init__(self, image_size: int = 64, max_steps: int | None = None, seed: int | None = None) -> None:
+    def __init__(
+        self, image_size: int = 64, max_steps: int | None = None, seed: int | None = None, num_objects: int = NUM_OBJECTS
+    ) -> None:
         check_image_size("shapes", image_size)
+        if isinstance(num_objects, bool) or not isinstance(num_objects, int) or not 1 <= num_objects <= NUM_OBJECTS:
+            raise ValueError(f"num_objects must be an int in [1, {NUM_OBJECTS}]; got {num_objects!r}.")
+        self.num_objects = num_objects
         super().__init__(batch_size=torch.Size([]))
         self.image_size = image_size
         self.max_steps = max_steps
@@ -60,13 +67,13 @@ class Shapes2DEnv(EnvBase):
         self.offset = (image_size - self.cell * GRID) // 2
         self._masks = _shape_masks(self.cell)
         self._rng = torch.Generator()
-        self.positions = torch.zeros(NUM_OBJECTS, 2, dtype=torch.long)
+        self.positions = torch.zeros(num_objects, 2, dtype=torch.long)
         self.steps = 0
         self.observation_spec = Composite(
             pixels=Bounded(0, 255, shape=(3, image_size, image_size), dtype=torch.uint8),
-            positions=Bounded(0, GRID - 1, shape=(NUM_OBJECTS, 2), dtype=torch.int64),
+            positions=Bounded(0, GRID - 1, shape=(num_objects, 2), dtype=torch.int64),
         )
-        self.action_spec = OneHot(NUM_OBJECTS * 4)
+        self.action_spec = OneHot(num_objects * 4)
         self.reward_spec = Unbounded(shape=(1,))
         self.done_spec = Composite(
             done=Categorical(2, shape=(1,), dtype=torch.bool),
@@ -79,7 +86,7 @@ class Shapes2DEnv(EnvBase):
         self._rng.manual_seed(int(torch.randint(0, 2**62, ()).item()) if seed is None else seed)
 
     def render_positions(self, positions: torch.Tensor) -> torch.Tensor:
-        """``int64 [5, 2]`` grid positions -> ``uint8 [3, H, W]`` frame."""
+        """``int64 [n, 2]`` grid positions of the first n objects -> ``uint8 [3, H, W]`` frame."""
         img = torch.zeros(3, self.image_size, self.image_size, dtype=torch.uint8)
         c, o = self.cell, self.offset
         for i, (row, col) in enumerate(positions.tolist()):
@@ -91,7 +98,7 @@ class Shapes2DEnv(EnvBase):
         return {K.PIXELS: self.render_positions(self.positions), "positions": self.positions.clone()}
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        cells = torch.randperm(GRID * GRID, generator=self._rng)[:NUM_OBJECTS]
+        cells = torch.randperm(GRID * GRID, generator=self._rng)[: self.num_objects]
         self.positions = torch.stack([cells // GRID, cells % GRID], dim=1)
         self.steps = 0
         false = torch.zeros(1, dtype=torch.bool)

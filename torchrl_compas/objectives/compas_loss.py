@@ -43,6 +43,12 @@ class COMPASLoss(LossModule):
       data parallelism each rank averages the usage over its own shard (like BatchNorm
       statistics), so a DDP run with this term differs slightly from a single-process one.
 
+    An optional reweighting of L_t+1 (not in the paper; off by default): with
+    ``changed_tokens_weight`` w > 1, each token of frame t+1 that differs from the token at its
+    position in frame t counts w times in the mean cross-entropy (the mean stays a weighted
+    mean, so the scale of the loss is unchanged). On 2D Shapes 2 of 25 tokens change per step:
+    the dynamics live in those, while the other 23 can be learnt by reconstructing frame t.
+
     Two optional heads, each trained on detached slots (they never change the representation):
 
     - ``loss_reward`` = ``reward_coef`` x MSE between the reward head on the slots of frame t+1
@@ -66,6 +72,7 @@ class COMPASLoss(LossModule):
         reward_coef: weight of the reward head's loss (0: off).
         slot_dynamics_coef: weight of the slot-space head's loss (used when the head exists).
         codebook_coef: weight of the codebook-usage term (0: off, the paper).
+        changed_tokens_weight: weight in L_t+1 of the tokens that change from frame t (1: the paper).
 
     Input keys (defaults; change with :meth:`set_keys`, which the constructor first aligns with the
     world model's keys): ``pixels [*, 3, H, W]``, ``action [*, A]``, ``("next", "pixels")``.
@@ -112,6 +119,7 @@ class COMPASLoss(LossModule):
         reward_coef: float = 0.0,
         slot_dynamics_coef: float = 1.0,
         codebook_coef: float = 0.0,
+        changed_tokens_weight: float = 1.0,
     ) -> None:
         if not isinstance(world_model, COMPASWorldModel):
             raise ValueError(
@@ -127,6 +135,7 @@ class COMPASLoss(LossModule):
             ("reward_coef", reward_coef),
             ("slot_dynamics_coef", slot_dynamics_coef),
             ("codebook_coef", codebook_coef),
+            ("changed_tokens_weight", changed_tokens_weight),
         ):
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0; got {value}.")
@@ -135,6 +144,7 @@ class COMPASLoss(LossModule):
         self.set_keys(pixels=k.pixels, action=k.action, reward=k.reward, tokens=k.tokens, slots=k.slots)
         self._reward_on = reward_coef > 0
         self._codebook_on = codebook_coef > 0
+        self._reweighted = changed_tokens_weight != 1
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -227,7 +237,12 @@ class COMPASLoss(LossModule):
         logits_t, logits_next = wm.transformer.paired_logits(slots, action, tokens, next_tokens)
         v = logits_t.shape[-1]
         ce_t = F.cross_entropy(logits_t.reshape(-1, v).float(), tokens.reshape(-1))
-        ce_next = F.cross_entropy(logits_next.reshape(-1, v).float(), next_tokens.reshape(-1))
+        if self._reweighted:  # the tokens that change carry the dynamics
+            per_token = F.cross_entropy(logits_next.reshape(-1, v).float(), next_tokens.reshape(-1), reduction="none")
+            weight = 1 + (self.changed_tokens_weight - 1) * (next_tokens != tokens).reshape(-1).float()
+            ce_next = (weight * per_token).sum() / weight.sum()
+        else:
+            ce_next = F.cross_entropy(logits_next.reshape(-1, v).float(), next_tokens.reshape(-1))
         with torch.no_grad():
             # max().indices rather than argmax: same result, 4x faster on bf16 CPU logits
             acc_t = (logits_t.max(dim=-1).indices == tokens).float().mean()

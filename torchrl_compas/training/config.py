@@ -59,6 +59,7 @@ class OptimConfig:
     reward_coef: Optional[float] = None  # reward head on ("next", "reward"); None: 1 on TriFinger (dense reward), else 0
     slot_dynamics_coef: float = 1.0  # slot-space head (model.dynamics=slots)
     codebook_coef: float = 0.0  # dVAE codebook-usage term (0: off, the paper)
+    changed_tokens_weight: float = 1.0  # weight in L_t+1 of the tokens that change from frame t (1: the paper)
     codebook_steps: Optional[int] = None  # the codebook term fades out linearly over these steps (None: constant)
     dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
     lr_schedule: str = "constant"  # constant after the warmup (the paper) | cosine (decays to 0 at the last step)

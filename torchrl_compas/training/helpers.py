@@ -48,6 +48,7 @@ def build_model(cfg: Any, action_spec) -> tuple[Any, Any, Any]:
         reward_coef=reward_coef(cfg),
         slot_dynamics_coef=o.slot_dynamics_coef,
         codebook_coef=o.codebook_coef,
+        changed_tokens_weight=o.changed_tokens_weight,
     )
     return world_model, loss_fn, model_cfg
 
