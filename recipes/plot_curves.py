@@ -46,7 +46,9 @@ def main() -> None:
         series.append(Series(f"copy ({label} encoder)", curve["minutes"], curve["copy"], color=color, dashed=True, markers=False))
         points[str(run)] = {"label": label, **curve}
     title = a.title or f"{a.horizon}-step HITS@1 vs training time (ties {'/'.join(sorted(ties))})"
-    svg = line_chart_svg(series, title=title, x_label="training minutes", y_label=f"HITS@1 at {a.horizon} steps", y_range=(0, 1))
+    longest = max(max(s.x) for s in series)
+    svg = line_chart_svg(series, title=title, x_label="training minutes", y_label=f"HITS@1 at {a.horizon} steps",
+                         y_range=(0, 1), x_range=(0, longest))  # fmt: skip
     save_svg(a.out, svg)
     a.out.with_suffix(".json").write_text(json.dumps({"horizon": a.horizon, "runs": points}, indent=1))
     print(f"wrote {a.out} and {a.out.with_suffix('.json')}")

@@ -11,6 +11,7 @@ def test_ticks_are_round_and_cover_the_range():
     assert _ticks(0, 1) == [0, 0.2, 0.4, 0.6, 0.8, 1.0]
     assert _ticks(0, 47) == [0, 10, 20, 30, 40]
     assert _ticks(3, 7, n=4) == [3, 4, 5, 6, 7]
+    assert str(_ticks(-0.0, 1)[0]) == "0.0"  # never a "-0" label
 
 
 def test_points_land_where_their_values_say():

@@ -49,7 +49,7 @@ def _ticks(lo: float, hi: float, n: int = 5) -> list[float]:
     first = -(-lo // step) * step
     ticks, t = [], first
     while t <= hi + 1e-9 * span:
-        ticks.append(round(t, 10))
+        ticks.append(round(t, 10) + 0.0)  # + 0.0: no "-0" label
         t += step
     return ticks
 
@@ -60,6 +60,7 @@ def line_chart_svg(
     x_label: str = "",
     y_label: str = "",
     y_range: tuple[float, float] | None = None,
+    x_range: tuple[float, float] | None = None,
     width: int = 640,
     height: int = 400,
 ) -> str:
@@ -69,6 +70,7 @@ def line_chart_svg(
         series: the lines; at least one.
         title, x_label, y_label: text above the plot and on the axes.
         y_range: fixed ``(low, high)`` of the y axis (None: the data's range).
+        x_range: the same for the x axis.
         width, height: the picture's size in pixels.
 
     Returns:
@@ -83,7 +85,7 @@ def line_chart_svg(
         raise ValueError("line_chart_svg needs at least one series.")
     xs = [v for s in series for v in s.x]
     ys = [v for s in series for v in s.y]
-    x0, x1 = min(xs), max(xs)
+    x0, x1 = x_range if x_range is not None else (min(xs), max(xs))
     y0, y1 = y_range if y_range is not None else (min(ys), max(ys))
     if x1 == x0:
         x1 = x0 + 1
