@@ -91,7 +91,10 @@ def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:
     because a cosine schedule is drawn over the whole length."""
     now = OmegaConf.to_container(cfg, resolve=True)
     then = saved["config"]
-    differ = [k for k in ("env", "model") if then.get(k) != now[k]]
+    # how the data is fetched may change (collector processes, collect/overwrite), not what it is
+    fetch = ("workers", "collect", "overwrite")
+    differ = [f"env.{k}" for k in now["env"] if k not in fetch and then["env"].get(k) != now["env"][k]]
+    differ += ["model"] if then.get("model") != now["model"] else []
     if saved["model_config"] != model_cfg.to_dict():
         differ.append("model architecture")
     length = ("max_steps", "epochs")

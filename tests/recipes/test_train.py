@@ -138,7 +138,7 @@ def test_resume_is_exact_or_refused(tmp_path):
     # a kill after step 5 was logged but before its checkpoint: the step-3 checkpoint is the latest
     run = tmp_path / "run"
     (run / "checkpoint.prev.pt").replace(run / "checkpoint.pt")
-    res = _run(_args(tmp_path, "run", "resume=true", const))
+    res = _run(_args(tmp_path, "run", "resume=true", const, "env.workers=2"))  # how data is fetched may change
     assert res.returncode == 0, res.stderr[-3000:]
     steps = [int(line.split(",")[0]) for line in (run / "logs" / "scalars" / "train" / "loss.csv").read_text().split()]
     assert steps == [1, 2, 3, 4, 5, 6]  # steps 4 and 5 ran twice but are logged once
