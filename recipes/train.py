@@ -176,6 +176,13 @@ def main(cfg: DictConfig) -> None:
         logger = make_logger(cfg.logger.backend, str(run_dir), cfg.logger.project)
 
     def save(at_step: int) -> None:
+        # every rank checks (the replicas are identical), so that all of them stop together
+        bad = ckpt.non_finite({"model": world_model.state_dict(), "optimizer": optimizer.state_dict()})
+        if bad:  # a checkpoint is good only when its weights and optimiser moments are finite
+            raise TrainingDiverged(
+                f"Non-finite values after step {at_step} in {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}; "
+                f"not saved"
+            )
         if not ctx.is_main:
             return
         state = {
@@ -188,12 +195,6 @@ def main(cfg: DictConfig) -> None:
             "config": OmegaConf.to_container(cfg, resolve=True),
             "model_config": model_cfg.to_dict(),
         }
-        bad = ckpt.non_finite({"model": state["model"], "optimizer": state["optimizer"]})
-        if bad:  # a checkpoint is good only when its weights and optimiser moments are finite
-            raise TrainingDiverged(
-                f"Non-finite values after step {at_step} in {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}; "
-                f"not saved"
-            )
         ckpt.save_checkpoint(ckpt_path, state, keep_previous=True)
 
     bar = None
