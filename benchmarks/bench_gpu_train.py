@@ -27,7 +27,7 @@ import torch  # noqa: E402
 from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model  # noqa: E402
 from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose  # noqa: E402
-from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer  # noqa: E402
+from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer, step_losses  # noqa: E402
 from torchrl_compas.training.schedules import cosine_tau, linear_fade  # noqa: E402
 
 
@@ -75,8 +75,7 @@ def main() -> None:
             loss_fn.codebook_coef.fill_(0.01 * linear_fade(step, codebook_steps))
         batch = splits["train"].sample_transitions().reshape(-1).to(device)
         with autocast:
-            out = loss_fn.tokenizer_losses(batch) if step < warm else loss_fn(batch)
-            loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+            _, loss = step_losses(loss_fn, batch, dvae_only=step < warm)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         clip_grad_norm_per_group(opt, 1.0)

@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 
 from torchrl_compas.metrics import aggregate, comparison_table, evaluate
+from torchrl_compas.metrics.report import same_protocol
 from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
 from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
 
@@ -37,16 +38,16 @@ def _int_keys(result: dict) -> dict:
     return result
 
 
-def _cached(run: Path, protocol: dict) -> dict | None:
-    """The run's metrics.json when it was computed under ``protocol`` from the checkpoint now in
-    the run folder (its step and SHA-256); None otherwise."""
+def _cached(run: Path, protocol: dict, checkpoint: dict) -> dict | None:
+    """The run's metrics.json when it was computed under ``protocol`` from ``checkpoint``, the
+    :func:`checkpoint_identity` (step, SHA-256) of the checkpoint now in the run folder; None
+    otherwise."""
     path = run / "metrics.json"
     if not path.exists():
         return None
     result = _int_keys(json.loads(path.read_text()))
-    saved = result.get("protocol", {})
-    same = all(saved.get(k) == v for k, v in protocol.items()) and saved.get("distance_rule", "hungarian") == protocol["distance_rule"]
-    return result if same and result.get("checkpoint") == checkpoint_identity(run) else None
+    same = same_protocol(result.get("protocol", {}), protocol)
+    return result if same and result.get("checkpoint") == checkpoint else None
 
 
 def main() -> None:
@@ -76,11 +77,12 @@ def main() -> None:
             raise SystemExit(f"--horizons {horizons}: the eval episodes of {run} have {dataset.steps} steps; horizons must be below that.")
         pool = args.pool if args.pool is not None else dataset.num_episodes
         protocol = {"pool_size": pool, "ties": args.ties, "seed": args.seed, "horizons": horizons, "distance_rule": distance}
-        result = None if args.fresh else _cached(run, protocol)
+        identity = checkpoint_identity(run)
+        result = None if args.fresh else _cached(run, protocol, identity)
         if result is None:
             result = evaluate(world_model, dataset, horizons=horizons, pool_size=pool, ties=args.ties,
                               distance=distance, seed=args.seed, device=args.device)  # fmt: skip
-            result["checkpoint"] = checkpoint_identity(run)
+            result["checkpoint"] = identity
         split = dataset_path(cfg, "eval")
         grouped[(cfg["env"]["name"], f"{split.parent.name}/{split.name}")][model_name(cfg)].append(result)
         print(f"{run}: {model_name(cfg)} on {cfg['env']['name']}, 1-step HITS@1 {result['model'][horizons[0]]['hits_at_1']:.2f}")

@@ -20,12 +20,9 @@ from pathlib import Path
 import torch
 
 from torchrl_compas.metrics import aggregate, evaluate, markdown_table, write_evaluation
-from torchrl_compas.metrics.report import protocol_folder
+from torchrl_compas.metrics.report import protocol_folder, same_protocol
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
 from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
-
-
-PROTOCOL_KEYS = ("pool_size", "ties", "seed", "horizons", "distance_rule")
 
 
 def _same_protocol(metrics: Path, protocol: dict) -> bool:
@@ -36,7 +33,7 @@ def _same_protocol(metrics: Path, protocol: dict) -> bool:
         saved = json.loads(metrics.read_text()).get("protocol", {})
     except json.JSONDecodeError:
         return False
-    return all(saved.get(k, "hungarian" if k == "distance_rule" else None) == protocol[k] for k in PROTOCOL_KEYS)
+    return same_protocol(saved, protocol)
 
 
 def main() -> None:

@@ -20,8 +20,7 @@ from pathlib import Path
 import yaml
 
 from torchrl_compas.charts import PALETTE, Series, line_chart_svg, save_svg
-from torchrl_compas.training.config import MODEL_NAMES
-from torchrl_compas.training.runs import quality_curve
+from torchrl_compas.training.runs import model_name, quality_curve
 
 
 def main() -> None:
@@ -38,7 +37,7 @@ def main() -> None:
     series, points, ties = [], {}, set()
     for i, run in enumerate(a.runs):
         cfg = yaml.safe_load((run / "config.yaml").read_text())
-        label = a.labels[i] if a.labels else MODEL_NAMES.get(cfg["model"]["preset"], cfg["model"]["preset"])
+        label = a.labels[i] if a.labels else model_name(cfg)
         ties.add(cfg["validation"]["ties"])
         curve = quality_curve(run, a.horizon)
         color = PALETTE[i % len(PALETTE)]

@@ -51,6 +51,7 @@ from torchrl_compas.training.helpers import (  # noqa: E402
     clip_grad_norm_per_group,
     make_logger,
     make_optimizer,
+    step_losses,
     step_seed,
     validate,
 )
@@ -238,11 +239,9 @@ def main(cfg: DictConfig) -> None:
                 # the codebook term fades out linearly over its first steps: it separates the
                 # objects' codes early, but held on it keeps every code soft and unstable
                 loss_fn.codebook_coef.fill_(o.codebook_coef * linear_fade(step, o.codebook_steps))
+            warm = step < o.dvae_warmup_steps and not cswm  # a dVAE warm start: the tokenizer alone
             with autocast:
-                # a dVAE warm start trains the tokenizer alone: the slots never see unsettled tokens
-                warm = step < o.dvae_warmup_steps and not cswm
-                out = loss_fn.tokenizer_losses(batch) if warm else loss_fn(batch)
-                loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+                out, loss = step_losses(loss_fn, batch, dvae_only=warm)
             finite = torch.isfinite(loss.detach()).float()
             if ctx.distributed:
                 torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)

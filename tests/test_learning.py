@@ -21,7 +21,7 @@ from torchrl_compas.config import TransformerConfig
 from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import diagnose
-from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer
+from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer, step_losses
 from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 BF16 = torch.backends.mkldnn.is_available() and os.environ.get("LEARNING_TEST_BF16", "1") == "1"
@@ -43,8 +43,7 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr:
         loss_fn.codebook_coef.fill_(0.01 * linear_fade(step, 300))
         batch = train.sample_transitions().reshape(-1)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16):
-            out = loss_fn.tokenizer_losses(batch) if step < warm else loss_fn(batch)
-            loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+            _, loss = step_losses(loss_fn, batch, dvae_only=step < warm)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         clip_grad_norm_per_group(opt, 1.0)

@@ -101,13 +101,12 @@ def check_action(
         if not bool(torch.isfinite(action).all()):
             raise ValueError(f"{name} holds NaN or inf values ({action.dtype} {shape}); actions must be finite.")
         if one_hot:
-            binary = bool(((action == 0) | (action == 1)).all())
-            rows = action.sum(-1)
-            if not binary or not bool((rows == 1).all()):
-                bad = int((~((action == 0) | (action == 1)).all(-1) | (rows != 1)).sum())
+            bad_rows = ~((action == 0) | (action == 1)).all(-1) | (action.sum(-1) != 1)
+            if bool(bad_rows.any()):
+                bad = int(bad_rows.sum())
                 raise ValueError(
                     f"{name} must be one-hot (zeros and a single one per row) for a model built with a OneHot "
-                    f"action spec; {bad} of {rows.numel()} rows are not (e.g. continuous, all-zero or several "
+                    f"action spec; {bad} of {bad_rows.numel()} rows are not (e.g. continuous, all-zero or several "
                     f"ones). One-hot encode indices with torch.nn.functional.one_hot(action, {action_dim}), or "
                     f"build the model with the continuous action spec of your env."
                 )

@@ -75,6 +75,8 @@ def test_compare_tables_every_model_with_seeds(tmp_path):
 def test_reports_follow_the_checkpoint(tmp_path):
     import importlib.util
 
+    from torchrl_compas.training.runs import checkpoint_identity
+
     spec = importlib.util.spec_from_file_location("compare_recipe", ROOT / "recipes" / "compare.py")
     compare = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(compare)
@@ -84,11 +86,11 @@ def test_reports_follow_the_checkpoint(tmp_path):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["checkpoint"]["step"] == 3 and len(metrics["checkpoint"]["sha256"]) == 64
     protocol = {k: metrics["protocol"][k] for k in ("pool_size", "ties", "seed", "horizons", "distance_rule")}
-    assert compare._cached(run, protocol) is not None  # the report of the checkpoint in the folder
+    assert compare._cached(run, protocol, checkpoint_identity(run)) is not None  # the report of the checkpoint in the folder
     # the run moves on without a final evaluation: its metrics.json now belongs to an older checkpoint
     res = _run(_args(tmp_path, "run", "resume=true", const, "validation.final_eval=false"))
     assert res.returncode == 0, res.stderr[-3000:]
     assert json.loads((run / "metrics.json").read_text())["checkpoint"]["step"] == 3
-    assert compare._cached(run, protocol) is None  # re-evaluated, not reused
+    assert compare._cached(run, protocol, checkpoint_identity(run)) is None  # re-evaluated, not reused
     bad = _script("evaluate.py", run, "--horizons", 1, 200)
     assert bad.returncode != 0 and "horizons must be below 10" in bad.stderr

@@ -87,17 +87,19 @@ def check_storage(storage: str | Path) -> None:
             )
 
 
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 hex of a file, read in chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def checksums(storage: str | Path) -> dict[str, str]:
     """``{relative path: SHA-256 hex}`` of every file of a storage folder."""
     storage = Path(storage)
-    out = {}
-    for file in sorted(p for p in storage.rglob("*") if p.is_file()):
-        h = hashlib.sha256()
-        with open(file, "rb") as f:
-            while chunk := f.read(_CHUNK):
-                h.update(chunk)
-        out[file.relative_to(storage).as_posix()] = h.hexdigest()
-    return out
+    return {p.relative_to(storage).as_posix(): file_sha256(p) for p in sorted(storage.rglob("*")) if p.is_file()}
 
 
 def verify_checksums(storage: str | Path, recorded: dict[str, str] | None) -> None:

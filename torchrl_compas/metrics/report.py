@@ -124,6 +124,22 @@ def _jsonable(result: dict[str, Any]) -> dict[str, Any]:
     return json.loads(json.dumps(result, default=float))
 
 
+PROTOCOL_KEYS = ("pool_size", "ties", "seed", "horizons", "distance_rule")
+"""What makes two evaluations comparable (``result["protocol"]`` entries)."""
+
+
+def same_protocol(saved: dict[str, Any], protocol: dict[str, Any]) -> bool:
+    """True when a saved ``metrics.json`` protocol equals ``protocol`` on :data:`PROTOCOL_KEYS`
+    (a report from before ``distance_rule`` was recorded counts as Hungarian).
+
+    Examples:
+        >>> p = {"pool_size": 30, "ties": "optimistic", "seed": 0, "horizons": [1], "distance_rule": "hungarian"}
+        >>> same_protocol({k: v for k, v in p.items() if k != "distance_rule"}, p), same_protocol({**p, "seed": 1}, p)
+        (True, False)
+    """
+    return all(saved.get(k, "hungarian" if k == "distance_rule" else None) == protocol[k] for k in PROTOCOL_KEYS)
+
+
 def protocol_folder(protocol: dict[str, Any]) -> str:
     """A folder name for an evaluation protocol, e.g. ``pool30-optimistic-hungarian-seed0-h1_5_10``
     (``poolall`` for every episode): reports under other protocols than the training-time one

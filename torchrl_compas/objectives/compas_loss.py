@@ -178,12 +178,12 @@ class COMPASLoss(LossModule):
         ``reconstruction_mse``, ``tau``) on frame t: a dVAE warm start trains with these
         before the slot encoder and the transformer see any token."""
         pixels = get_key(tensordict, self.tensor_keys.pixels, "frame t [*, 3, H, W]")
-        if pixels.ndim > 3 and pixels[..., 0, 0, 0].numel() == 0:
-            raise ValueError(f"COMPASLoss got an empty batch (pixels {list(pixels.shape)}): every loss would be NaN.")
         out, _ = self._tokenizer_terms(pixels)
         return out
 
     def _tokenizer_terms(self, pixels: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor]:
+        if pixels.ndim > 3 and pixels[..., 0, 0, 0].numel() == 0:
+            raise ValueError(f"COMPASLoss got an empty batch (pixels {list(pixels.shape)}): every loss would be NaN.")
         tokenizer = self.world_model.tokenizer
         recon, tokens, target, log_probs = tokenizer.reconstruct(pixels, return_log_probs=True)
         mse = F.mse_loss(recon.float(), target.float())
@@ -215,8 +215,6 @@ class COMPASLoss(LossModule):
         pixels = get_key(tensordict, keys.pixels, "frame t [*, 3, H, W]")
         next_pixels = get_key(tensordict, next_key(keys.pixels), "frame t+1 [*, 3, H, W]")
         action = get_key(tensordict, keys.action, "action a_t [*, A]")
-        if pixels.ndim > 3 and pixels[..., 0, 0, 0].numel() == 0:
-            raise ValueError(f"COMPASLoss got an empty batch (pixels {list(pixels.shape)}): every loss would be NaN.")
 
         # dVAE: reconstruction of frame t, hard tokens of frames t and t+1.
         out, tokens = self._tokenizer_terms(pixels)

@@ -172,8 +172,6 @@ def check_config(cfg: Any) -> None:
             f"validation.pool_size={v.pool_size} must lie in [1, env.eval_episodes={cfg.env.eval_episodes}] "
             f"(or null: every eval episode)."
         )
-    if cfg.resume and cfg.overwrite:
-        raise ValueError("resume=true and overwrite=true contradict each other: pick one.")
     # the model's own checks (sizes, slots, widths) and the env's frame size, before collection
     from torchrl_compas.envs import check_image_size
 

@@ -91,6 +91,14 @@ def make_optimizer(world_model, optim_cfg: Any, total_steps: int | None = None) 
     return optimizer, scheduler
 
 
+def step_losses(loss_fn, batch, dvae_only: bool = False) -> tuple[Any, torch.Tensor]:
+    """``(terms, total)`` of one training step: the loss's output tensordict and the sum of its
+    ``loss_*`` terms. ``dvae_only`` (a dVAE warm start) takes the tokenizer's terms alone
+    (``COMPASLoss.tokenizer_losses``), so the slots never see unsettled tokens."""
+    out = loss_fn.tokenizer_losses(batch) if dvae_only else loss_fn(batch)
+    return out, sum(v for k, v in out.items() if k.startswith("loss_"))
+
+
 def clip_grad_norm_per_group(optimizer: torch.optim.Optimizer, max_norm: float) -> None:
     """Clip the gradient norm of each parameter group on its own: one global norm would let the
     token losses' gradients shrink the dVAE's steps, which the paper trains from L_rec alone."""

@@ -153,11 +153,7 @@ def truncate_scalar_logs(run_dir: str | Path, step: int) -> int:
 def checkpoint_identity(run_dir: str | Path) -> dict[str, Any]:
     """``{"step", "sha256"}`` of a run's checkpoint: recorded in ``metrics.json`` so that a
     report is reused only for the checkpoint it was computed from."""
-    import hashlib
+    from torchrl_compas.data.integrity import file_sha256
 
     path = Path(run_dir) / LATEST
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(1 << 22):
-            h.update(chunk)
-    return {"step": int(load_checkpoint(path)["step"]), "sha256": h.hexdigest()}
+    return {"step": int(load_checkpoint(path)["step"]), "sha256": file_sha256(path)}
