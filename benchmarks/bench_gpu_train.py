@@ -72,7 +72,7 @@ def main() -> None:
     while time.perf_counter() < end:
         wm.tokenizer.set_tau(cosine_tau(step, 1.0, 0.1, tau_steps))
         if codebook_steps:
-            loss_fn.codebook_coef.fill_(0.01 * linear_fade(step, codebook_steps))
+            loss_fn.codebook_coef = 0.01 * linear_fade(step, codebook_steps)
         batch = splits["train"].sample_transitions().reshape(-1).to(device)
         with autocast:
             _, loss = step_losses(loss_fn, batch, dvae_only=step < warm)

@@ -74,14 +74,14 @@ def main() -> None:
 
     results: dict[str, dict] = {}
     for head in heads:
-        world_model.set_dynamics(head)
+        stepping = world_model.with_dynamics(head)  # shares every parameter with world_model
         for name in args.planners:
             if name == "random":
                 if "random" in results:
                     continue
                 key, policy = "random", None
             else:
-                imagined = COMPASEnv(world_model, frames, seed=args.seed, device=args.device)
+                imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
                 if name == "cem":
                     planner = CEMPlanner(imagined, args.horizon, args.optim_steps, args.candidates, args.top_k)
                 else:

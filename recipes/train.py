@@ -159,12 +159,8 @@ def main(cfg: DictConfig) -> None:
         step = int(saved["step"])
         train_seconds = float(saved.get("train_seconds", 0.0))
     broadcast_parameters(world_model, ctx)
-    if cfg.compile and cswm:
-        world_model.encoder.encoder.compile()
-        world_model.transition.dynamics.compile()
-    elif cfg.compile:
-        world_model.transformer.transformer.compile()
-        world_model.tokenizer.dvae.compile()
+    if cfg.compile:
+        world_model.compile_networks()
 
     logger = None
     if ctx.is_main:
@@ -238,7 +234,7 @@ def main(cfg: DictConfig) -> None:
             if not cswm and o.codebook_coef > 0:
                 # the codebook term fades out linearly over its first steps: it separates the
                 # objects' codes early, but held on it keeps every code soft and unstable
-                loss_fn.codebook_coef.fill_(o.codebook_coef * linear_fade(step, o.codebook_steps))
+                loss_fn.codebook_coef = o.codebook_coef * linear_fade(step, o.codebook_steps)
             warm = step < o.dvae_warmup_steps and not cswm  # a dVAE warm start: the tokenizer alone
             with autocast:
                 out, loss = step_losses(loss_fn, batch, dvae_only=warm)

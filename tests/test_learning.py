@@ -40,7 +40,7 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr:
     opt, scheduler = make_optimizer(wm, schedule, total_steps=warm + steps)
     for step in range(warm + steps):
         wm.tokenizer.set_tau(cosine_tau(step, 1.0, 0.1, warm))
-        loss_fn.codebook_coef.fill_(0.01 * linear_fade(step, 300))
+        loss_fn.codebook_coef = 0.01 * linear_fade(step, 300)
         batch = train.sample_transitions().reshape(-1)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16):
             _, loss = step_losses(loss_fn, batch, dvae_only=step < warm)

@@ -5,6 +5,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import OneHot
 
+from torchrl_compas import COMPASKeys
 from torchrl_compas.baselines import CSWMConfig, CSWMLoss, energy, hinge_loss, make_cswm_world_model
 
 
@@ -84,7 +85,7 @@ def test_gradients_reach_every_trained_part(attention):
 
 def test_missing_key_and_set_keys():
     cfg = CSWMConfig.tiny()
-    loss_fn = CSWMLoss(make_cswm_world_model(cfg, OneHot(20), pixels_key="obs"))
+    loss_fn = CSWMLoss(make_cswm_world_model(cfg, OneHot(20), keys=COMPASKeys(pixels="obs")))
     td = _batch(cfg)
     with pytest.raises(KeyError, match=r"Missing key .+obs.+ \(frame t"):
         loss_fn(td)

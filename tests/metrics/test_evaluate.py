@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import contextlib
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -20,9 +22,33 @@ def shapes(tmp_path_factory):
 
 class PerfectShapesModel:
     """A world model that knows 2D Shapes: slots are one-hot object cells read off the frame, the
-    rollout applies the true dynamics. ``action_offset`` makes it read the wrong actions."""
+    rollout applies the true dynamics. ``action_offset`` makes it read the wrong actions. It
+    implements :class:`SlotWorldModel` without being an ``nn.Module``."""
 
-    compas_keys = COMPASKeys()
+    keys = COMPASKeys()
+    action_size, discrete, config = 20, True, None
+    has_decoder, has_slot_masks, predicts_tokens = True, False, True
+    training = False
+
+    def train(self, mode=True):
+        self.training = mode
+        return self
+
+    def eval(self):
+        return self.train(False)
+
+    def fixed_slot_init(self, seed):
+        return contextlib.nullcontext()
+
+    def encode(self, td):
+        td["tokens"], td["slots"] = self.encode_pixels(td["pixels"])
+        return td
+
+    def step(self, slots, action):
+        return self.rollout(TensorDict(slots=slots, batch_size=slots.shape[:1]), action[:, None])[:, 0]
+
+    def compile_networks(self, **kwargs):
+        pass
 
     def __init__(self, action_offset: int = 0):
         self.env = Shapes2DEnv(32)
@@ -126,7 +152,16 @@ def test_fg_ari_on_trifinger_and_the_written_report(tmp_path):
 class PerfectObjectModel(PerfectShapesModel):
     """The perfect model without a decoder, its objects in a fixed order (like C-SWM)."""
 
-    decode = None
+    has_decoder = predicts_tokens = False
+
+    def decode(self, tokens):
+        raise AssertionError("evaluate() decoded with a model whose has_decoder is False")
+
+
+def test_the_test_models_implement_the_world_model_protocol():
+    from torchrl_compas.protocol import SlotWorldModel
+
+    assert isinstance(PerfectShapesModel(), SlotWorldModel) and isinstance(PerfectObjectModel(), SlotWorldModel)
 
 
 def test_flat_distance_and_models_without_a_decoder(shapes):
@@ -171,6 +206,6 @@ def test_the_slot_space_head_is_evaluated_with_the_same_metrics(shapes):
     wm = make_compas_world_model(cfg, OneHot(20))
     slots = evaluate(wm, shapes, horizons=(1, 3), seed=0)
     assert set(slots["model"][3]) == {"hits_at_1", "mrr"}  # no predicted frames, no pixel errors
-    tokens = evaluate(wm.set_dynamics("tokens"), shapes, horizons=(1, 3), seed=0)
+    tokens = evaluate(wm.with_dynamics("tokens"), shapes, horizons=(1, 3), seed=0)
     assert "mse" in tokens["model"][3]
     assert tokens["copy"][1]["mrr"] == slots["copy"][1]["mrr"]  # same encoder, same protocol

@@ -9,7 +9,7 @@ from torchrl.data import Categorical, OneHot
 from torchrl.modules import WorldModelWrapper
 
 from tests.conftest import make_batch, sharpen
-from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
+from torchrl_compas import COMPASConfig, COMPASKeys, COMPASLoss, make_compas_world_model
 from torchrl_compas.modules import (
     ActionSlotTransformerModule,
     COMPASTransition,
@@ -137,16 +137,10 @@ def test_swap_the_slot_encoder(cfg):
 
 
 def test_rename_keys_end_to_end(cfg):
-    wm = make_compas_world_model(
-        cfg,
-        OneHot(6),
-        pixels_key=("obs", "rgb"),
-        action_key="act",
-        tokens_key="z",
-        slots_key=("latent", "slots"),
-        slot_attention_key="masks",
-        reward_key="r",
-    )
+    keys = COMPASKeys(pixels=("obs", "rgb"), action="act", tokens="z", slots=("latent", "slots"),
+                      slot_attention="masks", reward="r")  # fmt: skip
+    wm = make_compas_world_model(cfg, OneHot(6), keys=keys)
+    assert wm.keys is keys
     batch = make_batch(cfg)
     td = TensorDict(
         {("obs", "rgb"): batch["pixels"], "act": batch["action"], ("next", "obs", "rgb"): batch["next", "pixels"]},
@@ -197,14 +191,49 @@ def test_switching_between_token_and_slot_dynamics():
     cfg.dynamics = DynamicsConfig(kind="slots", layers=1, heads=2, width=16)
     wm = make_compas_world_model(cfg, OneHot(6))
     assert isinstance(wm.transition, SlotSpaceTransition) and isinstance(wm.token_transition, COMPASTransition)
+    assert wm.dynamics == "slots" and not wm.predicts_tokens
     td = TensorDict(slots=torch.randn(2, 3, 16), action=torch.eye(6)[:2], batch_size=[2])
     assert "tokens" not in wm(td.copy())["next"].keys()
-    keys = set(wm.state_dict())
-    wm.set_dynamics("tokens")
-    assert wm.transition is wm.token_transition and isinstance(wm.slot_dynamics, SlotSpaceTransition)
-    assert wm(td.copy())["next", "tokens"].shape == (2, 16)
-    wm.set_dynamics("slots")
-    assert set(wm.state_dict()) == keys
+    keys, out_keys = set(wm.state_dict()), list(wm.out_keys)
+    tokens = wm.with_dynamics("tokens")
+    assert tokens.transition is wm.token_transition and tokens.slot_dynamics is wm.slot_dynamics
+    assert tokens(td.copy())["next", "tokens"].shape == (2, 16)
+    assert tokens.dynamics == "tokens" and ("next", "tokens") in tokens.out_keys
+    # the original is untouched, and both share every parameter
+    assert wm.transition is wm.slot_dynamics and set(wm.state_dict()) == keys and list(wm.out_keys) == out_keys
+    assert {id(p) for p in tokens.parameters()} == {id(p) for p in wm.parameters()}
+    assert tokens.with_dynamics("tokens") is tokens and tokens.with_dynamics("slots").transition is wm.slot_dynamics
     plain = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
     with pytest.raises(ValueError, match="no slot-space dynamics head"):
-        plain.set_dynamics("slots")
+        plain.with_dynamics("slots")
+
+
+def test_out_keys_follow_the_dynamics_a_model_is_built_with():
+    """A model is built once for its dynamics: its out_keys name what a step writes (before,
+    set_dynamics("tokens") assigned into the built sequential and left ("next", "tokens") out)."""
+    from torchrl_compas.config import DynamicsConfig
+
+    cfg = COMPASConfig.tiny()
+    cfg.dynamics = DynamicsConfig(kind="slots", layers=1, heads=2, width=16)
+    slots_model = make_compas_world_model(cfg, OneHot(6))
+    tokens_model = slots_model.with_dynamics("tokens")
+    td = TensorDict(slots=torch.randn(2, 3, 16), action=torch.eye(6)[:2], batch_size=[2])
+    for wm in (slots_model, tokens_model, make_compas_world_model(COMPASConfig.tiny(), OneHot(6))):
+        written = {k for k in wm(td.copy()).keys(include_nested=True, leaves_only=True) if k not in td.keys(include_nested=True)}
+        assert set(wm.out_keys) == written, wm.dynamics
+
+
+def test_world_models_implement_the_protocol():
+    from torchrl_compas.baselines import CSWMConfig, make_cswm_world_model
+    from torchrl_compas.protocol import SlotWorldModel
+
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    cswm = make_cswm_world_model(CSWMConfig.tiny(), OneHot(20))
+    assert isinstance(wm, SlotWorldModel) and isinstance(cswm, SlotWorldModel)
+    assert (wm.has_decoder, wm.has_slot_masks, wm.predicts_tokens) == (True, True, True)
+    assert (cswm.has_decoder, cswm.has_slot_masks, cswm.predicts_tokens) == (False, True, False)
+    assert not make_cswm_world_model(CSWMConfig.tiny(), OneHot(20), maps=False).has_slot_masks
+    with pytest.raises(ValueError, match="C-SWM has no decoder"):
+        cswm.decode(torch.zeros(1, 25, dtype=torch.long))
+    with pytest.raises(ValueError, match="keys must be a COMPASKeys"):
+        make_compas_world_model(COMPASConfig.tiny(), OneHot(6), keys={"pixels": "obs"})

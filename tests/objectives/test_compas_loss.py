@@ -75,6 +75,19 @@ def test_coefficients_are_buffers(world_model):
         COMPASLoss(world_model, current_tokens_coef=-1)
 
 
+def test_coefficients_can_be_scheduled_by_assignment(world_model, cfg):
+    """TorchRL's schedulable buffers: a float assigned to a coefficient updates the buffer in
+    place (before, ``loss.next_tokens_coef = 0.5`` raised TypeError)."""
+    loss_fn = COMPASLoss(world_model)
+    buffer = loss_fn.next_tokens_coef
+    loss_fn.next_tokens_coef = 0.5
+    assert loss_fn.next_tokens_coef is buffer and float(buffer) == 0.5
+    assert set(COMPASLoss.COEFFICIENTS) <= set(dict(loss_fn.named_buffers()))
+    world_model.eval()
+    out = loss_fn(make_batch(cfg))
+    torch.testing.assert_close(out["loss_next_tokens"], 0.5 * out["ce_next_tokens"])
+
+
 def test_next_frame_term_uses_the_slots_of_frame_t(world_model, cfg):
     """Known answer: L_t+1 equals the cross-entropy of tokens_t+1 given slots_t (not slots_t+1)."""
     world_model.eval()  # hard dVAE codes: no Gumbel noise
@@ -114,6 +127,9 @@ def test_set_keys(world_model, cfg):
     loss_fn = COMPASLoss(world_model)
     with pytest.raises(ValueError, match="pixelz is not an accepted tensordict key"):
         loss_fn.set_keys(pixelz="frame")
+    # the tokens and slots are the world model's keys (before, set_keys(tokens="z") raised KeyError)
+    with pytest.raises(ValueError, match=r"the world model's .*keys=COMPASKeys\(tokens=...\)"):
+        loss_fn.set_keys(tokens="z")
     loss_fn.set_keys(pixels="frame", action="act")
     assert loss_fn.in_keys == ["frame", "act", ("next", "frame")]
     td = make_batch(cfg)

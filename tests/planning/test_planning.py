@@ -113,3 +113,15 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
     assert len(random["returns"]) == 2 and "actions_per_s" not in random and mppi["actions_per_s"] > 0
     # Push's reward is minus the cube-to-goal distance: the reported distance is its negation
     assert mppi["final_distance"][0] == pytest.approx(-mppi["final_reward"][0]) and mppi["final_distance"][0] > 0
+
+
+@pytest.mark.parametrize("discrete", [False, True])
+def test_an_env_on_a_custom_transition_advertises_what_it_steps(discrete):
+    """The env reads its observations from the transition's keys: a custom transition that writes
+    only ("next", "slots") gives an env without tokens (before, any transition= other than the
+    slot head made the env advertise tokens it never produced, and check_env_specs failed)."""
+    from torchrl.envs.utils import check_env_specs
+
+    env = _toy_env(discrete)
+    assert not env.token_dynamics and "tokens" not in env.observation_spec.keys()
+    check_env_specs(env)

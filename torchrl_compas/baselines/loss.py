@@ -14,7 +14,7 @@ from torchrl.objectives import LossModule
 
 from torchrl_compas import keys as K
 from torchrl_compas._checks import get_key
-from torchrl_compas.modules.transition import next_key
+from torchrl_compas.keys import next_key
 
 
 def energy(z: torch.Tensor, target: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -60,7 +60,7 @@ class CSWMLoss(LossModule):
         cfg = world_model.config
         self.sigma = float(cfg.sigma if sigma is None else sigma)
         self.hinge = float(cfg.hinge if hinge is None else hinge)
-        k = world_model.compas_keys
+        k = world_model.keys
         self.set_keys(pixels=k.pixels, action=k.action)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -85,7 +85,7 @@ class CSWMLoss(LossModule):
         z, z_next = both.chunk(2, dim=0)
         b = z.shape[0]
         action = action.reshape(b, -1)
-        net = wm.transition.dynamics
+        net = wm.dynamics
         weights = None
         if net.mode == "hard":
             nxt, weights = net.hard_assignments(z, action.to(z.dtype))  # [B, K, K, D], [B, K]

@@ -4,8 +4,10 @@
 
 from __future__ import annotations
 
+from contextlib import AbstractContextManager, nullcontext
+
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
@@ -18,8 +20,9 @@ from torchrl_compas.baselines.encoder import ObjectEncoder
 from torchrl_compas.baselines.transition import CSWMTransition
 from torchrl_compas.models import SlotRewardHead
 from torchrl_compas.modules.slot_transition import SlotSpaceTransition
-from torchrl_compas.modules.transition import next_key
-from torchrl_compas.modules.world_model import COMPASKeys, action_size_from_spec, roll_out
+from torchrl_compas.keys import COMPASKeys, next_key
+from torchrl_compas.modules.world_model import action_size_from_spec
+from torchrl_compas.protocol import roll_out
 
 
 class ObjectEncoderModule(TensorDictModuleBase):
@@ -62,9 +65,13 @@ class CSWMWorldModel(WorldModelWrapper):
     Calling it on ``slots [*, K, D]`` and ``action [*, A]`` writes ``("next", "slots")`` and
     ``("next", "reward") [*, 1]`` (an untrained head, present for the ``WorldModelWrapper``
     interface; C-SWM learns no reward). Components: :attr:`encoder` (pixels -> object
-    embeddings), :attr:`transition`, :attr:`reward_model`. Keys are in :attr:`compas_keys`
-    (``slots`` names the object embeddings). There is no decoder: pixel metrics do not apply.
+    embeddings), :attr:`transition` (its network: :attr:`dynamics`), :attr:`reward_model`. Keys
+    are in :attr:`keys` (``slots`` names the object embeddings). It implements
+    :class:`~torchrl_compas.protocol.SlotWorldModel` without a decoder: pixel metrics do not apply.
     """
+
+    has_decoder = False
+    predicts_tokens = False
 
     def __init__(
         self,
@@ -80,7 +87,8 @@ class CSWMWorldModel(WorldModelWrapper):
         super().__init__(transition, reward_model)
         self.encoder = encoder
         self.config = config
-        self.compas_keys = keys
+        self.keys = keys
+        self.has_slot_masks = encoder.maps_key is not None
         self.action_size = action_size
         self.discrete = discrete
 
@@ -92,6 +100,16 @@ class CSWMWorldModel(WorldModelWrapper):
     def reward_model(self) -> TensorDictModuleBase:
         return self.module[1]
 
+    @property
+    def dynamics(self) -> CSWMTransition:
+        """The transition network (its ``mode``: ``"none"``, ``"soft"`` or ``"hard"`` action attention)."""
+        return self.transition.dynamics
+
+    def compile_networks(self, **kwargs) -> None:
+        """``torch.compile`` the object extractor and the transition network (in place)."""
+        self.encoder.encoder.compile(**kwargs)
+        self.dynamics.compile(**kwargs)
+
     def encode(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write ``slots [*, K, D]`` (and the feature maps) from ``pixels`` (in place)."""
         return self.encoder(tensordict)
@@ -99,6 +117,19 @@ class CSWMWorldModel(WorldModelWrapper):
     def encode_pixels(self, pixels: torch.Tensor, generator=None) -> tuple[None, torch.Tensor]:
         """``pixels [*, C, H, W]`` -> ``(None, objects [*, K, D])`` (no tokens; deterministic)."""
         return None, self.encoder.encode(pixels)[0]
+
+    def fixed_slot_init(self, seed: int) -> AbstractContextManager[None]:
+        """A no-op: C-SWM's encoder is deterministic."""
+        return nullcontext()
+
+    def decode(self, tokens: torch.Tensor) -> torch.Tensor:
+        raise ValueError("C-SWM has no decoder (has_decoder is False): it predicts object embeddings, not frames.")
+
+    def step(self, slots: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
+        """One transition: ``slots [*, K, D]``, ``action [*, A]`` -> ``("next", ...)`` ``[*]``
+        with ``slots`` and ``reward``."""
+        td = TensorDict({self.keys.slots: slots, self.keys.action: action}, batch_size=slots.shape[:-2], device=slots.device)
+        return self(td).get(K.NEXT)
 
     def rollout(self, tensordict: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:
         """Predict ``k`` steps from ``slots [*, K, D]`` (or ``pixels``, encoded first) and
@@ -110,18 +141,18 @@ def make_cswm_world_model(
     cfg: CSWMConfig,
     action_spec: TensorSpec | int,
     *,
-    pixels_key: NestedKey = K.PIXELS,
-    action_key: NestedKey = K.ACTION,
-    slots_key: NestedKey = K.SLOTS,
-    maps_key: NestedKey | None = K.SLOT_ATTENTION,
-    reward_key: NestedKey = K.REWARD,
+    keys: COMPASKeys | None = None,
+    maps: bool = True,
 ) -> CSWMWorldModel:
     """Build C-SWM (``cfg.action_attention="none"``) or its soft / hard action-attention variant.
 
     Args:
         cfg: e.g. :meth:`CSWMConfig.shapes`, :meth:`CSWMConfig.pong`, :meth:`CSWMConfig.trifinger`.
         action_spec: ``OneHot(n)`` (discrete) or ``Bounded`` / ``Unbounded [A]`` (continuous).
-        pixels_key, action_key, slots_key, maps_key, reward_key: the keys.
+        keys: the keys (``pixels``, ``action``, ``slots`` for the object embeddings,
+            ``slot_attention`` for the object feature maps, ``reward``); default
+            :class:`~torchrl_compas.keys.COMPASKeys`'s.
+        maps: also write the object feature maps at ``keys.slot_attention`` in :meth:`encode`.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -134,13 +165,15 @@ def make_cswm_world_model(
     if not isinstance(cfg, CSWMConfig):
         raise ValueError(f"cfg must be a CSWMConfig (e.g. CSWMConfig.pong()); got {type(cfg).__name__}.")
     action_size, discrete = action_size_from_spec(action_spec)
-    keys = COMPASKeys(pixels=pixels_key, action=action_key, slots=slots_key, reward=reward_key)
-    if maps_key is not None:
-        keys.slot_attention = maps_key
-    encoder = ObjectEncoderModule(ObjectEncoder(cfg), pixels_key=pixels_key, slots_key=slots_key, maps_key=maps_key)
-    transition = SlotSpaceTransition(CSWMTransition(cfg, action_size), slots_key=slots_key, action_key=action_key)
+    if keys is None:
+        keys = COMPASKeys()
+    elif not isinstance(keys, COMPASKeys):
+        raise ValueError(f"keys must be a COMPASKeys (torchrl_compas.keys); got {type(keys).__name__}.")
+    maps_key = keys.slot_attention if maps else None
+    encoder = ObjectEncoderModule(ObjectEncoder(cfg), pixels_key=keys.pixels, slots_key=keys.slots, maps_key=maps_key)
+    transition = SlotSpaceTransition(CSWMTransition(cfg, action_size), slots_key=keys.slots, action_key=keys.action)
     reward = TensorDictModule(
-        SlotRewardHead(cfg.embedding_dim, 64), in_keys=[next_key(slots_key)], out_keys=[next_key(reward_key)]
+        SlotRewardHead(cfg.embedding_dim, 64), in_keys=[next_key(keys.slots)], out_keys=[next_key(keys.reward)]
     )
     return CSWMWorldModel(
         encoder, transition, reward, config=cfg, keys=keys, action_size=action_size, discrete=discrete

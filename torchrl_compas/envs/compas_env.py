@@ -11,8 +11,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs.model_based import ModelBasedEnvBase
 
-from torchrl_compas import keys as K
-from torchrl_compas.modules.slot_encoder import fixed_slot_init
+from torchrl_compas.protocol import SlotWorldModel
 
 
 class COMPASEnv(ModelBasedEnvBase):
@@ -22,9 +21,10 @@ class COMPASEnv(ModelBasedEnvBase):
     - **Reset** encodes a real observation: the ``pixels`` of the tensordict passed to
       ``reset``, else one of ``observations`` (frames ``[P, 3, H, W]``, drawn with the env's
       seed). A tensordict that already holds ``slots`` is kept as it is.
-    - **Step** maps ``(slots, action)`` through the world model's transition (token space, or the
-      slot-space head) and its reward head. Observations: ``slots [K, D]``, ``tokens [N]`` (token
-      dynamics only) and, with ``decode_pixels``, ``pixels [3, H, W]`` float in ``[0, 1]``.
+    - **Step** is one :meth:`~torchrl_compas.protocol.SlotWorldModel.step` of the world model
+      (its transition, token space or the slot-space head, and its reward head): the same step
+      that ``rollout`` repeats. Observations: ``slots [K, D]``, ``tokens [N]`` (when the world
+      model ``predicts_tokens``) and, with ``decode_pixels``, ``pixels [3, H, W]`` float in ``[0, 1]``.
     - **Actions** are a float ``Bounded`` vector for planners: for a discrete world model
       ``Bounded(0, 1, [A])`` mapped to the one-hot of its argmax; for a continuous one the given
       ``action_spec`` (default ``Bounded(-1, 1, [A])``).
@@ -34,7 +34,7 @@ class COMPASEnv(ModelBasedEnvBase):
       unless the world model's transition says otherwise.
 
     Args:
-        world_model: a :class:`~torchrl_compas.COMPASWorldModel`.
+        world_model: a :class:`~torchrl_compas.COMPASWorldModel` (any transition).
         observations: frames to reset from when ``reset`` gets none (``uint8`` or float).
         action_spec: the continuous action spec (default ``Bounded(-1, 1, [A])``).
         decode_pixels: also decode every imagined frame (token dynamics only).
@@ -54,7 +54,7 @@ class COMPASEnv(ModelBasedEnvBase):
 
     def __init__(
         self,
-        world_model,
+        world_model: SlotWorldModel,
         observations: torch.Tensor | None = None,
         *,
         action_spec: TensorSpec | None = None,
@@ -64,10 +64,10 @@ class COMPASEnv(ModelBasedEnvBase):
     ) -> None:
         super().__init__(world_model, device=device, batch_size=torch.Size([]))
         cfg = world_model.config
-        keys = world_model.compas_keys
+        keys = world_model.keys
         self.keys = keys
-        self.token_dynamics = world_model.slot_dynamics is not world_model.transition
-        if decode_pixels and not self.token_dynamics:
+        self.token_dynamics = world_model.predicts_tokens  # read from the transition's out_keys
+        if decode_pixels and not (self.token_dynamics and world_model.has_decoder):
             raise ValueError("decode_pixels=True needs token dynamics; this world model steps in slot space.")
         self.decode_pixels = decode_pixels
         self.observations = observations
@@ -151,10 +151,9 @@ class COMPASEnv(ModelBasedEnvBase):
         slots = tensordict.get(keys.slots)
         lead = slots.shape[:-2]
         action = self.model_action(tensordict.get(self.action_key))
-        td = TensorDict({keys.slots: slots, keys.action: action}, batch_size=lead, device=self.device)
         # re-encoding imagined tokens: one fixed slot initialisation, as in evaluation
-        with fixed_slot_init(self.world_model, self._seed + 1), torch.no_grad():
-            out = self.world_model(td).get(K.NEXT)
+        with self.world_model.fixed_slot_init(self._seed + 1), torch.no_grad():
+            out = self.world_model.step(slots, action)
         tokens = out.get(keys.tokens, None)
         obs = self._observation(out.get(keys.slots), tokens)
         reward = out.get(keys.reward).to(torch.float32)

@@ -17,13 +17,15 @@ Dimensions: B transitions, N tokens, K slots, D slot width, V vocabulary.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 import torch.nn.functional as F
 
 from torchrl_compas import keys as K
-from torchrl_compas.modules.slot_encoder import fixed_slot_init
+
+if TYPE_CHECKING:
+    from torchrl_compas.modules import COMPASWorldModel
 
 THRESHOLDS = {
     "fg_non_background_share": 0.5,
@@ -81,7 +83,7 @@ def _usage(tokens: torch.Tensor, vocab: int) -> tuple[int, float]:
 
 @torch.no_grad()
 def diagnose(
-    world_model,
+    world_model: COMPASWorldModel,
     dataset,
     *,
     batch_size: int = 64,
@@ -128,9 +130,9 @@ def diagnose(
           (scale free; 0: the slots collapsed onto one another).
     """
     wm = world_model
-    keys = wm.compas_keys
+    keys = wm.keys
     tokenizer, encoder, transformer = wm.tokenizer, wm.slot_encoder, wm.transformer
-    vocab = transformer.transformer.vocab_size
+    vocab = wm.config.tokenizer.vocab_size
     was_training = wm.training
     wm.eval()
     rng = torch.get_rng_state()
@@ -143,7 +145,7 @@ def diagnose(
     finally:
         torch.set_rng_state(rng)
     try:
-        with fixed_slot_init(wm, seed + 1):
+        with wm.fixed_slot_init(seed + 1):
             pixels, next_pixels = batch.get(keys.pixels), batch.get((K.NEXT, keys.pixels))
             action = batch.get(keys.action).float()
             tokens, next_tokens = tokenizer.encode(pixels), tokenizer.encode(next_pixels)

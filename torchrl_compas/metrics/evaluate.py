@@ -9,7 +9,7 @@ the true prediction under a tie rule. The copy baseline predicts the start frame
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from tensordict import TensorDict
@@ -19,7 +19,18 @@ from torchrl_compas.data import COMPASDataset
 from torchrl_compas.metrics.matching import slot_distance_matrix
 from torchrl_compas.metrics.pixels import fg_ari, mse, psnr
 from torchrl_compas.metrics.ranking import Ties, hits_at_k, mean_reciprocal_rank
-from torchrl_compas.modules.slot_encoder import fixed_slot_init
+from torchrl_compas.protocol import SlotWorldModel
+
+
+Distance = Literal["hungarian", "flat"]
+"""How predicted and target slots are compared (:data:`DISTANCES` describes each)."""
+
+DISTANCES = {
+    "hungarian": "Hungarian-matched sum over slots of the squared difference averaged over the slot dimension",
+    "flat": "objects in their own order: sum over objects of the squared difference averaged over the "
+    "embedding dimension (C-SWM's flattened L2, up to a constant factor)",
+}
+"""What each :data:`Distance` computes (recorded in every report's protocol)."""
 
 
 def draw_starts(num_episodes: int, steps: int, max_horizon: int, seed: int) -> torch.Tensor:
@@ -42,13 +53,13 @@ def _mask_ari(attention: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def evaluate(
-    world_model,
+    world_model: SlotWorldModel,
     dataset: COMPASDataset,
     *,
     horizons: Sequence[int] = (1, 5, 10),
     pool_size: int | None = None,
     ties: Ties = "pessimistic",
-    distance: str = "hungarian",
+    distance: Distance = "hungarian",
     seed: int = 0,
     batch_size: int = 50,
     device: torch.device | str = "cpu",
@@ -56,8 +67,7 @@ def evaluate(
     """Evaluate multi-step slot prediction on a dataset's episodes.
 
     Args:
-        world_model: a :class:`~torchrl_compas.COMPASWorldModel` (or anything with its
-            ``encode_pixels``, ``rollout`` and ``decode``).
+        world_model: any :class:`~torchrl_compas.protocol.SlotWorldModel` (COMPAS, C-SWM).
         dataset: the eval split (:func:`~torchrl_compas.data.load_dataset`).
         horizons: prediction horizons k.
         pool_size: episodes in the ranking pool (default: all; 30 reproduces the public code's).
@@ -71,10 +81,12 @@ def evaluate(
 
     Returns:
         ``{"protocol": {...}, "model": {k: {...}}, "copy": {k: {...}}}`` with ``hits_at_1``,
-        ``mrr`` per horizon, ``mse`` and ``psnr`` when the model predicts frames (COMPAS with
-        token dynamics; not C-SWM or the slot-space head), and ``fg_ari`` (slot masks of the start frames against the label maps) when the
-        dataset has ``labels`` (TriFinger) and the model has slot masks on its token grid. The
-        same model, data and seed give the same numbers.
+        ``mrr`` per horizon, ``mse`` and ``psnr`` when the model predicts frames
+        (``has_decoder`` and ``predicts_tokens``: COMPAS with token dynamics; not C-SWM or the
+        slot-space head), and ``fg_ari`` (slot masks of the start frames against the label maps)
+        when the dataset has ``labels`` (TriFinger) and the model has slot masks on its token
+        grid (``has_decoder`` and ``has_slot_masks``). The same model, data and seed give the
+        same numbers.
     """
     if distance not in DISTANCES:
         raise ValueError(f"distance must be one of {tuple(DISTANCES)}; got {distance!r}.")
@@ -90,24 +102,20 @@ def evaluate(
     chosen = torch.randperm(dataset.num_episodes, generator=g)[:p].sort().values
     starts = draw_starts(p, dataset.steps, h_max, seed)
 
-    keys = getattr(world_model, "compas_keys", None)
-    slots_key = keys.slots if keys is not None else K.SLOTS
-    tokens_key = keys.tokens if keys is not None else K.TOKENS
-    was_training = getattr(world_model, "training", False)
-    if hasattr(world_model, "eval"):
-        world_model.eval()
-    # FG-ARI needs slot masks on a token grid (COMPAS: a model with a token decoder); pixel
-    # metrics also need predicted tokens (not C-SWM, not COMPAS's slot-space head)
-    token_model = callable(getattr(world_model, "decode", None))
-    labels_key = "labels" if "labels" in dataset.data.keys() and token_model else None
-    decodes = token_model
+    keys = world_model.keys
+    was_training = world_model.training
+    world_model.eval()
+    # pixel metrics need predicted tokens and a decoder (not C-SWM, not COMPAS's slot-space
+    # head); FG-ARI needs slot masks on the token grid (COMPAS)
+    decodes = world_model.has_decoder and world_model.predicts_tokens
+    labels_key = "labels" if "labels" in dataset.data.keys() and world_model.has_decoder and world_model.has_slot_masks else None
     aris = []
     start_slots, pred_slots, pred_pixels = [], {h: [] for h in horizons}, {h: [] for h in horizons}
     target_slots, target_pixels, start_pixels = {h: [] for h in horizons}, {h: [] for h in horizons}, []
     # Encoding must be a function of the frame alone: no per-episode slot noise may link the
     # encoding of a start frame to that of its target (that would hand the copy baseline a
     # fingerprint); the default slot encoder draws one fixed initialisation for every frame.
-    with fixed_slot_init(world_model, seed + 1):
+    with world_model.fixed_slot_init(seed + 1):
         try:
             for a in range(0, p, batch_size):
                 idx = chosen[a : a + batch_size]
@@ -116,27 +124,25 @@ def evaluate(
                 rows = torch.arange(len(idx))
                 px0 = eps[K.PIXELS][rows, s].to(device)
                 actions = torch.stack([eps[K.ACTION][rows, s + j] for j in range(h_max)], dim=1).float().to(device)
-                if labels_key is not None and keys is not None and hasattr(world_model, "encode"):
+                if labels_key is not None:
                     # one encoding gives both the start slots and the masks scored against the labels
                     td0 = world_model.encode(TensorDict({keys.pixels: px0}, batch_size=[len(idx)]))
-                    slots0 = td0.get(slots_key)
+                    slots0 = td0.get(keys.slots)
                     aris.append(_mask_ari(td0.get(keys.slot_attention), eps[labels_key][rows, s]))
                 else:
                     _, slots0 = world_model.encode_pixels(px0)
-                out = world_model.rollout(TensorDict({slots_key: slots0}, batch_size=[len(idx)]), actions)
-                decodes = decodes and tokens_key in out.keys()
+                out = world_model.rollout(TensorDict({keys.slots: slots0}, batch_size=[len(idx)]), actions)
                 start_slots.append(slots0.cpu())
                 start_pixels.append(px0.cpu())
                 for h in horizons:
-                    pred_slots[h].append(out.get(slots_key)[:, h - 1].cpu())
+                    pred_slots[h].append(out.get(keys.slots)[:, h - 1].cpu())
                     pxh = eps[K.PIXELS][rows, s + h].to(device)
                     target_slots[h].append(world_model.encode_pixels(pxh)[1].cpu())
                     if decodes:
-                        pred_pixels[h].append(world_model.decode(out.get(tokens_key)[:, h - 1]).cpu())
+                        pred_pixels[h].append(world_model.decode(out.get(keys.tokens)[:, h - 1]).cpu())
                         target_pixels[h].append(pxh.cpu())
         finally:
-            if hasattr(world_model, "train"):
-                world_model.train(was_training)
+            world_model.train(was_training)
 
     copy_slots, copy_pixels = torch.cat(start_slots), torch.cat(start_pixels)
     result: dict[str, Any] = {
@@ -170,13 +176,6 @@ def evaluate(
                 real = torch.cat(target_pixels[h])
                 result[name][h].update(mse=float(mse(frames, real).mean()), psnr=float(psnr(frames, real).mean()))
     return result
-
-
-DISTANCES = {
-    "hungarian": "Hungarian-matched sum over slots of the squared difference averaged over the slot dimension",
-    "flat": "objects in their own order: sum over objects of the squared difference averaged over the "
-    "embedding dimension (C-SWM's flattened L2, up to a constant factor)",
-}
 
 
 def flat_distance_matrix(targets: torch.Tensor, predictions: torch.Tensor) -> torch.Tensor:

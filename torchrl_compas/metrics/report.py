@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import statistics
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from torchrl_compas.protocol import SlotWorldModel
 
 
 def aggregate(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -154,7 +157,9 @@ def protocol_folder(protocol: dict[str, Any]) -> str:
             f"-seed{protocol['seed']}-h{'_'.join(str(h) for h in protocol['horizons'])}")  # fmt: skip
 
 
-def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=None, title: str = "COMPAS") -> dict:
+def write_evaluation(
+    run_dir, result: dict[str, Any], world_model: SlotWorldModel | None = None, dataset=None, title: str = "COMPAS"
+) -> dict:
     """Write ``metrics.json``, ``report.md`` and (given the model and data) the figures
     ``slot_masks.png`` and ``rollout.png`` into ``run_dir``. Returns the written paths."""
     import json
@@ -175,23 +180,23 @@ def write_evaluation(run_dir, result: dict[str, Any], world_model=None, dataset=
         lines += [f"FG-ARI of the slot masks against the object label maps: {_cell(result['fg_ari'])}", ""]
     if "diagnostics" in result:
         lines += diagnostics_table(result["diagnostics"])
-    if world_model is not None and dataset is not None and hasattr(world_model, "encode"):
+    if world_model is not None and dataset is not None:
         ep = dataset.episode(0)
         with torch.no_grad():
             steps = min(10, dataset.steps - 1)
             frames = ep[K.PIXELS][torch.arange(0, steps, max(1, steps // 4))[:4]]
-            td = world_model.encode(TensorDict({world_model.compas_keys.pixels: frames}, batch_size=[len(frames)]))
-            attn = td.get(world_model.compas_keys.slot_attention, None)
-            if attn is not None:
+            keys = world_model.keys
+            td = world_model.encode(TensorDict({keys.pixels: frames}, batch_size=[len(frames)]))
+            if world_model.has_slot_masks:
+                attn = td.get(keys.slot_attention)
                 paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
                 lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
                           "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
-            keys = world_model.compas_keys
-            actions = ep[K.ACTION][None, :steps].float()
-            start = TensorDict({keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
-            tokens = world_model.rollout(start, actions).get(keys.tokens, None)
-            if tokens is not None and callable(getattr(world_model, "decode", None)):
+            if world_model.has_decoder and world_model.predicts_tokens:
                 # predicted frames exist only for token dynamics (not C-SWM, not the slot-space head)
+                actions = ep[K.ACTION][None, :steps].float()
+                start = TensorDict({keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
+                tokens = world_model.rollout(start, actions).get(keys.tokens)
                 real, pred = ep[K.PIXELS][1 : steps + 1], world_model.decode(tokens[0])
                 paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))
                 side_by_side = torch.cat([real, pred.clamp(0, 1).mul(255).round().to(torch.uint8)], dim=-1)

@@ -103,16 +103,16 @@ class SlotEncoderModule(TensorDictModuleBase):
 
 
 @contextmanager
-def fixed_slot_init(world_model, seed: int) -> Iterator[None]:
-    """Within the block, the world model's slot encoder (when it has ``fixed_init_seed``, as
-    :class:`SlotEncoderModule`) starts every encoding from one initialisation drawn from
-    ``seed``, so that encoding is a function of the tokens alone; the old setting is restored."""
-    encoder = getattr(world_model, "slot_encoder", None)
-    if not hasattr(encoder, "fixed_init_seed"):
+def fixed_slot_init(slot_encoder: TensorDictModuleBase, seed: int) -> Iterator[None]:
+    """Within the block, a :class:`SlotEncoderModule` starts every encoding from one
+    initialisation drawn from ``seed``, so that encoding is a function of the tokens alone; the
+    old setting is restored. Other slot encoders are left as they are (world models call this
+    through their ``fixed_slot_init(seed)``)."""
+    if not isinstance(slot_encoder, SlotEncoderModule):
         yield
         return
-    old, encoder.fixed_init_seed = encoder.fixed_init_seed, seed
+    old, slot_encoder.fixed_init_seed = slot_encoder.fixed_init_seed, seed
     try:
         yield
     finally:
-        encoder.fixed_init_seed = old
+        slot_encoder.fixed_init_seed = old

@@ -5,16 +5,12 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from tensordict.utils import NestedKey, unravel_key
+from tensordict.utils import NestedKey
 
 from torchrl_compas import keys as K
 from torchrl_compas._checks import get_key
+from torchrl_compas.keys import next_key
 from torchrl_compas.modules.transformer import ActionSlotTransformerModule
-
-
-def next_key(key: NestedKey) -> NestedKey:
-    """``("next", *key)``."""
-    return unravel_key((K.NEXT, key))
 
 
 class COMPASTransition(TensorDictModuleBase):

@@ -2,38 +2,26 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from contextlib import AbstractContextManager
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
-from tensordict.utils import NestedKey, unravel_key
+from tensordict.utils import unravel_key
 from torchrl.data import Categorical, OneHot, TensorSpec
 from torchrl.modules import WorldModelWrapper
 
 from torchrl_compas import keys as K
 from torchrl_compas._checks import get_key
 from torchrl_compas.config import COMPASConfig
+from torchrl_compas.keys import COMPASKeys, next_key
 from torchrl_compas.models import DVAE, ActionSlotTransformer, SlotDynamics, SlotEncoder, SlotRewardHead
-from torchrl_compas.modules.slot_encoder import SlotEncoderModule
+from torchrl_compas.modules.slot_encoder import SlotEncoderModule, fixed_slot_init
 from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.tokenizer import TokenizerModule
 from torchrl_compas.modules.transformer import ActionSlotTransformerModule
-from torchrl_compas.modules.transition import COMPASTransition, next_key
-
-
-@dataclass
-class COMPASKeys:
-    """The keys one COMPAS world model reads and writes (``("next", key)`` for the next frame)."""
-
-    pixels: NestedKey = K.PIXELS
-    action: NestedKey = K.ACTION
-    tokens: NestedKey = K.TOKENS
-    slots: NestedKey = K.SLOTS
-    slot_attention: NestedKey = K.SLOT_ATTENTION
-    reconstruction: NestedKey = K.RECONSTRUCTION
-    token_logits: NestedKey = K.TOKEN_LOGITS
-    reward: NestedKey = K.REWARD
+from torchrl_compas.modules.transition import COMPASTransition
+from torchrl_compas.protocol import roll_out
 
 
 def action_size_from_spec(action_spec: TensorSpec | int) -> tuple[int, bool]:
@@ -64,9 +52,12 @@ class COMPASWorldModel(WorldModelWrapper):
     """COMPAS as a TorchRL world model: ``transition`` (slots, action) -> next (tokens, slots),
     then ``reward`` next slots -> ``("next", "reward") [*, 1]``.
 
-    Built by :func:`make_compas_world_model`. Calling it on a tensordict with ``slots [*, K, D]``
-    and ``action [*, A]`` writes ``("next", "tokens") [*, N]``, ``("next", "slots") [*, K, D]`` and
-    ``("next", "reward") [*, 1]`` (default keys; see :attr:`compas_keys`).
+    Built by :func:`make_compas_world_model`, once per dynamics: the transition it steps with is
+    fixed at construction (:meth:`with_dynamics` builds a sibling that shares every component).
+    Calling it on a tensordict with ``slots [*, K, D]`` and ``action [*, A]`` writes
+    ``("next", "tokens") [*, N]`` (token dynamics), ``("next", "slots") [*, K, D]`` and
+    ``("next", "reward") [*, 1]`` (default keys; see :attr:`keys`). It implements
+    :class:`~torchrl_compas.protocol.SlotWorldModel`.
 
     Components (all reachable from this object):
 
@@ -83,6 +74,9 @@ class COMPASWorldModel(WorldModelWrapper):
     Use :meth:`encode` to turn frames into (tokens, slots) and :meth:`rollout` to predict ``k`` steps
     from ``k`` actions; :meth:`decode` maps predicted tokens back to frames.
     """
+
+    has_decoder = True
+    has_slot_masks = True
 
     def __init__(
         self,
@@ -102,14 +96,18 @@ class COMPASWorldModel(WorldModelWrapper):
         if token_transition is None:
             if not isinstance(transition, COMPASTransition):
                 raise ValueError("token_transition is required when the transition is not a COMPASTransition.")
-        elif token_transition is not transition:
-            self._token_transition = token_transition  # registered only when it is not module[0]
+            token_transition = transition
+        # registered only when not module[0], so that the state dict names each module once
+        if token_transition is not transition:
+            self._token_transition = token_transition
         if slot_dynamics is not None and slot_dynamics is not transition:
             self._slot_dynamics = slot_dynamics
+        self._token_transition_ref = [token_transition]  # plain list: not a second registration
+        self._slot_dynamics_ref = [slot_dynamics]
         self.tokenizer = tokenizer
         self.slot_encoder = slot_encoder
         self.config = config
-        self.compas_keys = keys
+        self.keys = keys
         self.action_size = action_size
         self.discrete = discrete
 
@@ -121,22 +119,31 @@ class COMPASWorldModel(WorldModelWrapper):
     @property
     def token_transition(self) -> COMPASTransition:
         """The paper's transition: generate the next tokens with the cache, re-encode them."""
-        return self.module[0] if isinstance(self.module[0], COMPASTransition) else self._token_transition
+        return self._token_transition_ref[0]
 
     @property
     def slot_dynamics(self) -> SlotSpaceTransition | None:
         """The slot-space dynamics head, when the model has one."""
-        if isinstance(self.module[0], SlotSpaceTransition):
-            return self.module[0]
-        return getattr(self, "_slot_dynamics", None)
+        return self._slot_dynamics_ref[0]
 
     @property
     def reward_model(self) -> TensorDictModuleBase:
         return self.module[1]
 
-    def set_dynamics(self, kind: str) -> COMPASWorldModel:
-        """Step with the token transition (``"tokens"``) or the slot-space head (``"slots"``,
-        when the model has one); both stay reachable. Returns ``self``."""
+    @property
+    def predicts_tokens(self) -> bool:
+        """Whether a step writes the next frame's tokens (read from the transition's keys)."""
+        return next_key(self.keys.tokens) in self.transition.out_keys
+
+    @property
+    def dynamics(self) -> str:
+        """``"tokens"`` when a step predicts tokens, else ``"slots"``."""
+        return "tokens" if self.predicts_tokens else "slots"
+
+    def with_dynamics(self, kind: str) -> COMPASWorldModel:
+        """The world model that steps with the token transition (``"tokens"``) or the slot-space
+        head (``"slots"``): ``self`` when it already does, else a new world model built around the
+        same components (parameters are shared, not copied; ``self`` is unchanged)."""
         if kind not in ("tokens", "slots"):
             raise ValueError(f"kind must be 'tokens' or 'slots'; got {kind!r}.")
         tok, head = self.token_transition, self.slot_dynamics
@@ -146,27 +153,40 @@ class COMPASWorldModel(WorldModelWrapper):
                 "COMPASConfig.dynamics.kind='slots' (model.dynamics=slots in recipes/train.py)."
             )
         new = tok if kind == "tokens" else head
-        if new is self.module[0]:
+        if new is self.transition:
             return self
-        for name in ("_token_transition", "_slot_dynamics"):
-            self._modules.pop(name, None)
-        self.module[0] = new
-        if tok is not new:
-            self._token_transition = tok
-        if head is not None and head is not new:
-            self._slot_dynamics = head
-        return self
+        sibling = COMPASWorldModel(
+            self.tokenizer,
+            self.slot_encoder,
+            new,
+            self.reward_model,
+            token_transition=tok,
+            slot_dynamics=head,
+            config=self.config,
+            keys=self.keys,
+            action_size=self.action_size,
+            discrete=self.discrete,
+        )
+        return sibling.train(self.training)
 
     @property
     def transformer(self) -> ActionSlotTransformerModule:
         return self.token_transition.transformer
 
+    def compile_networks(self, **kwargs) -> None:
+        """``torch.compile`` the dVAE, the token transformer and the slot-space head (in place;
+        ``kwargs`` go to ``nn.Module.compile``)."""
+        self.tokenizer.dvae.compile(**kwargs)
+        self.transformer.transformer.compile(**kwargs)
+        if self.slot_dynamics is not None:
+            self.slot_dynamics.dynamics.compile(**kwargs)
+
     # ------------------------------------------------------------------------------ encoding
     def encode(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write ``tokens [*, N]``, ``slots [*, K, D]`` and ``slot_attention [*, K, N]`` from
         ``pixels [*, 3, H, W]`` (in place; returns ``tensordict``)."""
-        pixels = get_key(tensordict, self.compas_keys.pixels, "frames [*, 3, H, W]")
-        tensordict.set(self.compas_keys.tokens, self.tokenizer.encode(pixels))
+        pixels = get_key(tensordict, self.keys.pixels, "frames [*, 3, H, W]")
+        tensordict.set(self.keys.tokens, self.tokenizer.encode(pixels))
         return self.slot_encoder(tensordict)
 
     def encode_pixels(
@@ -182,11 +202,23 @@ class COMPASWorldModel(WorldModelWrapper):
             return tokens, self.slot_encoder.encode(tokens, generator=generator)[0]
         return tokens, self.token_transition.encode_tokens(tokens)
 
+    def fixed_slot_init(self, seed: int) -> AbstractContextManager[None]:
+        """Within the block, every encoding starts from one slot initialisation drawn from
+        ``seed`` (the default slot encoder; a custom one keeps its own randomness)."""
+        return fixed_slot_init(self.slot_encoder, seed)
+
     def decode(self, tokens: torch.Tensor) -> torch.Tensor:
         """``tokens [*, N]`` -> frames ``[*, 3, H, W]`` in ``[0, 1]``."""
         return self.tokenizer.decode(tokens)
 
     # ------------------------------------------------------------------------------- rollout
+    def step(self, slots: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
+        """One transition: ``slots [*, K, D]`` and ``action [*, A]`` -> the ``("next", ...)``
+        tensordict ``[*]``: ``slots``, ``reward`` and, with token dynamics, ``tokens``."""
+        keys = self.keys
+        td = TensorDict({keys.slots: slots, keys.action: action}, batch_size=slots.shape[:-2], device=slots.device)
+        return self(td).get(K.NEXT)
+
     @torch.no_grad()
     def rollout(
         self, tensordict: TensorDictBase, actions: torch.Tensor, *, decode: bool = False
@@ -203,58 +235,24 @@ class COMPASWorldModel(WorldModelWrapper):
             a tensordict ``[*, k]`` with the predicted ``tokens``, ``slots`` and ``reward`` of
             frames t+1 .. t+k (and ``pixels`` when ``decode``).
         """
-        keys = self.compas_keys
+        if decode and not self.predicts_tokens:
+            raise ValueError(
+                "decode=True needs predicted tokens, but this world model steps in slot space "
+                "(dynamics.kind='slots'); roll out world_model.with_dynamics('tokens'), or decode=False."
+            )
+        keys = self.keys
 
         def decode_step(out: TensorDictBase) -> None:
-            tokens = out.get(keys.tokens, None)
-            if tokens is None:
-                raise ValueError(
-                    "decode=True needs predicted tokens, but this world model steps in slot space "
-                    "(dynamics.kind='slots'); roll out with world_model.token_transition, or decode=False."
-                )
-            out.set(keys.pixels, self.decode(tokens))
+            out.set(keys.pixels, self.decode(out.get(keys.tokens)))
 
         return roll_out(self, tensordict, actions, on_step=decode_step if decode else None)
-
-
-def roll_out(world_model, tensordict: TensorDictBase, actions: torch.Tensor, *, on_step=None) -> TensorDictBase:
-    """The k-step loop behind every world model's ``rollout``: encode ``pixels`` when the
-    tensordict has no ``slots``, then apply ``actions[..., j, :]`` at step j through the world
-    model (``on_step(out)`` may add to each step's output). Returns the stacked ``("next", ...)``
-    outputs ``[*, k]``."""
-    keys = world_model.compas_keys
-    if keys.slots not in tensordict.keys(include_nested=True):
-        tensordict = world_model.encode(tensordict.copy())
-    slots = tensordict.get(keys.slots)
-    lead = slots.shape[:-2]
-    if actions.ndim != len(lead) + 2 or actions.shape[: len(lead)] != lead:
-        raise ValueError(
-            f"actions must have shape {list(lead)} + [k, {world_model.action_size}] to roll out from "
-            f"slots {list(slots.shape)}; got {list(actions.shape)}."
-        )
-    steps = []
-    for j in range(actions.shape[len(lead)]):
-        td = TensorDict({keys.slots: slots, keys.action: actions.select(len(lead), j)}, batch_size=lead)
-        out = world_model(td).get(K.NEXT)
-        if on_step is not None:
-            on_step(out)
-        steps.append(out)
-        slots = out.get(keys.slots)
-    return torch.stack(steps, dim=len(lead))
 
 
 def make_compas_world_model(
     cfg: COMPASConfig,
     action_spec: TensorSpec | int,
     *,
-    pixels_key: NestedKey = K.PIXELS,
-    action_key: NestedKey = K.ACTION,
-    tokens_key: NestedKey = K.TOKENS,
-    slots_key: NestedKey = K.SLOTS,
-    slot_attention_key: NestedKey = K.SLOT_ATTENTION,
-    reconstruction_key: NestedKey = K.RECONSTRUCTION,
-    token_logits_key: NestedKey = K.TOKEN_LOGITS,
-    reward_key: NestedKey = K.REWARD,
+    keys: COMPASKeys | None = None,
     slot_encoder: TensorDictModuleBase | None = None,
     reward_model: TensorDictModuleBase | None = None,
     transition: TensorDictModuleBase | None = None,
@@ -265,15 +263,16 @@ def make_compas_world_model(
         cfg: model configuration (e.g. :meth:`COMPASConfig.paper_pong`).
         action_spec: the env's action spec: ``OneHot(n)`` for discrete actions, ``Bounded`` /
             ``Unbounded`` ``[A]`` for continuous ones (an int ``A`` is taken as continuous).
-        pixels_key, action_key, tokens_key, slots_key, slot_attention_key, reconstruction_key,
-            token_logits_key, reward_key: the keys of every component.
+        keys: the keys of every component (default: :class:`~torchrl_compas.keys.COMPASKeys`'s).
         slot_encoder: replaces the default slot encoder; any TensorDict module that reads
-            ``tokens_key`` and writes ``slots_key`` (``[*, K, D]`` with ``D = cfg.slots.slot_dim``).
-        reward_model: replaces the default reward head; it must read ``("next", slots_key)`` and
-            write ``("next", reward_key)``.
+            ``keys.tokens`` and writes ``keys.slots`` (``[*, K, D]`` with ``D = cfg.slots.slot_dim``).
+        reward_model: replaces the default reward head; it must read ``("next", keys.slots)`` and
+            write ``("next", keys.reward)``.
         transition: replaces the transition the world model steps with (default: the token
             transition, or the slot-space head when ``cfg.dynamics.kind == "slots"``); it must
-            read ``slots_key`` and ``action_key`` and write ``("next", slots_key)``.
+            read ``keys.slots`` and ``keys.action`` and write ``("next", keys.slots)`` (and
+            ``("next", keys.tokens)`` when it predicts tokens: the world model reads its
+            capabilities from these keys).
 
     Returns:
         a :class:`COMPASWorldModel` (a ``torchrl.modules.WorldModelWrapper``).
@@ -288,26 +287,21 @@ def make_compas_world_model(
     if not isinstance(cfg, COMPASConfig):
         raise ValueError(f"cfg must be a COMPASConfig (e.g. COMPASConfig.paper_pong()); got {type(cfg).__name__}.")
     action_size, discrete = action_size_from_spec(action_spec)
-    keys = COMPASKeys(
-        pixels=pixels_key,
-        action=action_key,
-        tokens=tokens_key,
-        slots=slots_key,
-        slot_attention=slot_attention_key,
-        reconstruction=reconstruction_key,
-        token_logits=token_logits_key,
-        reward=reward_key,
-    )
+    if keys is None:
+        keys = COMPASKeys()
+    elif not isinstance(keys, COMPASKeys):
+        raise ValueError(f"keys must be a COMPASKeys (torchrl_compas.keys); got {type(keys).__name__}.")
+    pixels_key, action_key, tokens_key, slots_key = keys.pixels, keys.action, keys.tokens, keys.slots
     t = cfg.tokenizer
     tokenizer = TokenizerModule(
-        DVAE(t), pixels_key=pixels_key, tokens_key=tokens_key, reconstruction_key=reconstruction_key
+        DVAE(t), pixels_key=pixels_key, tokens_key=tokens_key, reconstruction_key=keys.reconstruction
     )
     if slot_encoder is None:
         slot_encoder = SlotEncoderModule(
             SlotEncoder(cfg.slots, t.vocab_size, t.num_tokens),
             tokens_key=tokens_key,
             slots_key=slots_key,
-            attention_key=slot_attention_key,
+            attention_key=keys.slot_attention,
         )
     else:
         _check_keys(slot_encoder, "slot_encoder", [tokens_key], [slots_key])
@@ -316,7 +310,7 @@ def make_compas_world_model(
         slots_key=slots_key,
         action_key=action_key,
         tokens_key=tokens_key,
-        logits_key=token_logits_key,
+        logits_key=keys.token_logits,
         one_hot_actions=discrete,
     )
     token_transition = COMPASTransition(
@@ -335,10 +329,10 @@ def make_compas_world_model(
         reward_model = TensorDictModule(
             SlotRewardHead(cfg.slots.slot_dim, cfg.reward.hidden),
             in_keys=[next_key(slots_key)],
-            out_keys=[next_key(reward_key)],
+            out_keys=[next_key(keys.reward)],
         )
     else:
-        _check_keys(reward_model, "reward_model", [next_key(slots_key)], [next_key(reward_key)])
+        _check_keys(reward_model, "reward_model", [next_key(slots_key)], [next_key(keys.reward)])
     return COMPASWorldModel(
         tokenizer,
         slot_encoder,
@@ -361,6 +355,6 @@ def _check_keys(module, name: str, in_keys: list, out_keys: list) -> None:
     if missing_in or missing_out:
         raise ValueError(
             f"{name} must read {in_keys} and write {out_keys}; it reads {module.in_keys} and writes "
-            f"{module.out_keys}. Build it with those keys, or pass the matching key arguments to "
+            f"{module.out_keys}. Build it with those keys, or pass the matching keys=COMPASKeys(...) to "
             f"make_compas_world_model."
         )

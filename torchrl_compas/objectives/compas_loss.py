@@ -13,7 +13,7 @@ from torchrl.objectives import LossModule
 
 from torchrl_compas import keys as K
 from torchrl_compas._checks import check_action, get_key
-from torchrl_compas.modules.transition import next_key
+from torchrl_compas.keys import next_key
 from torchrl_compas.modules.world_model import COMPASWorldModel
 
 
@@ -75,7 +75,14 @@ class COMPASLoss(LossModule):
         changed_tokens_weight: weight in L_t+1 of the tokens that change from frame t (1: the paper).
 
     Input keys (defaults; change with :meth:`set_keys`, which the constructor first aligns with the
-    world model's keys): ``pixels [*, 3, H, W]``, ``action [*, A]``, ``("next", "pixels")``.
+    world model's keys): ``pixels [*, 3, H, W]``, ``action [*, A]``, ``("next", "pixels")``. The
+    keys between components (``tokens``, ``slots``) are the world model's own
+    (``world_model.keys``), not settable here.
+
+    The coefficients are buffers that may be scheduled by plain assignment
+    (``loss_fn.next_tokens_coef = 0.5``, TorchRL's ``_schedulable_buffers``); a coefficient that
+    is 0 at construction switches its term off for good (its ``loss_*`` entry is absent), and so
+    does ``changed_tokens_weight`` at 1 (the plain mean).
 
     Examples:
         >>> from torchrl.data import OneHot
@@ -96,18 +103,25 @@ class COMPASLoss(LossModule):
             pixels: frame t, ``[*, 3, H, W]``; frame t+1 is read at ``("next", pixels)``.
             action: a_t, ``[*, A]``.
             reward: r_t, read at ``("next", reward)`` when ``reward_coef > 0``.
-            tokens: where the tokens of frame t are written for the slot encoder to read.
-            slots: where the slot encoder writes the slots of frame t.
         """
 
         pixels: NestedKey = K.PIXELS
         action: NestedKey = K.ACTION
         reward: NestedKey = K.REWARD
-        tokens: NestedKey = K.TOKENS
-        slots: NestedKey = K.SLOTS
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
+    COEFFICIENTS = (
+        "reconstruction_coef",
+        "current_tokens_coef",
+        "next_tokens_coef",
+        "reward_coef",
+        "slot_dynamics_coef",
+        "codebook_coef",
+        "changed_tokens_weight",
+    )
+    """The weights, in the constructor's order; each is a buffer."""
+    _schedulable_buffers = frozenset(COEFFICIENTS)
 
     def __init__(
         self,
@@ -128,26 +142,33 @@ class COMPASLoss(LossModule):
             )
         super().__init__()
         self.world_model = world_model
-        for name, value in (
-            ("reconstruction_coef", reconstruction_coef),
-            ("current_tokens_coef", current_tokens_coef),
-            ("next_tokens_coef", next_tokens_coef),
-            ("reward_coef", reward_coef),
-            ("slot_dynamics_coef", slot_dynamics_coef),
-            ("codebook_coef", codebook_coef),
-            ("changed_tokens_weight", changed_tokens_weight),
-        ):
-            if not (value >= 0 and math.isfinite(value)):
+        values = (reconstruction_coef, current_tokens_coef, next_tokens_coef, reward_coef, slot_dynamics_coef,
+                  codebook_coef, changed_tokens_weight)  # fmt: skip
+        for name, value in zip(self.COEFFICIENTS, values, strict=True):
+            if isinstance(value, bool) or not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0; got {value}.")
-            self.register_buffer(name, torch.tensor(float(value)))
-        k = world_model.compas_keys
-        self.set_keys(pixels=k.pixels, action=k.action, reward=k.reward, tokens=k.tokens, slots=k.slots)
+            self.register_coeff_buffer(name, float(value))
+        k = world_model.keys
+        self.set_keys(pixels=k.pixels, action=k.action, reward=k.reward)
         self._reward_on = reward_coef > 0
         self._codebook_on = codebook_coef > 0
         self._reweighted = changed_tokens_weight != 1
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
+
+    def set_keys(self, **kwargs) -> None:
+        """Rename the input keys (``pixels``, ``action``, ``reward``). The tokens and slots the
+        components exchange are the world model's keys, chosen when it is built."""
+        inner = sorted({"tokens", "slots"} & set(kwargs))
+        if inner:
+            raise ValueError(
+                f"COMPASLoss.set_keys({', '.join(f'{k}=...' for k in inner)}): the keys between components are "
+                f"the world model's (world_model.keys.tokens={self.world_model.keys.tokens!r}, "
+                f"slots={self.world_model.keys.slots!r}); build it with "
+                f"make_compas_world_model(..., keys=COMPASKeys({inner[0]}=...)) instead."
+            )
+        super().set_keys(**kwargs)
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -228,8 +249,8 @@ class COMPASLoss(LossModule):
 
         # Slots of frame t through the slot encoder's keys (it may be any module).
         td = tensordict.copy()
-        td.set(keys.tokens, tokens)
-        slots = get_key(wm.slot_encoder(td), keys.slots, "slots written by the slot encoder")
+        td.set(wm.keys.tokens, tokens)
+        slots = get_key(wm.slot_encoder(td), wm.keys.slots, "slots written by the slot encoder")
 
         # Both branches, one batched pass: (slots_t, no-op) -> tokens_t; (slots_t, a_t) -> tokens_t+1.
         logits_t, logits_next = wm.transformer.paired_logits(slots, action, tokens, next_tokens)
@@ -274,7 +295,7 @@ class COMPASLoss(LossModule):
             next_slots = encoder.encode(next_tokens, slots=slots_t)[0]  # [*, K, D], aligned with slots_t
         if self._reward_on:
             target = get_key(tensordict, next_key(keys.reward), "reward r_t [*, 1]").float()
-            ck = wm.compas_keys
+            ck = wm.keys
             td = TensorDict({next_key(ck.slots): next_slots}, batch_size=next_slots.shape[:-2])
             pred = wm.reward_model(td).get(next_key(ck.reward))
             if pred.shape != target.shape:

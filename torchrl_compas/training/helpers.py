@@ -9,7 +9,9 @@ import torch
 from torch.optim.lr_scheduler import LambdaLR
 
 from torchrl_compas.data import COMPASDataset
+from torchrl_compas.modules import COMPASWorldModel
 from torchrl_compas.objectives import COMPASLoss
+from torchrl_compas.protocol import SlotWorldModel
 from torchrl_compas.training.schedules import linear_warmup
 
 
@@ -24,7 +26,7 @@ def action_spec_of(dataset: COMPASDataset):
     return OneHot(size) if discrete else Bounded(-1.0, 1.0, shape=(size,))
 
 
-def build_model(cfg: Any, action_spec) -> tuple[Any, Any, Any]:
+def build_model(cfg: Any, action_spec) -> tuple[SlotWorldModel, Any, Any]:
     """``(world_model, loss_fn, model_config)`` of a training config: COMPAS (presets paper,
     tiny) or a C-SWM baseline (cswm, cswm_soft, cswm_hard)."""
     from torchrl_compas import make_compas_world_model
@@ -53,7 +55,7 @@ def build_model(cfg: Any, action_spec) -> tuple[Any, Any, Any]:
     return world_model, loss_fn, model_cfg
 
 
-def make_optimizer(world_model, optim_cfg: Any, total_steps: int | None = None) -> tuple[torch.optim.Adam, LambdaLR]:
+def make_optimizer(world_model: SlotWorldModel, optim_cfg: Any, total_steps: int | None = None) -> tuple[torch.optim.Adam, LambdaLR]:
     """Adam with the paper's two groups: the dVAE at ``dvae_lr`` without warmup, everything
     else at ``lr`` with a linear warmup over ``warmup_steps``. A model without a dVAE (C-SWM)
     gets one group at ``lr`` (C-SWM: 5e-4, no warmup).
@@ -77,7 +79,7 @@ def make_optimizer(world_model, optim_cfg: Any, total_steps: int | None = None) 
     def rest_factor(step: int) -> float:
         return linear_warmup(step - offset, warmup) * decay(step, offset + warmup)
 
-    if not hasattr(world_model, "tokenizer"):
+    if not isinstance(world_model, COMPASWorldModel):
         params = [p for p in world_model.parameters() if p.requires_grad]
         optimizer = torch.optim.Adam([{"params": params, "lr": optim_cfg.lr, "name": "all"}])
         return optimizer, LambdaLR(optimizer, rest_factor)

@@ -1,0 +1,126 @@
+"""The interface every world model of this library offers: :class:`SlotWorldModel`.
+
+COMPAS (:class:`~torchrl_compas.COMPASWorldModel`) and the C-SWM baselines
+(:class:`~torchrl_compas.baselines.CSWMWorldModel`) both implement it, so one evaluation harness,
+one report writer, one planner env and one training helper serve every model. What differs
+between models is stated as capabilities, never probed with ``hasattr``:
+
+- :attr:`~SlotWorldModel.has_decoder`: ``decode(tokens)`` turns tokens into frames (COMPAS);
+- :attr:`~SlotWorldModel.predicts_tokens`: a step writes the next frame's tokens
+  (``("next", keys.tokens)`` is among the transition's ``out_keys``), so predicted frames exist
+  (COMPAS with token dynamics; not its slot-space head, not C-SWM);
+- :attr:`~SlotWorldModel.has_slot_masks`: ``encode`` writes masks ``[*, K, N]`` at
+  ``keys.slot_attention`` (slot attention; C-SWM's object feature maps).
+
+Dimensions: K slots (objects), D slot width, A action size, N tokens (or feature-map cells) per
+frame, k rollout steps.
+"""
+
+from __future__ import annotations
+
+from contextlib import AbstractContextManager
+from typing import Any, Protocol, runtime_checkable
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_compas.keys import COMPASKeys
+
+
+@runtime_checkable
+class SlotWorldModel(Protocol):
+    """A world model over slots: frames -> slots, (slots, action) -> next slots, k-step rollouts.
+
+    Attributes:
+        keys: the keys it reads and writes.
+        action_size: ``A``.
+        discrete: whether actions are one-hot ``[*, A]``.
+        config: its configuration dataclass.
+        has_decoder: :meth:`decode` is available.
+        has_slot_masks: :meth:`encode` writes ``keys.slot_attention``.
+        predicts_tokens: :meth:`step` writes the next frame's tokens.
+
+    Examples:
+        >>> from torchrl.data import OneHot
+        >>> from torchrl_compas import COMPASConfig, make_compas_world_model
+        >>> from torchrl_compas.baselines import CSWMConfig, make_cswm_world_model
+        >>> wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+        >>> isinstance(wm, SlotWorldModel), wm.has_decoder, wm.predicts_tokens
+        (True, True, True)
+        >>> cswm = make_cswm_world_model(CSWMConfig.tiny(), OneHot(20))
+        >>> isinstance(cswm, SlotWorldModel), cswm.has_decoder, cswm.predicts_tokens
+        (True, False, False)
+    """
+
+    keys: COMPASKeys
+    action_size: int
+    discrete: bool
+    config: Any
+    has_decoder: bool
+    has_slot_masks: bool
+
+    @property
+    def predicts_tokens(self) -> bool: ...
+
+    def encode(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Write ``slots [*, K, D]`` (and tokens, masks) from ``keys.pixels`` (in place)."""
+        ...
+
+    def encode_pixels(
+        self, pixels: torch.Tensor, generator: torch.Generator | int | None = None
+    ) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """``pixels [*, C, H, W]`` -> ``(tokens [*, N] or None, slots [*, K, D])``."""
+        ...
+
+    def fixed_slot_init(self, seed: int) -> AbstractContextManager[None]:
+        """Within the block, encoding is a function of the frame alone (one slot
+        initialisation drawn from ``seed``); a no-op for deterministic encoders."""
+        ...
+
+    def step(self, slots: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
+        """One transition: ``slots [*, K, D]``, ``action [*, A]`` -> the ``("next", ...)``
+        tensordict ``[*]`` (``slots``, ``reward``, and ``tokens`` when :attr:`predicts_tokens`)."""
+        ...
+
+    def rollout(self, tensordict: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:
+        """``k`` steps from ``slots`` (or ``pixels``, encoded first) and ``actions [*, k, A]``:
+        a tensordict ``[*, k]``."""
+        ...
+
+    def decode(self, tokens: torch.Tensor) -> torch.Tensor:
+        """``tokens [*, N]`` -> frames ``[*, C, H, W]`` in ``[0, 1]`` (when :attr:`has_decoder`)."""
+        ...
+
+    def compile_networks(self, **kwargs: Any) -> None:
+        """``torch.compile`` the networks a training step runs (in place)."""
+        ...
+
+    def train(self, mode: bool = True) -> Any: ...
+
+    def eval(self) -> Any: ...
+
+
+def roll_out(world_model: SlotWorldModel, tensordict: TensorDictBase, actions: torch.Tensor, *, on_step=None) -> TensorDictBase:
+    """The one k-step loop behind every world model's ``rollout`` (and, one step at a time,
+    :class:`~torchrl_compas.envs.COMPASEnv`): encode ``pixels`` when the tensordict has no
+    ``slots``, then apply ``actions[..., j, :]`` at step j with :meth:`SlotWorldModel.step`
+    (``on_step(out)`` may add to each step's output). Returns the stacked ``("next", ...)``
+    outputs ``[*, k]``."""
+    keys = world_model.keys
+    if keys.slots not in tensordict.keys(include_nested=True):
+        tensordict = world_model.encode(tensordict.copy())
+    slots = tensordict.get(keys.slots)
+    lead = slots.shape[:-2]
+    if actions.ndim != len(lead) + 2 or actions.shape[: len(lead)] != lead:
+        raise ValueError(
+            f"actions must have shape {list(lead)} + [k, {world_model.action_size}] to roll out from "
+            f"slots {list(slots.shape)}; got {list(actions.shape)}."
+        )
+    steps = []
+    for j in range(actions.shape[len(lead)]):
+        out = world_model.step(slots, actions.select(len(lead), j))
+        if on_step is not None:
+            on_step(out)
+        steps.append(out)
+        slots = out.get(keys.slots)
+    return torch.stack(steps, dim=len(lead))
