@@ -10,7 +10,6 @@ def test_paper_pong_matches_tables():
     cfg = COMPASConfig.paper_pong()
     assert cfg.tokenizer.image_size == 64 and cfg.num_tokens == 256
     assert cfg.tokenizer.vocab_size == 512
-    assert (cfg.tokenizer.tau_start, cfg.tokenizer.tau_end, cfg.tokenizer.tau_steps) == (1.0, 0.1, 30_000)
     assert (cfg.transformer.layers, cfg.transformer.heads, cfg.transformer.width) == (6, 4, 128)
     assert (cfg.slots.iterations, cfg.slots.slot_dim, cfg.slots.num_slots) == (5, 64, 5)
 
@@ -42,3 +41,22 @@ def test_dict_round_trip_and_unknown_field():
     assert COMPASConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match=r"Unknown COMPASConfig field\(s\) \['slotz'\]"):
         COMPASConfig.from_dict({"slotz": {}})
+
+
+def test_fixed_choices_are_literals_checked_at_construction():
+    from typing import get_args, get_type_hints
+
+    from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS, DynamicsConfig
+
+    assert get_args(get_type_hints(SlotEncoderConfig)["init"]) == SLOT_INITS == ("gaussian", "learned")
+    assert get_args(get_type_hints(DynamicsConfig)["kind"]) == DYNAMICS_KINDS == ("tokens", "slots")
+    with pytest.raises(ValueError, match=r"SlotEncoderConfig.init must be one of \('gaussian', 'learned'\); got 'uniform'"):
+        SlotEncoderConfig(init="uniform")
+
+
+def test_configs_saved_with_the_old_temperature_fields_still_load():
+    """The Gumbel schedule left TokenizerConfig (the recipe's optim.tau_* is its only copy)."""
+    old = COMPASConfig.tiny().to_dict()
+    old["tokenizer"].update(tau_start=1.0, tau_end=0.1, tau_steps=30_000)
+    assert COMPASConfig.from_dict(old) == COMPASConfig.tiny()
+    assert "tau_start" not in COMPASConfig.tiny().to_dict()["tokenizer"]

@@ -14,7 +14,14 @@ from __future__ import annotations
 import math
 
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from typing import Any, Literal, get_args
+
+SlotInit = Literal["gaussian", "learned"]
+"""How slot attention starts: the paper's learned Gaussian, or K learned slots."""
+DynamicsKind = Literal["tokens", "slots"]
+"""What the world model steps in: token space (the paper) or slot space (our head)."""
+SLOT_INITS: tuple[str, ...] = get_args(SlotInit)
+DYNAMICS_KINDS: tuple[str, ...] = get_args(DynamicsKind)
 
 
 def _check_positive(obj: Any, *names: str) -> None:
@@ -36,31 +43,24 @@ class TokenizerConfig:
         channels: image channels (3 for RGB).
         vocab_size: number of discrete tokens ``V``.
         hidden: width of the encoder and decoder convolutions.
-        tau_start: Gumbel-softmax temperature at the start of training.
-        tau_end: temperature after ``tau_steps`` steps of cosine annealing.
-        tau_steps: annealing length in optimiser steps.
+
+    The Gumbel-softmax temperature is not part of the model: it starts at 1 and follows the
+    training schedule (``recipes/train.py``'s ``optim.tau_start/tau_end/tau_steps``,
+    :func:`~torchrl_compas.training.schedules.cosine_tau`, applied with ``TokenizerModule.set_tau``).
     """
 
     image_size: int = 64
     channels: int = 3
     vocab_size: int = 512
     hidden: int = 64
-    tau_start: float = 1.0
-    tau_end: float = 0.1
-    tau_steps: int = 30_000
 
     def __post_init__(self) -> None:
-        _check_positive(self, "image_size", "channels", "vocab_size", "hidden", "tau_steps")
+        _check_positive(self, "image_size", "channels", "vocab_size", "hidden")
         if self.image_size % 4 != 0:
             raise ValueError(
                 f"TokenizerConfig.image_size must be divisible by 4 (the dVAE downsamples by 4); "
                 f"got image_size={self.image_size}. Resize frames to e.g. "
                 f"{max(4, self.image_size // 4 * 4)} or {self.image_size // 4 * 4 + 4}."
-            )
-        if not (self.tau_start > 0 and self.tau_end > 0):
-            raise ValueError(
-                f"Gumbel temperatures must be > 0; got tau_start={self.tau_start}, "
-                f"tau_end={self.tau_end}."
             )
 
     @property
@@ -100,7 +100,7 @@ class SlotEncoderConfig:
     embed_dim: int = 128
     mlp_hidden: int = 128
     epsilon: float = 1e-8
-    init: str = "gaussian"
+    init: SlotInit = "gaussian"
     position_std: float = 1.0
 
     def __post_init__(self) -> None:
@@ -109,8 +109,8 @@ class SlotEncoderConfig:
             raise ValueError(f"SlotEncoderConfig.position_std must be >= 0; got {self.position_std}.")
         if not (self.epsilon > 0 and math.isfinite(self.epsilon)):
             raise ValueError(f"SlotEncoderConfig.epsilon must be a small positive number (1e-8); got {self.epsilon}.")
-        if self.init not in ("gaussian", "learned"):
-            raise ValueError(f"SlotEncoderConfig.init must be 'gaussian' or 'learned'; got {self.init!r}.")
+        if self.init not in SLOT_INITS:
+            raise ValueError(f"SlotEncoderConfig.init must be one of {SLOT_INITS}; got {self.init!r}.")
 
 
 @dataclass
@@ -180,17 +180,20 @@ class DynamicsConfig:
         layers, heads, width: the slot-space transformer (``width`` divisible by ``heads``).
     """
 
-    kind: str = "tokens"
+    kind: DynamicsKind = "tokens"
     layers: int = 2
     heads: int = 4
     width: int = 128
 
     def __post_init__(self) -> None:
-        if self.kind not in ("tokens", "slots"):
-            raise ValueError(f"DynamicsConfig.kind must be 'tokens' or 'slots'; got {self.kind!r}.")
+        if self.kind not in DYNAMICS_KINDS:
+            raise ValueError(f"DynamicsConfig.kind must be one of {DYNAMICS_KINDS}; got {self.kind!r}.")
         _check_positive(self, "layers", "heads", "width")
         if self.width % self.heads != 0:
             raise ValueError(f"DynamicsConfig.width must be divisible by heads; got width={self.width}, heads={self.heads}.")
+
+
+_LEGACY_TOKENIZER_FIELDS = ("tau_start", "tau_end", "tau_steps")
 
 
 @dataclass
@@ -230,6 +233,8 @@ class COMPASConfig:
         ):
             value = getattr(self, f)
             if isinstance(value, dict):
+                if cls is TokenizerConfig:  # configs saved before the schedule left the model
+                    value = {k: v for k, v in value.items() if k not in _LEGACY_TOKENIZER_FIELDS}
                 setattr(self, f, cls(**value))
             elif not isinstance(value, cls):
                 raise ValueError(
@@ -291,7 +296,7 @@ class COMPASConfig:
         It trains to beat the copy baseline on this 2-core CPU in minutes (README, "Results").
         """
         return cls(
-            tokenizer=TokenizerConfig(image_size=image_size, vocab_size=64, hidden=64, tau_steps=1000),
+            tokenizer=TokenizerConfig(image_size=image_size, vocab_size=64, hidden=64),
             slots=SlotEncoderConfig(num_slots=num_slots, slot_dim=64, iterations=3, embed_dim=64, mlp_hidden=128),
             transformer=TransformerConfig(layers=4, heads=4, width=128),
             reward=RewardHeadConfig(hidden=64),

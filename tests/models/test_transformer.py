@@ -1,15 +1,11 @@
 from __future__ import annotations
 
-import shutil
-import sysconfig
-from pathlib import Path
-
 import pytest
 import torch
 
 from torchrl_compas import TransformerConfig
 from torchrl_compas.models import ActionSlotTransformer
-from torchrl_compas.models.transformer import attention
+from torchrl_compas.models.attention import attention
 
 
 def _net(seed=0):
@@ -65,55 +61,6 @@ def test_noop_is_its_own_embedding_not_a_zero_action():
     assert torch.allclose(noop, net.memory_norm(net.noop_embedding).expand(2, -1))  # per entry LayerNorm
     assert not torch.allclose(noop, zero)
     assert net.noop_embedding.requires_grad
-
-
-def test_cached_greedy_equals_uncached():
-    net = _net()
-    mem = _memory(net, b=4)
-    cached, logits_c = net.generate(mem, use_cache=True, return_logits=True)
-    uncached, logits_u = net.generate(mem, use_cache=False, return_logits=True)
-    assert torch.equal(cached, uncached)
-    assert torch.allclose(logits_c, logits_u, atol=1e-5)
-    # generated logits are the teacher-forced logits of the generated sequence
-    assert torch.allclose(net(mem, cached), logits_c, atol=1e-5)
-    assert torch.equal(net(mem, cached).argmax(-1), cached)
-
-
-def test_cached_sampling_equals_uncached_with_the_same_generator():
-    net = _net()
-    mem = _memory(net, b=4)
-    a = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(7))
-    b = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(7), use_cache=False)
-    c = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(8))
-    assert torch.equal(a, b)
-    assert not torch.equal(a, c)
-
-
-_HAS_CXX = (shutil.which("g++") or shutil.which("c++")) is not None and (
-    Path(sysconfig.get_paths()["include"]) / "Python.h"
-).exists()
-
-
-@pytest.mark.skipif(not _HAS_CXX, reason="Inductor's C++ wrapper needs a C++ compiler and the Python headers")
-def test_compiled_decode_step_equals_eager_cache():
-    net = _net()
-    mem = _memory(net, b=4)
-    tokens, logits = net.generate(mem, return_logits=True)
-    tokens_c, logits_c = net.generate(mem, compile=True, return_logits=True)
-    assert torch.equal(tokens_c, tokens)
-    torch.testing.assert_close(logits_c, logits, atol=1e-5, rtol=1e-5)
-    # one graph serves other batch sizes and sampling (picked outside the graph)
-    g = [torch.Generator().manual_seed(3) for _ in range(2)]
-    a = net.generate(mem[:3], greedy=False, generator=g[0], compile=True)
-    assert torch.equal(a, net.generate(mem[:3], greedy=False, generator=g[1]))
-
-
-def test_cache_under_bf16_autocast_matches_uncached_tokens():
-    net = _net()
-    mem = _memory(net, b=2)
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        a = net.generate(mem)
-    assert a.shape == (2, 16) and a.dtype == torch.int64
 
 
 def test_bad_temperature():

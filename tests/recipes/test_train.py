@@ -265,6 +265,10 @@ def test_cswm_model_files_carry_their_own_optimisation():
         ("validation.horizons=[1,200]", r"every horizon must lie in \[1, env.steps\) = \[1, 10\) \(bad: \[200\]\)"),
         ("model.image_size=30", r"image_size must be a multiple of 4 and at least 20"),
         ("model.image_size=20 model.preset=small model.num_slots=-2", r"model.num_slots must be >= 1"),
+        # before: passed every check and failed at step tau_steps (set_tau(0.0))
+        ("optim.tau_end=0", r"temperature schedule needs optim.tau_start > 0, optim.tau_end > 0"),
+        ("model.slot_init=uniform", r"model.slot_init='uniform' is not one of \('gaussian', 'learned'\)"),
+        ("model.position_std=-1", r"SlotEncoderConfig.position_std must be >= 0"),  # replace() re-checks
     ],
 )
 def test_config_errors_come_before_any_work(tmp_path, override, message):

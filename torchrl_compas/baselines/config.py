@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
-ENCODERS = ("small", "medium", "large")
-ATTENTIONS = ("none", "soft", "hard")
-BINDINGS = ("copy", "per_object")
+Encoder = Literal["small", "medium", "large"]
+ActionAttention = Literal["none", "soft", "hard"]
+ActionBinding = Literal["copy", "per_object"]
+ENCODERS: tuple[str, ...] = get_args(Encoder)
+ATTENTIONS: tuple[str, ...] = get_args(ActionAttention)
+BINDINGS: tuple[str, ...] = get_args(ActionBinding)
 
 
 @dataclass
@@ -37,12 +40,12 @@ class CSWMConfig:
 
     image_size: int = 64
     channels: int = 3
-    encoder: str = "medium"
+    encoder: Encoder = "medium"
     num_objects: int = 5
     embedding_dim: int = 4
     hidden_dim: int = 512
-    action_attention: str = "none"
-    action_binding: str = "copy"
+    action_attention: ActionAttention = "none"
+    action_binding: ActionBinding = "copy"
     attention_dim: int = 32
     sigma: float = 0.5
     hinge: float = 1.0

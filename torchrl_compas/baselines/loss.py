@@ -14,6 +14,7 @@ from torchrl.objectives import LossModule
 
 from torchrl_compas import keys as K
 from torchrl_compas._checks import get_key
+from torchrl_compas.baselines.world_model import CSWMWorldModel
 from torchrl_compas.keys import next_key
 
 
@@ -54,7 +55,7 @@ class CSWMLoss(LossModule):
 
     default_keys = _AcceptedKeys
 
-    def __init__(self, world_model, *, sigma: float | None = None, hinge: float | None = None) -> None:
+    def __init__(self, world_model: CSWMWorldModel, *, sigma: float | None = None, hinge: float | None = None) -> None:
         super().__init__()
         self.world_model = world_model
         cfg = world_model.config

@@ -6,7 +6,8 @@ from torchrl_compas.models.dvae import DVAE
 from torchrl_compas.models.reward import SlotRewardHead
 from torchrl_compas.models.slot_attention import SlotAttention, SlotEncoder
 from torchrl_compas.models.slot_dynamics import SlotDynamics
-from torchrl_compas.models.transformer import ActionSlotTransformer, KVCache
+from torchrl_compas.models.decode import KVCache
+from torchrl_compas.models.transformer import ActionSlotTransformer
 
 __all__ = [
     "ActionSlotTransformer",

@@ -7,72 +7,13 @@ action token), N tokens per frame, L <= N decoded positions, W width, H heads, V
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from torchrl_compas.config import TransformerConfig
-
-_SHORT_MEMORY = 64  # memory length up to which CPU low-precision attention uses plain matmuls
-
-
-def attention(
-    q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, *, dropout_p: float = 0.0, is_causal: bool = False
-) -> torch.Tensor:
-    """``scaled_dot_product_attention`` on ``[B, H, L, hd]``; on CPU, bf16/fp16 run in fp32.
-
-    PyTorch's CPU flash-attention backward is 1.5x (causal, L = 256) to 10x (cross-attention to a
-    6-entry memory) slower in bf16 than in fp32 on our benchmark machine, so under CPU autocast
-    the causal attention core is upcast, and attention to a short memory (``<= 64`` keys: the
-    slots and the action) is two low-precision matmuls around an fp32 softmax; on GPU the
-    native low-precision kernels are kept.
-    """
-    if q.device.type == "cpu" and (
-        q.dtype in (torch.bfloat16, torch.float16) or torch.is_autocast_enabled("cpu")
-    ):
-        if not is_causal and k.shape[-2] <= _SHORT_MEMORY:
-            # Cross-attention to a few memory entries: two low-precision matmuls (AMX) and an
-            # fp32 softmax beat the fp32 flash kernel plus its casts (fwd + bwd 8.7 vs 10 ms).
-            scores = torch.matmul(q, k.transpose(-1, -2)).float() * q.shape[-1] ** -0.5
-            attn = F.dropout(scores.softmax(dim=-1), dropout_p, training=dropout_p > 0)
-            return torch.matmul(attn.to(v.dtype), v).to(q.dtype)
-        with torch.autocast("cpu", enabled=False):  # CPU autocast would cast SDPA back to bf16
-            out = F.scaled_dot_product_attention(
-                q.float(), k.float(), v.float(), dropout_p=dropout_p, is_causal=is_causal
-            )
-        return out.to(q.dtype)
-    return F.scaled_dot_product_attention(q, k, v, dropout_p=dropout_p, is_causal=is_causal)
-
-
-class KVCache:
-    """Preallocated self-attention keys and values of one layer, ``[B, H, N, W / H]`` each.
-
-    Position ``i`` is written in place (no ``torch.cat`` per step, which spent 83% of generation
-    time in a prototype); the buffers are allocated on the first write with the dtype of the
-    keys, so that autocast works.
-    """
-
-    def __init__(self, max_len: int) -> None:
-        self.max_len = max_len
-        self.k: torch.Tensor | None = None
-        self.v: torch.Tensor | None = None
-
-    def allocate(self, b: int, h: int, hd: int, dtype: torch.dtype, device: torch.device) -> None:
-        """Allocate the ``[B, H, N, hd]`` buffers now (a compiled step only writes into them)."""
-        self.k = torch.empty(b, h, self.max_len, hd, dtype=dtype, device=device)
-        self.v = torch.empty(b, h, self.max_len, hd, dtype=dtype, device=device)
-
-    def append(self, pos: int, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Write ``k, v: [B, H, 1, hd]`` at ``pos``; return the keys and values of ``[0, pos]``."""
-        if self.k is None:
-            b, h, _, hd = k.shape
-            self.allocate(b, h, hd, k.dtype, k.device)
-        self.k[:, :, pos : pos + 1] = k
-        self.v[:, :, pos : pos + 1] = v
-        return self.k[:, :, : pos + 1], self.v[:, :, : pos + 1]
-
+from torchrl_compas.models.attention import attention
+from torchrl_compas.models.decode import generate_cached
 
 class CausalSelfAttention(nn.Module):
     """Multi-head causal self-attention over decoded positions."""
@@ -117,27 +58,6 @@ class CrossAttention(nn.Module):
         k, v = self.kv(memory).view(b, m, 2, self.heads, w // self.heads).permute(2, 0, 3, 1, 4)
         return k, v
 
-    def folded_memory(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Fold the query and output projections into the memory, for one-position decoding.
-
-        With ``q_h = x Wq_h^T + bq_h``, the scores of head h are ``x (s Wq_h^T k_h^T) + s bq_h k_h^T``
-        and the output is ``sum_h attn_h (v_h Wp_h^T) + bp``: per step that is two ``bmm`` and a
-        softmax instead of two linears and an attention call.
-
-        Returns:
-            ``score_weight [B, W, H * M]``, ``score_bias [B, 1, H * M]``, ``values [B, H * M, W]``.
-        """
-        b, m, w = memory.shape
-        h, hd = self.heads, w // self.heads
-        k, v = self.memory_kv(memory)  # [B, H, M, hd]
-        scale = hd**-0.5
-        wq = self.q.weight.view(h, hd, w)  # [H, hd, W]
-        score_weight = torch.einsum("hdw,bhmd->bwhm", wq, k).reshape(b, w, h * m) * scale
-        score_bias = torch.einsum("hd,bhmd->bhm", self.q.bias.view(h, hd), k).reshape(b, 1, h * m) * scale
-        wp = self.proj.weight.view(w, h, hd)  # [W, H, hd]
-        values = torch.einsum("bhmd,whd->bhmw", v, wp).reshape(b, h * m, w)
-        return score_weight, score_bias, values
-
     def forward(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         """``x: [B, L, W]``, ``kv`` from :meth:`memory_kv` -> ``[B, L, W]``."""
         b, length, w = x.shape
@@ -147,8 +67,34 @@ class CrossAttention(nn.Module):
         return self.proj(y.transpose(1, 2).reshape(b, length, w))
 
 
+class MLP(nn.Module):
+    """The block's feed-forward: ``fc_in`` (W -> mlp_ratio * W), GELU, ``fc_out``, dropout."""
+
+    def __init__(self, cfg: TransformerConfig) -> None:
+        super().__init__()
+        self.fc_in = nn.Linear(cfg.width, cfg.mlp_ratio * cfg.width)
+        self.act = nn.GELU()
+        self.fc_out = nn.Linear(cfg.mlp_ratio * cfg.width, cfg.width)
+        self.dropout = nn.Dropout(cfg.dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.dropout(self.fc_out(self.act(self.fc_in(x))))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        # checkpoints from before the MLP had names: an nn.Sequential (0: fc_in, 2: fc_out)
+        for old, new in (("0.", "fc_in."), ("2.", "fc_out.")):
+            for name in ("weight", "bias"):
+                if prefix + old + name in state_dict and prefix + new + name not in state_dict:
+                    state_dict[prefix + new + name] = state_dict.pop(prefix + old + name)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+
 class Block(nn.Module):
-    """Pre-LN decoder block: causal self-attention, cross-attention to memory, MLP."""
+    """Pre-LN decoder block: causal self-attention, cross-attention to memory, MLP.
+
+    :class:`~torchrl_compas.models.decode.DecodeLayer` lays the same block out for cached
+    decoding; a new submodule here must be added there too (``tests/models/test_decode.py``).
+    """
 
     def __init__(self, cfg: TransformerConfig) -> None:
         super().__init__()
@@ -158,121 +104,12 @@ class Block(nn.Module):
         self.norm_cross = nn.LayerNorm(w)
         self.cross_attn = CrossAttention(cfg)
         self.norm_mlp = nn.LayerNorm(w)
-        self.mlp = nn.Sequential(
-            nn.Linear(w, cfg.mlp_ratio * w),
-            nn.GELU(),
-            nn.Linear(cfg.mlp_ratio * w, w),
-            nn.Dropout(cfg.dropout),
-        )
+        self.mlp = MLP(cfg)
 
     def forward(self, x: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         x = x + self.self_attn(self.norm_self(x))
         x = x + self.cross_attn(self.norm_cross(x), kv)
         return x + self.mlp(self.norm_mlp(x))
-
-    def decode_layer(self, memory: torch.Tensor) -> DecodeLayer:
-        """This block's parameters laid out for :func:`decode_position`, for one ``memory``."""
-        sa, ca = self.self_attn, self.cross_attn
-        score_weight, score_bias, values = ca.folded_memory(memory)
-        return DecodeLayer(
-            self.norm_self.weight, self.norm_self.bias,
-            sa.qkv.weight.t().contiguous(), sa.qkv.bias,
-            sa.proj.weight.t().contiguous(), sa.proj.bias,
-            self.norm_cross.weight, self.norm_cross.bias,
-            score_weight, score_bias, values, ca.proj.bias,
-            self.norm_mlp.weight, self.norm_mlp.bias,
-            self.mlp[0].weight.t().contiguous(), self.mlp[0].bias,
-            self.mlp[2].weight.t().contiguous(), self.mlp[2].bias,
-            sa.heads, self.norm_self.eps,
-        )  # fmt: skip
-
-
-class DecodeLayer(NamedTuple):
-    """One block's tensors for single-position decoding: dense weights transposed for ``addmm``
-    (~25% faster than ``linear`` at B = 16), the cross-attention folded into the memory
-    (:meth:`CrossAttention.folded_memory`), plain attributes instead of module lookups."""
-
-    ln1_w: torch.Tensor
-    ln1_b: torch.Tensor
-    qkv_t: torch.Tensor
-    qkv_b: torch.Tensor
-    proj_t: torch.Tensor
-    proj_b: torch.Tensor
-    ln2_w: torch.Tensor
-    ln2_b: torch.Tensor
-    score_weight: torch.Tensor
-    score_bias: torch.Tensor
-    values: torch.Tensor
-    cross_b: torch.Tensor
-    ln3_w: torch.Tensor
-    ln3_b: torch.Tensor
-    fc_t: torch.Tensor
-    fc_b: torch.Tensor
-    fc2_t: torch.Tensor
-    fc2_b: torch.Tensor
-    heads: int
-    eps: float
-
-
-def decode_position(x: torch.Tensor, pos: int, cache: KVCache, p: DecodeLayer) -> torch.Tensor:
-    """One block on one new position ``x: [B, W]`` at index ``pos`` -> ``[B, W]``.
-
-    Same function as :meth:`Block.forward` at that position, with the keys/values of positions
-    ``< pos`` read from ``cache`` and those of ``pos`` written into it. At one position per call,
-    dispatch and attribute lookups are most of the cost, hence a flat function on plain tensors.
-    """
-    b, w = x.shape
-    shape = (w,)
-    h = F.layer_norm(x, shape, p.ln1_w, p.ln1_b, p.eps)
-    qkv = torch.addmm(p.qkv_b, h, p.qkv_t).view(b, 3, p.heads, 1, w // p.heads)
-    k, v = cache.append(pos, qkv[:, 1], qkv[:, 2])
-    y = attention(qkv[:, 0], k, v)  # [B, H, 1, hd]
-    x = torch.addmm(p.proj_b, y.reshape(b, w), p.proj_t).add_(x)
-    h = F.layer_norm(x, shape, p.ln2_w, p.ln2_b, p.eps)
-    scores = torch.baddbmm(p.score_bias, h.unsqueeze(1), p.score_weight).view(b, p.heads, -1)
-    attn = scores.softmax(dim=-1).view(b, 1, -1)
-    x = torch.baddbmm(p.cross_b, attn, p.values).view(b, w).add_(x)
-    h = F.layer_norm(x, shape, p.ln3_w, p.ln3_b, p.eps)
-    h = F.gelu(torch.addmm(p.fc_b, h, p.fc_t))
-    return torch.addmm(p.fc2_b, h, p.fc2_t).add_(x)
-
-
-def decode_step(
-    token: torch.Tensor,
-    pos: int,
-    layers: list[DecodeLayer],
-    caches: list[KVCache],
-    embedding: torch.Tensor,
-    position: torch.Tensor,
-    norm_w: torch.Tensor,
-    norm_b: torch.Tensor,
-    eps: float,
-    head: torch.Tensor,
-) -> torch.Tensor:
-    """Logits ``[B, V]`` at position ``pos`` given the previous token ``token: int64 [B]``: the
-    embedding, every block through :func:`decode_position`, the final norm and the head."""
-    x = F.embedding(token, embedding) + position[pos]  # [B, W]
-    for layer, cache in zip(layers, caches):
-        x = decode_position(x, pos, cache, layer)
-    return F.linear(F.layer_norm(x, x.shape[-1:], norm_w, norm_b, eps), head)
-
-
-_COMPILED_STEP = None
-
-
-def compiled_decode_step():
-    """:func:`decode_step` through ``torch.compile`` (dynamic shapes, Inductor's C++ wrapper).
-
-    On CPU the per-position step is ~20 small kernels per layer, so Python dispatch is a large
-    share of its time; the C++ wrapper removes it and fuses the elementwise work (1.1-1.2x for
-    one-step prediction with the paper Pong model at batch 16, ``benchmarks/bench_model.py``). It
-    needs a C++ compiler and the Python headers; the first call compiles (15-70 s on 2 cores,
-    less once Inductor's cache is warm), one graph serves every batch size and position.
-    """
-    global _COMPILED_STEP
-    if _COMPILED_STEP is None:
-        _COMPILED_STEP = torch.compile(decode_step, dynamic=True, options={"cpp_wrapper": True})
-    return _COMPILED_STEP
 
 
 class ActionSlotTransformer(nn.Module):
@@ -372,7 +209,7 @@ class ActionSlotTransformer(nn.Module):
     def _decode(self, input_ids: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
         """Logits ``[B, L, V]`` for decoder inputs ``[B, L]`` (BOS first), no cache."""
         x = self._embed_inputs(input_ids)
-        for block, kv in zip(self.blocks, self._memory_kv(memory)):
+        for block, kv in zip(self.blocks, self._memory_kv(memory), strict=True):
             x = block(x, kv)
         return self.head(self.norm(x))
 
@@ -432,11 +269,13 @@ class ActionSlotTransformer(nn.Module):
                 ``[B, V]`` uniforms from ``generator`` per position).
             temperature: sampling temperature (> 0), ignored when greedy.
             generator: seeds sampling.
-            use_cache: one new position per step with preallocated self-attention keys/values
-                and cross-attention keys/values computed once. ``False`` recomputes the whole
-                prefix at every step: the slow reference the tests compare against.
-            compile: run each cached step through :func:`compiled_decode_step` (same tokens;
-                faster on CPU once compiled; ignored without the cache).
+            use_cache: the decode engine (:func:`~torchrl_compas.models.decode.generate_cached`):
+                one new position per step with preallocated self-attention keys/values and the
+                cross-attention folded once. ``False`` recomputes the whole prefix at every step:
+                the slow reference the tests compare against.
+            compile: run each cached step through
+                :func:`~torchrl_compas.models.decode.compiled_decode_step` (same tokens; faster on
+                CPU once compiled; ignored without the cache).
             return_logits: also return the logits ``[B, N, V]`` used at each step.
 
         Returns:
@@ -451,39 +290,22 @@ class ActionSlotTransformer(nn.Module):
         return tuple(t.clone() for t in out) if isinstance(out, tuple) else out.clone()
 
     def _generate(self, memory, greedy, temperature, generator, use_cache, compile, return_logits):
+        def pick(logits: torch.Tensor) -> torch.Tensor:
+            return self._pick(logits, greedy, temperature, generator)
+
+        if use_cache:
+            return generate_cached(self, memory, pick, compile=compile, return_logits=return_logits)
+        # the reference: the whole prefix recomputed at every position
         b, n = memory.shape[0], self.num_tokens
         tokens = torch.empty(b, n, dtype=torch.long, device=memory.device)
-        all_logits = [] if return_logits else None
-        if use_cache:
-            layers = [block.decode_layer(memory) for block in self.blocks]
-            caches = [KVCache(n) for _ in self.blocks]
-            if compile:
-                # the compiled graph writes into existing buffers: allocate them here
-                dev = memory.device.type
-                dtype = torch.get_autocast_dtype(dev) if torch.is_autocast_enabled(dev) else memory.dtype
-                hd = self.cfg.width // self.cfg.heads
-                for cache in caches:
-                    cache.allocate(b, self.cfg.heads, hd, dtype, memory.device)
-            step = compiled_decode_step() if compile else decode_step
-            norm = self.norm
-            args = (self.token_embedding.weight, self.position_embedding[0], norm.weight, norm.bias, norm.eps, self.head.weight)
-            token = torch.full((b,), self.bos, dtype=torch.long, device=memory.device)
-            for i in range(n):
-                logits = step(token, i, layers, caches, *args)  # [B, V]
-                token = self._pick(logits, greedy, temperature, generator)  # [B]
-                tokens[:, i] = token
-                if all_logits is not None:
-                    all_logits.append(logits)
-        else:
-            input_ids = torch.full((b, n), self.bos, dtype=torch.long, device=memory.device)
-            for i in range(n):
-                logits = self._decode(input_ids[:, : i + 1], memory)[:, -1]
-                token = self._pick(logits, greedy, temperature, generator)
-                tokens[:, i] = token
-                if i + 1 < n:
-                    input_ids[:, i + 1] = token
-                if all_logits is not None:
-                    all_logits.append(logits)
-        if all_logits is not None:
-            return tokens, torch.stack(all_logits, dim=1)
-        return tokens
+        input_ids = torch.full((b, n), self.bos, dtype=torch.long, device=memory.device)
+        all_logits = []
+        for i in range(n):
+            logits = self._decode(input_ids[:, : i + 1], memory)[:, -1]
+            token = pick(logits)
+            tokens[:, i] = token
+            if i + 1 < n:
+                input_ids[:, i + 1] = token
+            if return_logits:
+                all_logits.append(logits)
+        return (tokens, torch.stack(all_logits, dim=1)) if return_logits else tokens

@@ -26,7 +26,7 @@ class TokenizerModule(TensorDictModuleBase):
         tokens_key: output token indices.
         reconstruction_key: output reconstruction, or None to skip decoding.
         tau: initial Gumbel temperature (a buffer: the training recipe anneals it with
-            :meth:`set_tau`).
+            :meth:`set_tau` along its schedule, ``optim.tau_*``).
         gumbel_noise: sample Gumbel noise in training mode (False: a deterministic tempered
             softmax, for exactly reproducible runs).
 
@@ -46,7 +46,7 @@ class TokenizerModule(TensorDictModuleBase):
         pixels_key: NestedKey = K.PIXELS,
         tokens_key: NestedKey = K.TOKENS,
         reconstruction_key: NestedKey | None = None,
-        tau: float | None = None,
+        tau: float = 1.0,
         gumbel_noise: bool = True,
     ) -> None:
         super().__init__()
@@ -58,7 +58,8 @@ class TokenizerModule(TensorDictModuleBase):
         self.reconstruction_key = reconstruction_key
         self.in_keys = [pixels_key]
         self.out_keys = [tokens_key] + ([reconstruction_key] if reconstruction_key is not None else [])
-        self.register_buffer("tau", torch.tensor(float(tau if tau is not None else dvae.cfg.tau_start)))
+        self.register_buffer("tau", torch.tensor(1.0))
+        self.set_tau(tau)
 
     def set_tau(self, tau: float) -> None:
         """Set the Gumbel-softmax temperature (> 0)."""

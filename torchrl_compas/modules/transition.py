@@ -33,7 +33,7 @@ class COMPASTransition(TensorDictModuleBase):
             every position (the slow reference).
         compile: run the cached decode step through ``torch.compile`` with Inductor's C++
             wrapper (same tokens, 1.1-1.2x faster on CPU after a one-off compilation; needs a C++
-            compiler). See :func:`torchrl_compas.models.transformer.compiled_decode_step`.
+            compiler). See :func:`torchrl_compas.models.decode.compiled_decode_step`.
     """
 
     def __init__(

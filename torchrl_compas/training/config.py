@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, List, Optional
+from typing import Any, get_args
 
-from torchrl_compas.config import COMPASConfig, TokenizerConfig
+from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS, COMPASConfig
 
 
 @dataclass
@@ -24,18 +24,18 @@ class EnvConfig:
 @dataclass
 class ModelConfig:
     preset: str = "paper"  # paper (Tables 5-7) | small (CPU) | tiny | cswm | cswm_soft | cswm_hard
-    image_size: Optional[int] = None  # None: the env's paper size (tiny: 32)
-    num_slots: Optional[int] = None  # None: the preset's (Pong 5, TriFinger 6; C-SWM objects: Shapes 5, Pong 3, TriFinger 6)
+    image_size: int | None = None  # None: the env's paper size (tiny: 32)
+    num_slots: int | None = None  # None: the preset's (Pong 5, TriFinger 6; C-SWM objects: Shapes 5, Pong 3, TriFinger 6)
     slot_init: str = "gaussian"  # gaussian (paper) | learned (deterministic)
     dynamics: str = "tokens"  # tokens (the paper's transition) | slots (adds and steps with the slot-space head)
     # Where we differ from the paper (README); None: the preset's (ours), the paper's value in brackets
-    position_std: Optional[float] = None  # slot-encoder position embedding init std: 1.0 (the public code's) [0.02 before]
-    memory_norm: Optional[bool] = None  # LayerNorm over the decoder's slot + action memory: true [false]
-    input_mask: Optional[float] = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
+    position_std: float | None = None  # slot-encoder position embedding init std: 1.0 (the public code's) [0.02 before]
+    memory_norm: bool | None = None  # LayerNorm over the decoder's slot + action memory: true [false]
+    input_mask: float | None = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
     # C-SWM baselines only (None: the env's C-SWM preset, torchrl_compas.baselines.CSWMConfig)
-    encoder: Optional[str] = None  # small | medium | large object extractor
-    embedding_dim: Optional[int] = None
-    hidden_dim: Optional[int] = None
+    encoder: str | None = None  # small | medium | large object extractor
+    embedding_dim: int | None = None
+    hidden_dim: int | None = None
     sigma: float = 0.5  # energy scale
     hinge: float = 1.0  # margin of the negative term
 
@@ -44,23 +44,23 @@ class ModelConfig:
 class OptimConfig:
     batch_size: int = 128  # global batch (split across DDP ranks)
     epochs: float = 150.0  # passes over the train transitions
-    max_steps: Optional[int] = None  # when set, overrides epochs
+    max_steps: int | None = None  # when set, overrides epochs
     dvae_lr: float = 3e-4  # no warmup
     lr: float = 1e-4  # slot encoder + transformer + reward head, linear warmup
     warmup_steps: int = 30_000
     tau_start: float = 1.0
     tau_end: float = 0.1
     tau_steps: int = 30_000  # cosine annealing length
-    grad_clip: Optional[float] = 1.0  # max gradient norm; None: off
+    grad_clip: float | None = 1.0  # max gradient norm; None: off
     gumbel_noise: bool = True  # False: deterministic tempered softmax (reproducibility tests)
     reconstruction_coef: float = 1.0
     current_tokens_coef: float = 0.2
     next_tokens_coef: float = 0.8
-    reward_coef: Optional[float] = None  # reward head on ("next", "reward"); None: 1 on TriFinger (dense reward), else 0
+    reward_coef: float | None = None  # reward head on ("next", "reward"); None: 1 on TriFinger (dense reward), else 0
     slot_dynamics_coef: float = 1.0  # slot-space head (model.dynamics=slots)
     codebook_coef: float = 0.0  # dVAE codebook-usage term (0: off, the paper)
     changed_tokens_weight: float = 1.0  # weight in L_t+1 of the tokens that change from frame t (1: the paper)
-    codebook_steps: Optional[int] = None  # the codebook term fades out linearly over these steps (None: constant)
+    codebook_steps: int | None = None  # the codebook term fades out linearly over these steps (None: constant)
     dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
     lr_schedule: str = "constant"  # constant after the warmup (the paper) | cosine (decays to 0 at the last step)
 
@@ -82,11 +82,11 @@ class ValidationConfig:
     every: int = 1000  # steps between validations (and one at the end); 0: never
     batches: int = 4  # held-out batches per validation
     final_eval: bool = True  # HITS@1 / MRR report (metrics.json, report.md, figures) at the end
-    horizons: List[int] = field(default_factory=lambda: [1, 5, 10])
-    pool_size: Optional[int] = None  # ranking pool (None: every eval episode)
+    horizons: list[int] = field(default_factory=lambda: [1, 5, 10])
+    pool_size: int | None = None  # ranking pool (None: every eval episode)
     ties: str = "pessimistic"  # pessimistic | optimistic (the public code's rule)
     distance: str = "hungarian"  # hungarian | flat (C-SWM's flattened L2, objects in their own order)
-    curve_horizons: List[int] = field(default_factory=list)  # also rank these horizons (full pool) at every validation
+    curve_horizons: list[int] = field(default_factory=list)  # also rank these horizons (full pool) at every validation
 
 
 @dataclass
@@ -101,24 +101,12 @@ class TrainConfig:
     device: str = "auto"  # auto | cpu | cuda | cuda:N
     precision: str = "fp32"  # fp32 | bf16 (autocast)
     compile: bool = False  # torch.compile the dVAE and the transformer
-    threads: Optional[int] = None  # torch CPU threads (None: torch's default); 1 per run when runs share the cores
+    threads: int | None = None  # torch CPU threads (None: torch's default); 1 per run when runs share the cores
     resume: bool = False  # continue from RUN_DIR/checkpoint.pt
     overwrite: bool = False  # start afresh in a RUN_DIR that holds a run (its checkpoints, logs and reports are deleted)
     run_dir: str = "runs/default"
     progress: bool = True
 
-
-CHOICES = {
-    "env.name": ("pong", "trifinger_push", "trifinger_stack", "shapes"),
-    "model.preset": ("paper", "small", "tiny", "cswm", "cswm_soft", "cswm_hard"),
-    "model.slot_init": ("gaussian", "learned"),
-    "model.dynamics": ("tokens", "slots"),
-    "logger.backend": ("csv", "tensorboard", "wandb", "none"),
-    "precision": ("fp32", "bf16"),
-    "optim.lr_schedule": ("constant", "cosine"),
-    "validation.ties": ("pessimistic", "optimistic"),
-    "validation.distance": ("hungarian", "flat"),
-}
 
 MODEL_NAMES = {
     "paper": "COMPAS",
@@ -130,6 +118,35 @@ MODEL_NAMES = {
 }
 """Display names of the model presets (report titles and comparison rows)."""
 
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+PRECISIONS = ("fp32", "bf16")
+
+
+def choices() -> dict[str, tuple[str, ...]]:
+    """The allowed values of every fixed-choice setting, from the library's own definitions
+    (env names, presets, slot inits, dynamics kinds, schedules, tie rules, distances).
+
+    Examples:
+        >>> choices()["validation.ties"], choices()["model.dynamics"]
+        (('pessimistic', 'optimistic'), ('tokens', 'slots'))
+    """
+    from torchrl_compas.envs import ENV_NAMES
+    from torchrl_compas.metrics.evaluate import Distance
+    from torchrl_compas.metrics.ranking import Ties
+    from torchrl_compas.training.helpers import LR_SCHEDULES
+
+    return {
+        "env.name": ENV_NAMES,
+        "model.preset": tuple(MODEL_NAMES),
+        "model.slot_init": SLOT_INITS,
+        "model.dynamics": DYNAMICS_KINDS,
+        "logger.backend": LOGGER_BACKENDS,
+        "precision": PRECISIONS,
+        "optim.lr_schedule": LR_SCHEDULES,
+        "validation.ties": get_args(Ties),
+        "validation.distance": get_args(Distance),
+    }
+
 
 def is_cswm(cfg: Any) -> bool:
     """Whether a training config trains a C-SWM baseline."""
@@ -138,7 +155,7 @@ def is_cswm(cfg: Any) -> bool:
 
 def check_config(cfg: Any) -> None:
     """Raise ``ValueError`` for a choice outside its set (Hydra checks types and unknown keys)."""
-    for dotted, allowed in CHOICES.items():
+    for dotted, allowed in choices().items():
         value = cfg
         for part in dotted.split("."):
             value = getattr(value, part)
@@ -150,6 +167,12 @@ def check_config(cfg: Any) -> None:
         raise ValueError(f"optim.dvae_warmup_steps must be >= 0; got {cfg.optim.dvae_warmup_steps}.")
     if cfg.optim.batch_size < 1:
         raise ValueError(f"optim.batch_size must be >= 1; got {cfg.optim.batch_size}.")
+    o = cfg.optim
+    if not (o.tau_start > 0 and o.tau_end > 0) or o.tau_steps < 1:
+        raise ValueError(
+            f"the Gumbel temperature schedule needs optim.tau_start > 0, optim.tau_end > 0 and "
+            f"optim.tau_steps >= 1; got {o.tau_start}, {o.tau_end}, {o.tau_steps}."
+        )
     # everything the run would only trip over later: checked before any data or training
     for dotted, value, low in (("checkpoint.every", cfg.checkpoint.every, 1), ("logger.every", cfg.logger.every, 1),
                                ("validation.every", cfg.validation.every, 0), ("validation.batches", cfg.validation.batches, 1),
@@ -250,30 +273,28 @@ def reward_coef(cfg: Any) -> float:
 
 
 def model_config(cfg: Any) -> COMPASConfig:
-    """The :class:`COMPASConfig` of a training config."""
+    """The :class:`COMPASConfig` of a training config: the preset, then the model overrides,
+    each applied with ``dataclasses.replace`` so that every component checks itself again."""
     size = image_size(cfg)
     if cfg.model.preset == "tiny":
         base = COMPASConfig.tiny()
-        base.tokenizer = TokenizerConfig(image_size=size, vocab_size=64, hidden=32)
+        base = replace(base, tokenizer=replace(base.tokenizer, vocab_size=64, hidden=32))
     elif cfg.model.preset == "small":
         base = COMPASConfig.small(image_size=size)
     elif cfg.env.name.startswith("trifinger"):
         base = COMPASConfig.paper_trifinger()
     else:
         base = COMPASConfig.paper_pong()
-    if base.tokenizer.image_size != size:
-        base.tokenizer = replace(base.tokenizer, image_size=size)
     m = cfg.model
     slot_changes: dict[str, Any] = {"num_slots": base.slots.num_slots if m.num_slots is None else m.num_slots, "init": m.slot_init}
     if m.position_std is not None:
         slot_changes["position_std"] = float(m.position_std)
-    base.slots = replace(base.slots, **slot_changes)
     decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}
-    if decoder_changes:
-        base.transformer = replace(base.transformer, **decoder_changes)
-    if cfg.model.dynamics == "slots":
-        base.dynamics = replace(base.dynamics, kind="slots")
-    o = cfg.optim
-    base.tokenizer.tau_start, base.tokenizer.tau_end, base.tokenizer.tau_steps = o.tau_start, o.tau_end, o.tau_steps
-    base.seed = cfg.seed
-    return base
+    return replace(
+        base,
+        tokenizer=replace(base.tokenizer, image_size=size),
+        slots=replace(base.slots, **slot_changes),
+        transformer=replace(base.transformer, **decoder_changes),
+        dynamics=replace(base.dynamics, kind=m.dynamics),
+        seed=cfg.seed,
+    )

@@ -14,6 +14,9 @@ from torchrl_compas.objectives import COMPASLoss
 from torchrl_compas.protocol import SlotWorldModel
 from torchrl_compas.training.schedules import linear_warmup
 
+LR_SCHEDULES = ("constant", "cosine")
+"""Learning-rate schedules of :func:`make_optimizer` after its warmup."""
+
 
 def action_spec_of(dataset: COMPASDataset):
     """The action spec a dataset's actions were drawn from: ``OneHot(A)`` for discrete envs,
@@ -66,6 +69,8 @@ def make_optimizer(world_model: SlotWorldModel, optim_cfg: Any, total_steps: int
     warmup of the second group starts after the dVAE warm start."""
     warmup = int(optim_cfg.warmup_steps)
     schedule = getattr(optim_cfg, "lr_schedule", "constant")
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}; got {schedule!r}.")
     offset = int(getattr(optim_cfg, "dvae_warmup_steps", 0) or 0)  # the rest starts after a dVAE warm start
     if schedule == "cosine" and not total_steps:
         raise ValueError("lr_schedule='cosine' needs total_steps (the run's length in optimiser steps).")

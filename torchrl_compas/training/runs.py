@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from torchrl_compas.training.checkpoint import LATEST, load_checkpoint
 from torchrl_compas.training.config import MODEL_NAMES, collect_hint, dataset_path, is_cswm
 
+if TYPE_CHECKING:
+    from torchrl_compas.data import COMPASDataset
+    from torchrl_compas.protocol import SlotWorldModel
 
-def load_run(run_dir: str | Path, device: str = "cpu", data_root: str | None = None) -> tuple[Any, Any, dict]:
+
+def load_run(
+    run_dir: str | Path, device: str = "cpu", data_root: str | None = None
+) -> tuple[SlotWorldModel, COMPASDataset, dict]:
     """``(world_model, eval dataset, config)`` of a run folder written by recipes/train.py.
 
     The checkpoint is read with ``torch.load(weights_only=True)``; the model (COMPAS or a C-SWM

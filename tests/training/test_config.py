@@ -1,0 +1,21 @@
+from __future__ import annotations
+
+from typing import get_args
+
+from torchrl_compas.baselines.config import ATTENTIONS, ActionAttention
+from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS
+from torchrl_compas.envs import ENV_NAMES
+from torchrl_compas.metrics.evaluate import DISTANCES, Distance
+from torchrl_compas.metrics.ranking import Ties
+from torchrl_compas.training.config import MODEL_NAMES, choices
+
+
+def test_the_recipe_choices_are_the_library_definitions():
+    """One source per choice: the recipe's allowed values are the library's own constants."""
+    c = choices()
+    assert c["env.name"] == ENV_NAMES and c["model.preset"] == tuple(MODEL_NAMES)
+    assert c["model.slot_init"] == SLOT_INITS and c["model.dynamics"] == DYNAMICS_KINDS
+    assert c["validation.ties"] == get_args(Ties) and c["validation.distance"] == get_args(Distance)
+    assert tuple(DISTANCES) == get_args(Distance)  # every distance rule is described
+    assert ATTENTIONS == get_args(ActionAttention)
+    assert {p.removeprefix("cswm_") for p in MODEL_NAMES if p.startswith("cswm_")} == set(ATTENTIONS) - {"none"}
