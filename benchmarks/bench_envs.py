@@ -19,12 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from torchrl_compas.data import collect_dataset  # noqa: E402
-from torchrl_compas.envs import ENV_NAMES  # noqa: E402
+from torchrl_compas.data import collect_dataset
+from torchrl_compas.envs import ENV_NAMES
 
 
 def folder_bytes(path: Path) -> int:
@@ -47,7 +45,8 @@ def bench_collect(env: str, frames: int, workers: int, steps: int = 100) -> dict
             "seconds_collecting": meta["seconds"],
             "frames_per_s": n / meta["seconds"],
             # steady state: without the worker start-up that ends with the first batch
-            "frames_per_s_steady": (n - meta["first_batch_frames"]) / max(meta["seconds"] - meta["first_batch_seconds"], 1e-9),
+            "frames_per_s_steady": (n - meta["first_batch_frames"])
+            / max(meta["seconds"] - meta["first_batch_seconds"], 1e-9),
             "disk_bytes_per_1000_frames": folder_bytes(path / "storage") / n * 1000,
         }
     finally:
@@ -94,8 +93,10 @@ def main() -> None:
             task = env.split("_")[1]
             render = {"labels": bench_trifinger_render(task, True), "rgb_only": bench_trifinger_render(task, False)}
             results["envs"][env]["render_loop_frames_per_s"] = render
-            print(f"{'':<16} render loop, 1 worker: {render['labels']:.0f} frames/s with labels, "
-                  f"{render['rgb_only']:.0f} RGB only")
+            print(
+                f"{'':<16} render loop, 1 worker: {render['labels']:.0f} frames/s with labels, "
+                f"{render['rgb_only']:.0f} RGB only"
+            )
     results["load_average_after"] = os.getloadavg()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2))

@@ -39,11 +39,22 @@ def main() -> None:
     result = evaluate(wm, ds, horizons=(1, 5, 10), batch_size=args.batch_size)
     seconds = time.perf_counter() - t0
     frames = args.episodes * 10
-    print(f"evaluate: {args.episodes} episodes x horizons 1/5/10 in {seconds:.1f} s "
-          f"({frames / seconds:.1f} predicted frames/s, batch {args.batch_size})")
+    print(
+        f"evaluate: {args.episodes} episodes x horizons 1/5/10 in {seconds:.1f} s "
+        f"({frames / seconds:.1f} predicted frames/s, batch {args.batch_size})"
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"episodes": args.episodes, "seconds": seconds, "batch_size": args.batch_size,
-                                    "model_hits_at_1": {h: v["hits_at_1"] for h, v in result["model"].items()}}, indent=2))
+    args.out.write_text(
+        json.dumps(
+            {
+                "episodes": args.episodes,
+                "seconds": seconds,
+                "batch_size": args.batch_size,
+                "model_hits_at_1": {h: v["hits_at_1"] for h, v in result["model"].items()},
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -15,20 +15,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 from types import SimpleNamespace
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import torch
 
-import torch  # noqa: E402
-
-from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model  # noqa: E402
-from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
-from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose  # noqa: E402
-from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer, step_losses  # noqa: E402
-from torchrl_compas.training.schedules import cosine_tau, linear_fade  # noqa: E402
+from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
+from torchrl_compas.data import collect_dataset, load_dataset
+from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
+from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer, step_losses
+from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """Speed of the [P, P] Hungarian-matched slot distance matrix (target: P = 1000, K = 5 in < 30 s).
 
-    python benchmarks/bench_metrics.py --pool 1000 --slots 5 --dim 64
+python benchmarks/bench_metrics.py --pool 1000 --slots 5 --dim 64
 """
 
 from __future__ import annotations
@@ -33,10 +33,16 @@ def main() -> None:
         d = slot_distance_matrix(targets, preds)
         times.append(time.perf_counter() - t0)
     med = statistics.median(times)
-    print(f"[{args.pool}, {args.pool}] distance matrix, K = {args.slots}, D = {args.dim}: {med:.2f} s "
-          f"(median of {args.reps}); HITS@1 {hits_at_k(d):.3f}, MRR {mean_reciprocal_rank(d):.3f}")
+    print(
+        f"[{args.pool}, {args.pool}] distance matrix, K = {args.slots}, D = {args.dim}: {med:.2f} s "
+        f"(median of {args.reps}); HITS@1 {hits_at_k(d):.3f}, MRR {mean_reciprocal_rank(d):.3f}"
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"pool": args.pool, "slots": args.slots, "dim": args.dim, "median_s": med, "times_s": times}, indent=2))
+    args.out.write_text(
+        json.dumps(
+            {"pool": args.pool, "slots": args.slots, "dim": args.dim, "median_s": med, "times_s": times}, indent=2
+        )
+    )
 
 
 if __name__ == "__main__":

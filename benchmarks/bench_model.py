@@ -30,7 +30,11 @@ from torchrl.data import OneHot
 
 from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
 
-PRESETS = {"paper_pong": COMPASConfig.paper_pong, "paper_trifinger": COMPASConfig.paper_trifinger, "tiny": COMPASConfig.tiny}
+PRESETS = {
+    "paper_pong": COMPASConfig.paper_pong,
+    "paper_trifinger": COMPASConfig.paper_trifinger,
+    "tiny": COMPASConfig.tiny,
+}
 
 
 def make_batch(cfg: COMPASConfig, b: int) -> TensorDict:
@@ -159,9 +163,7 @@ def main() -> None:
     parser.add_argument("--predict-reps", type=int, default=7)
     parser.add_argument("--uncached-reps", type=int, default=3)
     parser.add_argument("--skip-uncached", action="store_true")
-    parser.add_argument(
-        "--skip-compiled-step", action="store_true", help="do not time the torch.compile'd decode step"
-    )
+    parser.add_argument("--skip-compiled-step", action="store_true", help="do not time the torch.compile'd decode step")
     parser.add_argument("--compile", action="store_true", help="also time torch.compile'd training")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "bench_model.json")
     args = parser.parse_args()
@@ -200,17 +202,39 @@ def main() -> None:
 
     rows = [
         ("training fp32", f"{results['train_fp32']['samples_per_s']:.1f} samples/s", f"batch {args.train_batch}"),
-        ("training bf16 autocast", f"{results['train_bf16']['samples_per_s']:.1f} samples/s", f"batch {args.train_batch}"),
+        (
+            "training bf16 autocast",
+            f"{results['train_bf16']['samples_per_s']:.1f} samples/s",
+            f"batch {args.train_batch}",
+        ),
     ]
     if args.compile:
         rows.append(("training bf16 + compile", f"{results['train_bf16_compiled']['samples_per_s']:.1f} samples/s", ""))
-    rows.append(("1-step prediction, cache", f"{results['predict_cached']['frames_per_s']:.1f} frames/s", f"batch {args.predict_batch}"))
+    rows.append(
+        (
+            "1-step prediction, cache",
+            f"{results['predict_cached']['frames_per_s']:.1f} frames/s",
+            f"batch {args.predict_batch}",
+        )
+    )
     if "predict_cached_compiled" in results:
         c = results["predict_cached_compiled"]
         same = "same tokens" if c["equals_eager_cache"] else "TOKENS DIFFER"
-        rows.append(("1-step prediction, cache + compile", f"{c['frames_per_s']:.1f} frames/s", f"{same}; first call {c['first_call_s']:.0f} s"))
+        rows.append(
+            (
+                "1-step prediction, cache + compile",
+                f"{c['frames_per_s']:.1f} frames/s",
+                f"{same}; first call {c['first_call_s']:.0f} s",
+            )
+        )
     if not args.skip_uncached:
-        rows.append(("1-step prediction, no cache", f"{results['predict_uncached']['frames_per_s']:.2f} frames/s", f"batch {args.predict_batch}"))
+        rows.append(
+            (
+                "1-step prediction, no cache",
+                f"{results['predict_uncached']['frames_per_s']:.2f} frames/s",
+                f"batch {args.predict_batch}",
+            )
+        )
         same = "same tokens" if results["cached_equals_uncached"] else "TOKENS DIFFER"
         rows.append(("cache speed-up", f"{results['cache_speedup']:.1f}x", same))
         if "compiled_cache_speedup" in results:

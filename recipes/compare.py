@@ -28,7 +28,12 @@ from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
 from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
 
 ENV_ORDER = ("pong", "trifinger_push", "trifinger_stack", "shapes")
-ENV_TITLES = {"pong": "Atari Pong", "trifinger_push": "TriFinger Push", "trifinger_stack": "TriFinger Stack", "shapes": "2D Shapes"}
+ENV_TITLES = {
+    "pong": "Atari Pong",
+    "trifinger_push": "TriFinger Push",
+    "trifinger_stack": "TriFinger Stack",
+    "shapes": "2D Shapes",
+}
 
 
 def _int_keys(result: dict) -> dict:
@@ -74,9 +79,18 @@ def main() -> None:
         distance = args.cswm_distance if is_cswm(cfg) else "hungarian"
         horizons = sorted(args.horizons)
         if horizons[-1] >= dataset.steps:
-            raise SystemExit(f"--horizons {horizons}: the eval episodes of {run} have {dataset.steps} steps; horizons must be below that.")
+            raise SystemExit(
+                f"--horizons {horizons}: the eval episodes of {run} have {dataset.steps} steps; "
+                "horizons must be below that."
+            )
         pool = args.pool if args.pool is not None else dataset.num_episodes
-        protocol = {"pool_size": pool, "ties": args.ties, "seed": args.seed, "horizons": horizons, "distance_rule": distance}
+        protocol = {
+            "pool_size": pool,
+            "ties": args.ties,
+            "seed": args.seed,
+            "horizons": horizons,
+            "distance_rule": distance,
+        }
         identity = checkpoint_identity(run)
         result = None if args.fresh else _cached(run, protocol, identity)
         if result is None:
@@ -85,7 +99,10 @@ def main() -> None:
             result["checkpoint"] = identity
         split = dataset_path(cfg, "eval")
         grouped[(cfg["env"]["name"], f"{split.parent.name}/{split.name}")][model_name(cfg)].append(result)
-        print(f"{run}: {model_name(cfg)} on {cfg['env']['name']}, 1-step HITS@1 {result['model'][horizons[0]]['hits_at_1']:.2f}")
+        print(
+            f"{run}: {model_name(cfg)} on {cfg['env']['name']}, "
+            f"1-step HITS@1 {result['model'][horizons[0]]['hits_at_1']:.2f}"
+        )
     if not grouped:
         raise SystemExit("No run folders (with checkpoint.pt) among the arguments.")
 

@@ -4,8 +4,8 @@ on random frames, and predict the next frame's tokens and slots.
     python recipes/demo.py                  # paper Pong preset, batch 8
     python recipes/demo.py --preset tiny    # seconds
 
-Until the training recipe lands this is the README's main job. Frames are random uint8 images of
-the right shape; nothing is downloaded.
+A smoke test of the install, not a training run (that is ``recipes/train.py``, the README's main
+job). Frames are random uint8 images of the right shape; nothing is downloaded.
 """
 
 from __future__ import annotations
@@ -37,8 +37,10 @@ def main() -> None:
     world_model = make_compas_world_model(cfg, action_spec)
     loss_fn = COMPASLoss(world_model)
     n_params = sum(p.numel() for p in world_model.parameters())
-    print(f"COMPAS {args.preset}: {n_params / 1e6:.2f}M parameters, {cfg.num_tokens} tokens/frame, "
-          f"{cfg.slots.num_slots} slots")
+    print(
+        f"COMPAS {args.preset}: {n_params / 1e6:.2f}M parameters, {cfg.num_tokens} tokens/frame, "
+        f"{cfg.slots.num_slots} slots"
+    )
 
     # Two parameter groups as in the paper: the dVAE at 3e-4, the rest at 1e-4.
     dvae_params = list(world_model.tokenizer.parameters())
@@ -76,8 +78,10 @@ def main() -> None:
         world_model(td)
     t_pred = time.perf_counter() - t0
     print(f"predicted one step ahead for {b} frames in {t_pred:.2f}s ({b / t_pred:.1f} frames/s):")
-    print(f"  next tokens {list(td['next', 'tokens'].shape)}, next slots {list(td['next', 'slots'].shape)}, "
-          f"reward {list(td['next', 'reward'].shape)}")
+    print(
+        f"  next tokens {list(td['next', 'tokens'].shape)}, next slots {list(td['next', 'slots'].shape)}, "
+        f"reward {list(td['next', 'reward'].shape)}"
+    )
     pixels = world_model.decode(td["next", "tokens"])
     print(f"  decoded next frames {list(pixels.shape)} in [{pixels.min():.2f}, {pixels.max():.2f}]")
 

@@ -20,8 +20,8 @@ from pathlib import Path
 import torch
 
 from torchrl_compas.metrics import aggregate, evaluate, markdown_table, write_evaluation
-from torchrl_compas.metrics.report import protocol_folder, same_protocol
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
+from torchrl_compas.metrics.report import protocol_folder, same_protocol
 from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
 
 
@@ -42,8 +42,12 @@ def main() -> None:
     parser.add_argument("--horizons", nargs="+", type=int, default=[1, 5, 10])
     parser.add_argument("--pool", type=int, default=None, help="episodes in the ranking pool (default: all)")
     parser.add_argument("--ties", choices=("pessimistic", "optimistic"), default="pessimistic")
-    parser.add_argument("--distance", choices=("hungarian", "flat"), default="hungarian",
-                        help="hungarian (default) or flat: C-SWM's flattened L2, objects in their own order")
+    parser.add_argument(
+        "--distance",
+        choices=("hungarian", "flat"),
+        default="hungarian",
+        help="hungarian (default) or flat: C-SWM's flattened L2, objects in their own order",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--data-root", default=None, help="where the runs' datasets are (default: their config's)")
@@ -72,7 +76,11 @@ def main() -> None:
         name = model_name(cfg)
         title = f"{name} on {cfg['env']['name']}"
         # the training-time report stays unless this is its protocol: others go to RUN/eval/<protocol>/
-        out = run if _same_protocol(run / "metrics.json", result["protocol"]) else run / "eval" / protocol_folder(result["protocol"])
+        out = (
+            run
+            if _same_protocol(run / "metrics.json", result["protocol"])
+            else run / "eval" / protocol_folder(result["protocol"])
+        )
         paths = write_evaluation(out, result, world_model, dataset, title=title)
         results.append(result)
         print(markdown_table(result, title=f"{title} ({run})", model_name=name))

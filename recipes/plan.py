@@ -4,7 +4,7 @@
     python recipes/plan.py --run RUN --planners cem --dynamics slots --episodes 20
     python recipes/plan.py --preset tiny --episodes 2 --steps 5              # untrained smoke run (no RUN)
 
-A ``CEMPlanner`` (TorchRL's) or ``MPPIPlanner`` imagines in :class:`~torchrl_compas.envs.COMPASEnv`
+A ``CEMPlanner`` (TorchRL's) or ``ReturnMPPIPlanner`` imagines in :class:`~torchrl_compas.envs.COMPASEnv`
 (token-space dynamics, or the slot-space head when the run trained one: ``model.dynamics=slots``)
 and controls the real env through a TorchRL ``Collector``: every step encodes the camera frame,
 plans ``--horizon`` steps ahead with the reward head, and applies the first action. Reported over
@@ -18,18 +18,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import torch
+from torchrl.data import Bounded
 
-import torch  # noqa: E402
-from torchrl.data import Bounded  # noqa: E402
-
-from torchrl_compas import COMPASConfig, make_compas_world_model  # noqa: E402
-from torchrl_compas.envs import COMPASEnv, make_env  # noqa: E402
-from torchrl_compas.planning import CEMPlanner, MPPIPlanner, control, planning_policy  # noqa: E402
-from torchrl_compas.training.runs import load_run  # noqa: E402
+from torchrl_compas import COMPASConfig, make_compas_world_model
+from torchrl_compas.envs import COMPASEnv, make_env
+from torchrl_compas.planning import CEMPlanner, ReturnMPPIPlanner, control, planning_policy
+from torchrl_compas.training.runs import load_run
 
 
 def main() -> None:
@@ -86,7 +83,9 @@ def main() -> None:
                     planner = CEMPlanner(imagined, args.horizon, args.optim_steps, args.candidates, args.top_k)
                 else:
                     gen = torch.Generator(device=args.device).manual_seed(args.seed)
-                    planner = MPPIPlanner(imagined, args.horizon, args.optim_steps, args.candidates, generator=gen)
+                    planner = ReturnMPPIPlanner(
+                        imagined, args.horizon, args.optim_steps, args.candidates, generator=gen
+                    )
                 key, policy = f"{name} ({head} dynamics)", planning_policy(imagined, planner)
             r = control(make_real_env, policy, episodes=args.episodes, steps=args.steps, seed=args.seed)
             r["final_distance"] = (-r["final_reward"][0], r["final_reward"][1])
@@ -111,8 +110,8 @@ def main() -> None:
     out = args.out or (args.run if args.run is not None else Path("runs/plan"))
     out.mkdir(parents=True, exist_ok=True)
     (out / "plan.md").write_text(text)
-    (out / "plan.json").write_text(json.dumps({"config": vars(args) | {"run": source, "out": str(out)}, "results": results},
-                                              indent=2, default=str))  # fmt: skip
+    report = {"config": vars(args) | {"run": source, "out": str(out)}, "results": results}
+    (out / "plan.json").write_text(json.dumps(report, indent=2, default=str))
     print(f"report: {out / 'plan.md'}")
 
 

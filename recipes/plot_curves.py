@@ -24,7 +24,9 @@ from torchrl_compas.training.runs import model_name, quality_curve
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("runs", nargs="+", type=Path, help="run folders of recipes/train.py (logger=csv)")
     p.add_argument("--horizon", type=int, default=5, help="the prediction horizon to plot (default 5)")
     p.add_argument("--labels", nargs="*", default=None, help="legend names, one per run (default: the model's)")
@@ -42,7 +44,9 @@ def main() -> None:
         curve = quality_curve(run, a.horizon)
         color = PALETTE[i % len(PALETTE)]
         series.append(Series(label, curve["minutes"], curve["model"], color=color))
-        series.append(Series(f"copy ({label} encoder)", curve["minutes"], curve["copy"], color=color, dashed=True, markers=False))
+        series.append(
+            Series(f"copy ({label} encoder)", curve["minutes"], curve["copy"], color=color, dashed=True, markers=False)
+        )
         points[str(run)] = {"label": label, **curve}
     title = a.title or f"{a.horizon}-step HITS@1 vs training time (ties {'/'.join(sorted(ties))})"
     longest = max(max(s.x) for s in series)

@@ -18,18 +18,16 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import hydra
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
 
-import hydra  # noqa: E402
-import torch  # noqa: E402
-from hydra.core.config_store import ConfigStore  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-
-from torchrl_compas.data import collect_dataset, load_dataset, split_seed  # noqa: E402
-from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation  # noqa: E402
-from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose  # noqa: E402
-from torchrl_compas.training import checkpoint as ckpt  # noqa: E402
-from torchrl_compas.training.config import (  # noqa: E402
+from torchrl_compas.data import collect_dataset, load_dataset, split_seed
+from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation
+from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
+from torchrl_compas.training import checkpoint as ckpt
+from torchrl_compas.training.config import (
     MODEL_NAMES,
     TrainConfig,
     check_config,
@@ -38,14 +36,14 @@ from torchrl_compas.training.config import (  # noqa: E402
     image_size,
     is_cswm,
 )
-from torchrl_compas.training.distributed import (  # noqa: E402
+from torchrl_compas.training.distributed import (
     average_gradients,
     broadcast_parameters,
     cleanup,
     init_distributed,
     shard,
 )
-from torchrl_compas.training.helpers import (  # noqa: E402
+from torchrl_compas.training.helpers import (
     action_spec_of,
     build_model,
     clip_grad_norm_per_group,
@@ -55,8 +53,8 @@ from torchrl_compas.training.helpers import (  # noqa: E402
     step_seed,
     validate,
 )
-from torchrl_compas.training.runs import checkpoint_identity, claim_run_dir, truncate_scalar_logs  # noqa: E402
-from torchrl_compas.training.schedules import cosine_tau, linear_fade  # noqa: E402
+from torchrl_compas.training.runs import checkpoint_identity, claim_run_dir, truncate_scalar_logs
+from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
 
@@ -102,7 +100,11 @@ def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:
     for k, value in now["optim"].items():
         old = then["optim"].get(k)
         if old != value and (k not in length or now["optim"]["lr_schedule"] != "constant"):
-            why = f" (lr_schedule={now['optim']['lr_schedule']} spreads its rates over the run's length)" if k in length else ""
+            why = (
+                f" (lr_schedule={now['optim']['lr_schedule']} spreads its rates over the run's length)"
+                if k in length
+                else ""
+            )
             differ.append(f"optim.{k} {old!r} -> {value!r}{why}")
     differ += [f"{k} {then.get(k)!r} -> {now[k]!r}" for k in ("seed", "precision") if then.get(k) != now[k]]
     if differ:
@@ -165,7 +167,9 @@ def main(cfg: DictConfig) -> None:
     logger = None
     if ctx.is_main:
         if ctx.distributed:
-            print(f"data parallel: {ctx.world_size} ranks, {len(range(0, o.batch_size, ctx.world_size))} samples per rank")
+            print(
+                f"data parallel: {ctx.world_size} ranks, {len(range(0, o.batch_size, ctx.world_size))} samples per rank"
+            )
         run_dir.mkdir(parents=True, exist_ok=True)
         if step > 0:  # resumed: the steps after the checkpoint are logged again, each step once
             truncate_scalar_logs(run_dir, step)
@@ -267,7 +271,12 @@ def main(cfg: DictConfig) -> None:
                     for name, value in scalars.items():
                         logger.log_scalar(name, value, step=step)
                 if bar is not None:
-                    shown = {"rec": "reconstruction_mse", "ce_next": "ce_next_tokens", "e_pos": "energy_positive", "e_neg": "energy_negative"}
+                    shown = {
+                        "rec": "reconstruction_mse",
+                        "ce_next": "ce_next_tokens",
+                        "e_pos": "energy_positive",
+                        "e_neg": "energy_negative",
+                    }
                     extra = {k: f"{scalars['train/' + v]:.4f}" for k, v in shown.items() if "train/" + v in scalars}
                     bar.set_postfix(loss=f"{scalars['train/loss']:.3f}", **extra, sps=f"{rate:.1f}")
             if bar is not None:
@@ -304,7 +313,10 @@ def main(cfg: DictConfig) -> None:
                         parts += [f"next-token accuracy {val['accuracy_next_tokens']:.3f}",
                                   f"reconstruction MSE {val['reconstruction_mse']:.5f}"]  # fmt: skip
                     parts.append(f"1-step HITS@1 {val['hits_at_1']:.2f} / MRR {val['mrr']:.2f}")
-                    parts += [f"{h}-step HITS@1 {val[f'hits_at_1_h{h}']:.2f} (copy {val[f'copy_hits_at_1_h{h}']:.2f})" for h in curve]
+                    parts += [
+                        f"{h}-step HITS@1 {val[f'hits_at_1_h{h}']:.2f} (copy {val[f'copy_hits_at_1_h{h}']:.2f})"
+                        for h in curve
+                    ]
                     if "slot_gap_next" in val:
                         parts += [f"slot gap {val['slot_gap_next']:.3f}", f"object recall {val['object_recall']:.2f}",
                                   f"changed recall {val['changed_recall']:.2f}"]  # fmt: skip

@@ -1,15 +1,11 @@
 from __future__ import annotations
 
-import os
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, OneHot
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before torchrl imports mujoco
-
-import pytest  # noqa: E402
-import torch  # noqa: E402
-from tensordict import TensorDict  # noqa: E402
-from torchrl.data import Bounded, OneHot  # noqa: E402
-
-from torchrl_compas import COMPASConfig, make_compas_world_model  # noqa: E402
+from torchrl_compas import COMPASConfig, make_compas_world_model
 
 
 @pytest.fixture(autouse=True)
@@ -31,6 +27,7 @@ def make_batch(cfg: COMPASConfig, batch_shape=(4,), action_size: int = 6, discre
     """Random transitions: uint8 frames t and t+1 (different), one-hot or continuous actions."""
     g = torch.Generator().manual_seed(seed)
     s = cfg.tokenizer.image_size
+
     def frames():  # one random colour per 4x4 patch, so that patches (tokens) differ
         low = torch.randint(0, 256, (*batch_shape, 3, s // 4, s // 4), dtype=torch.uint8, generator=g)
         return low.repeat_interleave(4, -1).repeat_interleave(4, -2)
@@ -41,9 +38,7 @@ def make_batch(cfg: COMPASConfig, batch_shape=(4,), action_size: int = 6, discre
         action = torch.nn.functional.one_hot(idx, action_size).float()
     else:
         action = torch.rand(*batch_shape, action_size, generator=g) * 2 - 1
-    return TensorDict(
-        {"pixels": px, "action": action, ("next", "pixels"): nxt}, batch_size=list(batch_shape)
-    )
+    return TensorDict({"pixels": px, "action": action, ("next", "pixels"): nxt}, batch_size=list(batch_shape))
 
 
 @pytest.fixture

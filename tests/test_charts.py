@@ -25,8 +25,8 @@ def test_points_land_where_their_values_say():
 
 
 def test_dashed_series_and_legend(tmp_path):
-    svg = line_chart_svg([Series("model", [0, 1], [0.2, 0.4]), Series("copy", [0, 1], [0.1, 0.1], dashed=True, markers=False)],
-                         title="t & <x>", x_label="minutes", y_label="HITS@1")  # fmt: skip
+    series = [Series("model", [0, 1], [0.2, 0.4]), Series("copy", [0, 1], [0.1, 0.1], dashed=True, markers=False)]
+    svg = line_chart_svg(series, title="t & <x>", x_label="minutes", y_label="HITS@1")
     assert svg.count('stroke-dasharray="6 4"') == 2  # the line and its legend entry
     assert svg.count("<circle") == 2 and "t &amp; &lt;x&gt;" in svg
     path = save_svg(tmp_path / "d" / "c.svg", svg)

@@ -18,7 +18,10 @@ def _loss(world_model, td):
 def test_channels_last_pixels(world_model, cfg):
     td = make_batch(cfg)
     td["pixels"] = td["pixels"].permute(0, 2, 3, 1).contiguous()
-    with pytest.raises(ValueError, match=r"pixels must have shape \[\*, 3, 16, 16\]; got torch.uint8 \[4, 16, 16, 3\] \(channels last\? .*permute"):
+    with pytest.raises(
+        ValueError,
+        match=r"pixels must have shape \[\*, 3, 16, 16\]; got torch.uint8 \[4, 16, 16, 3\] \(channels last\? .*permute",
+    ):
         _loss(world_model, td)
 
 
@@ -32,14 +35,18 @@ def test_wrongly_sized_pixels(world_model, cfg):
 def test_wrong_dtype(world_model, cfg):
     td = make_batch(cfg)
     td["pixels"] = td["pixels"].long()
-    with pytest.raises(ValueError, match=r"pixels must be uint8 \(0..255\) or floating point in \[0, 1\]; got torch.int64"):
+    with pytest.raises(
+        ValueError, match=r"pixels must be uint8 \(0..255\) or floating point in \[0, 1\]; got torch.int64"
+    ):
         _loss(world_model, td)
 
 
 def test_float_out_of_range(world_model, cfg):
     td = make_batch(cfg)
     td["pixels"] = td["pixels"].float()
-    with pytest.raises(ValueError, match=r"float pixels must lie in \[0, 1\]; got values in \[0, 25\d\].*Divide 0..255 frames by 255"):
+    with pytest.raises(
+        ValueError, match=r"float pixels must lie in \[0, 1\]; got values in \[0, 25\d\].*Divide 0..255 frames by 255"
+    ):
         _loss(world_model, td)
 
 
@@ -53,14 +60,20 @@ def test_float_pixels_in_range_are_accepted(world_model, cfg):
 
 def test_action_of_the_wrong_size(world_model, cfg):
     td = make_batch(cfg, action_size=4)
-    with pytest.raises(ValueError, match=r"action must have shape \[4, 6\]; got torch.float32 \[4, 4\] \(the world model was built for an action_spec of size 6"):
+    with pytest.raises(
+        ValueError,
+        match=r"action must have shape \[4, 6\]; got torch.float32 \[4, 4\] "
+        r"\(the world model was built for an action_spec of size 6",
+    ):
         _loss(world_model, td)
 
 
 def test_integer_action_indices(world_model, cfg):
     td = make_batch(cfg)
     td["action"] = td["action"].argmax(-1)
-    with pytest.raises(ValueError, match=r"integer action indices\? one-hot encode them with torch.nn.functional.one_hot\(action, 6\)"):
+    with pytest.raises(
+        ValueError, match=r"integer action indices\? one-hot encode them with torch.nn.functional.one_hot\(action, 6\)"
+    ):
         _loss(world_model, td)
 
 
@@ -79,7 +92,9 @@ def test_missing_slots_in_transition(world_model):
 def test_wrong_tokens(world_model):
     with pytest.raises(ValueError, match=r"tokens must have shape \[\*, 16\] \(N tokens per frame\); got \[2, 15\]"):
         world_model.decode(torch.zeros(2, 15, dtype=torch.long))
-    with pytest.raises(ValueError, match=r"tokens must be an integer tensor \[\*, 16\] of token indices; got torch.float32"):
+    with pytest.raises(
+        ValueError, match=r"tokens must be an integer tensor \[\*, 16\] of token indices; got torch.float32"
+    ):
         world_model.decode(torch.zeros(2, 16))
 
 

@@ -50,7 +50,9 @@ def test_fixed_choices_are_literals_checked_at_construction():
 
     assert get_args(get_type_hints(SlotEncoderConfig)["init"]) == SLOT_INITS == ("gaussian", "learned")
     assert get_args(get_type_hints(DynamicsConfig)["kind"]) == DYNAMICS_KINDS == ("tokens", "slots")
-    with pytest.raises(ValueError, match=r"SlotEncoderConfig.init must be one of \('gaussian', 'learned'\); got 'uniform'"):
+    with pytest.raises(
+        ValueError, match=r"SlotEncoderConfig.init must be one of \('gaussian', 'learned'\); got 'uniform'"
+    ):
         SlotEncoderConfig(init="uniform")
 
 

@@ -56,7 +56,9 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr:
 def test_small_compas_reads_its_slots_and_ranks_far_above_chance(tmp_path):
     t0 = time.perf_counter()
     train = collect_dataset("shapes", tmp_path / "train", episodes=300, steps=30, seed=0, image_size=20, progress=False)
-    held_out = collect_dataset("shapes", tmp_path / "eval", episodes=100, steps=10, seed=1, image_size=20, progress=False)
+    held_out = collect_dataset(
+        "shapes", tmp_path / "eval", episodes=100, steps=10, seed=1, image_size=20, progress=False
+    )
     train = load_dataset(train, horizon=1, batch_size=64, env="shapes")
     held_out = load_dataset(held_out, horizon=1, batch_size=64, env="shapes")
     wm = train_small_compas(train, STEPS)

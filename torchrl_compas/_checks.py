@@ -48,9 +48,7 @@ def check_pixels(pixels: torch.Tensor, image_size: int, channels: int = 3, name:
             )
         else:
             hint = f"frames must be {channels}-channel images, channels first"
-        raise ValueError(
-            f"{name} must have shape {expected}; got {pixels.dtype} {shape} ({hint})."
-        )
+        raise ValueError(f"{name} must have shape {expected}; got {pixels.dtype} {shape} ({hint}).")
     if pixels.dtype == torch.uint8:
         return pixels.float().div_(255.0)
     if not pixels.is_floating_point():
@@ -83,10 +81,7 @@ def check_action(
     shape = list(action.shape)
     if tuple(shape) != tuple(batch_shape) + (action_dim,):
         if tuple(shape) == tuple(batch_shape) and not action.is_floating_point():
-            hint = (
-                f"integer action indices? one-hot encode them with "
-                f"torch.nn.functional.one_hot(action, {action_dim})"
-            )
+            hint = f"integer action indices? one-hot encode them with torch.nn.functional.one_hot(action, {action_dim})"
         elif tuple(shape[:-1]) == tuple(batch_shape):
             hint = (
                 f"the world model was built for an action_spec of size {action_dim}; build it with "
@@ -119,9 +114,7 @@ def check_tokens(tokens: torch.Tensor, num_tokens: int, vocab_size: int, name: s
         got = tokens.dtype if isinstance(tokens, torch.Tensor) else type(tokens).__name__
         raise ValueError(f"{name} must be an integer tensor [*, {num_tokens}] of token indices; got {got}.")
     if tokens.ndim < 1 or tokens.shape[-1] != num_tokens:
-        raise ValueError(
-            f"{name} must have shape [*, {num_tokens}] (N tokens per frame); got {list(tokens.shape)}."
-        )
+        raise ValueError(f"{name} must have shape [*, {num_tokens}] (N tokens per frame); got {list(tokens.shape)}.")
     if tokens.numel():
         lo, hi = tokens.aminmax()
         if int(lo) < 0 or int(hi) >= vocab_size:

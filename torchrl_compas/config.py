@@ -12,7 +12,6 @@ number of slots; our choice per preset is documented on the constructors.
 from __future__ import annotations
 
 import math
-
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal, get_args
 
@@ -28,9 +27,7 @@ def _check_positive(obj: Any, *names: str) -> None:
     for name in names:
         value = getattr(obj, name)
         if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-            raise ValueError(
-                f"{type(obj).__name__}.{name} must be a positive int; got {value!r}."
-            )
+            raise ValueError(f"{type(obj).__name__}.{name} must be a positive int; got {value!r}.")
 
 
 @dataclass
@@ -190,7 +187,9 @@ class DynamicsConfig:
             raise ValueError(f"DynamicsConfig.kind must be one of {DYNAMICS_KINDS}; got {self.kind!r}.")
         _check_positive(self, "layers", "heads", "width")
         if self.width % self.heads != 0:
-            raise ValueError(f"DynamicsConfig.width must be divisible by heads; got width={self.width}, heads={self.heads}.")
+            raise ValueError(
+                f"DynamicsConfig.width must be divisible by heads; got width={self.width}, heads={self.heads}."
+            )
 
 
 _LEGACY_TOKENIZER_FIELDS = ("tau_start", "tau_end", "tau_steps")
@@ -238,8 +237,7 @@ class COMPASConfig:
                 setattr(self, f, cls(**value))
             elif not isinstance(value, cls):
                 raise ValueError(
-                    f"COMPASConfig.{f} must be a {cls.__name__} or a dict of its fields; "
-                    f"got {type(value).__name__}."
+                    f"COMPASConfig.{f} must be a {cls.__name__} or a dict of its fields; got {type(value).__name__}."
                 )
 
     @property
@@ -257,9 +255,7 @@ class COMPASConfig:
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:
-            raise ValueError(
-                f"Unknown COMPASConfig field(s) {sorted(unknown)}; expected a subset of {sorted(known)}."
-            )
+            raise ValueError(f"Unknown COMPASConfig field(s) {sorted(unknown)}; expected a subset of {sorted(known)}.")
         return cls(**data)
 
     @classmethod
@@ -308,9 +304,7 @@ class COMPASConfig:
         """A few-thousand-parameter model on 16x16 frames (16 tokens) for tests and smoke runs."""
         return cls(
             tokenizer=TokenizerConfig(image_size=16, vocab_size=32, hidden=16),
-            slots=SlotEncoderConfig(
-                num_slots=3, slot_dim=16, iterations=3, embed_dim=16, mlp_hidden=32
-            ),
+            slots=SlotEncoderConfig(num_slots=3, slot_dim=16, iterations=3, embed_dim=16, mlp_hidden=32),
             transformer=TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2),
             reward=RewardHeadConfig(hidden=16),
             dynamics=DynamicsConfig(layers=1, heads=2, width=16),

@@ -100,7 +100,9 @@ class SlotWorldModel(Protocol):
     def eval(self) -> Any: ...
 
 
-def roll_out(world_model: SlotWorldModel, tensordict: TensorDictBase, actions: torch.Tensor, *, on_step=None) -> TensorDictBase:
+def roll_out(
+    world_model: SlotWorldModel, tensordict: TensorDictBase, actions: torch.Tensor, *, on_step=None
+) -> TensorDictBase:
     """The one k-step loop behind every world model's ``rollout`` (and, one step at a time,
     :class:`~torchrl_compas.envs.COMPASEnv`): encode ``pixels`` when the tensordict has no
     ``slots``, then apply ``actions[..., j, :]`` at step j with :meth:`SlotWorldModel.step`

@@ -7,7 +7,12 @@ from torchrl_compas.baselines import CSWMConfig
 
 def test_presets_follow_cswm():
     shapes, pong, tri = CSWMConfig.shapes(), CSWMConfig.pong(), CSWMConfig.trifinger()
-    assert (shapes.encoder, shapes.num_objects, shapes.embedding_dim, shapes.action_binding) == ("small", 5, 2, "per_object")
+    assert (shapes.encoder, shapes.num_objects, shapes.embedding_dim, shapes.action_binding) == (
+        "small",
+        5,
+        2,
+        "per_object",
+    )
     assert (pong.encoder, pong.num_objects, pong.embedding_dim, pong.action_binding) == ("medium", 3, 4, "copy")
     assert (tri.image_size, tri.encoder, tri.num_objects) == (96, "medium", 6)
     assert shapes.hidden_dim == pong.hidden_dim == 512 and shapes.sigma == 0.5 and shapes.hinge == 1.0

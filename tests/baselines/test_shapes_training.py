@@ -15,7 +15,9 @@ from torchrl_compas.metrics import evaluate
 def shapes_data(tmp_path_factory):
     root = tmp_path_factory.mktemp("shapes")
     for split, episodes, seed in (("train", 100, 0), ("eval", 40, 1)):
-        collect_dataset("shapes", root / split, episodes=episodes, steps=20, seed=seed, image_size=20, workers=1, progress=False)
+        collect_dataset(
+            "shapes", root / split, episodes=episodes, steps=20, seed=seed, image_size=20, workers=1, progress=False
+        )
     train = load_dataset(root / "train", horizon=1, batch_size=256, env="shapes")
     return train, load_dataset(root / "eval", env="shapes")
 
@@ -44,7 +46,11 @@ def test_tiny_cswm_learns_shapes(shapes_data):
     # than the current frame is, on the eval transitions where an object moved
     wm.eval()
     ep = val.episodes()
-    px, nxt, act = ep["pixels"][:, :-1].flatten(0, 1), ep["pixels"][:, 1:].flatten(0, 1), ep["action"][:, :-1].flatten(0, 1)
+    px, nxt, act = (
+        ep["pixels"][:, :-1].flatten(0, 1),
+        ep["pixels"][:, 1:].flatten(0, 1),
+        ep["action"][:, :-1].flatten(0, 1),
+    )
     moved = (px != nxt).flatten(1).any(1)
     with torch.no_grad():
         z, z_next = wm.encode_pixels(px[moved])[1], wm.encode_pixels(nxt[moved])[1]

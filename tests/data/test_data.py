@@ -73,14 +73,18 @@ def test_trifinger_rows_carry_labels_and_poses(tmp_path):
 
 
 def test_two_workers(tmp_path):
-    path = collect_dataset("shapes", tmp_path / "mw", episodes=4, steps=10, seed=0, image_size=32, workers=2, progress=False)
+    path = collect_dataset(
+        "shapes", tmp_path / "mw", episodes=4, steps=10, seed=0, image_size=32, workers=2, progress=False
+    )
     ds = load_dataset(path)
     assert torch.equal(ds.data["step"], torch.arange(10).repeat(4))
     env = Shapes2DEnv(32)
     for e in range(4):
         ep = ds.episode(e)
         for t in range(9):
-            assert torch.equal(env.move(ep["positions"][t], int(ep["action"][t].float().argmax())), ep["positions"][t + 1])
+            assert torch.equal(
+                env.move(ep["positions"][t], int(ep["action"][t].float().argmax())), ep["positions"][t + 1]
+            )
 
 
 def test_never_overwrites_without_asking(tmp_path, shapes_ds):

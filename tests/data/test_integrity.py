@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import CorruptDataset, collect_dataset, load_dataset, split_path, split_seed

@@ -16,7 +16,9 @@ from torchrl_compas.metrics import draw_starts, evaluate
 
 @pytest.fixture(scope="module")
 def shapes(tmp_path_factory):
-    path = collect_dataset("shapes", tmp_path_factory.mktemp("ev") / "s", episodes=16, steps=20, seed=3, image_size=32, progress=False)
+    path = collect_dataset(
+        "shapes", tmp_path_factory.mktemp("ev") / "s", episodes=16, steps=20, seed=3, image_size=32, progress=False
+    )
     return load_dataset(path)
 
 
@@ -79,7 +81,7 @@ class PerfectShapesModel:
         h = actions.shape[1]
         for j in range(h):
             a = actions[:, min(j + self.action_offset, h - 1)].argmax(-1)
-            pos = torch.stack([self.env.move(p, int(ai)) for p, ai in zip(pos, a)])
+            pos = torch.stack([self.env.move(p, int(ai)) for p, ai in zip(pos, a, strict=True)])
             steps.append(TensorDict(slots=self.slots(pos), tokens=pos.flatten(-2), batch_size=[len(pos)]))
         return torch.stack(steps, 1)
 
@@ -135,7 +137,9 @@ def test_report_table_and_aggregation(shapes):
 def test_fg_ari_on_trifinger_and_the_written_report(tmp_path):
     from torchrl_compas.metrics import write_evaluation
 
-    path = collect_dataset("trifinger_push", tmp_path / "tf", episodes=3, steps=12, seed=0, image_size=32, progress=False)
+    path = collect_dataset(
+        "trifinger_push", tmp_path / "tf", episodes=3, steps=12, seed=0, image_size=32, progress=False
+    )
     ds = load_dataset(path)
     cfg = COMPASConfig.tiny()
     cfg.tokenizer = TokenizerConfig(image_size=32, vocab_size=16, hidden=8)

@@ -28,7 +28,10 @@ def _brute_force(t: torch.Tensor, q: torch.Tensor) -> float:
 @pytest.mark.parametrize("k", [1, 3, 5])
 def test_hungarian_equals_brute_force(k):
     g = torch.Generator().manual_seed(k)
-    t, q = torch.randn(6, k, 4, generator=g, dtype=torch.float64), torch.randn(6, k, 4, generator=g, dtype=torch.float64)
+    t, q = (
+        torch.randn(6, k, 4, generator=g, dtype=torch.float64),
+        torch.randn(6, k, 4, generator=g, dtype=torch.float64),
+    )
     dist, perm = hungarian_match(t, q)
     for b in range(6):
         assert float(dist[b]) == pytest.approx(_brute_force(t[b], q[b]), rel=1e-9)

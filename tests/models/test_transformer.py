@@ -96,7 +96,7 @@ def test_low_precision_attention_matches_fp32(causal, memory):
     assert out.dtype == torch.bfloat16
     grads = torch.autograd.grad(out.float().square().sum(), low)
     torch.testing.assert_close(out.float(), ref, atol=3e-2, rtol=3e-2)
-    for a, b in zip(grads, ref_grads):
+    for a, b in zip(grads, ref_grads, strict=True):
         torch.testing.assert_close(a, b, atol=6e-2, rtol=6e-2)
 
 
@@ -106,7 +106,9 @@ def test_memory_norm_puts_slots_and_action_at_the_decoder_scale():
     torch.manual_seed(0)
     cfg = TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2)
     on = ActionSlotTransformer(cfg, 32, 16, 16, 6)
-    off = ActionSlotTransformer(TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2, memory_norm=False), 32, 16, 16, 6)
+    off = ActionSlotTransformer(
+        TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2, memory_norm=False), 32, 16, 16, 6
+    )
     slots, action = torch.randn(4, 3, 16), torch.eye(6)[:4]
     m_on, m_off = on.memory(slots, action), off.memory(slots, action)
     assert torch.allclose(m_on[:, :-1].std(dim=-1, unbiased=False), torch.ones(4, 3), atol=1e-2)

@@ -93,9 +93,7 @@ def test_action_changes_the_prediction(world_model, cfg):
     world_model.eval()
     td = make_batch(cfg, (1,))
     world_model.encode(td)
-    tokens = {
-        a: world_model.transformer.generate(td["slots"], torch.eye(6)[[a]]) for a in range(6)
-    }
+    tokens = {a: world_model.transformer.generate(td["slots"], torch.eye(6)[[a]]) for a in range(6)}
     assert len({tuple(t.flatten().tolist()) for t in tokens.values()}) > 1
 
 
@@ -154,14 +152,21 @@ def test_rename_keys_end_to_end(cfg):
     assert td["next", "z"].shape == (4, 16)
     assert td["next", "latent", "slots"].shape == (4, 3, 16)
     assert td["next", "r"].shape == (4, 1)
-    assert wm.rollout(td.select(("obs", "rgb")), torch.eye(6)[:2].expand(4, 2, 6))["latent", "slots"].shape == (4, 2, 3, 16)
+    assert wm.rollout(td.select(("obs", "rgb")), torch.eye(6)[:2].expand(4, 2, 6))["latent", "slots"].shape == (
+        4,
+        2,
+        3,
+        16,
+    )
 
 
 def test_action_specs(cfg, continuous_spec):
     assert make_compas_world_model(cfg, OneHot(6)).discrete
     wm = make_compas_world_model(cfg, continuous_spec)
     assert wm.action_size == 9 and not wm.discrete
-    with pytest.raises(ValueError, match=r"COMPAS takes one-hot actions \[\*, A\]; got a Categorical action spec with n=6.*OneHot\(6\)"):
+    with pytest.raises(
+        ValueError, match=r"COMPAS takes one-hot actions \[\*, A\]; got a Categorical action spec with n=6.*OneHot\(6\)"
+    ):
         make_compas_world_model(cfg, Categorical(6))
     with pytest.raises(ValueError, match="cfg must be a COMPASConfig"):
         make_compas_world_model({"tokenizer": {}}, OneHot(6))
@@ -219,7 +224,11 @@ def test_out_keys_follow_the_dynamics_a_model_is_built_with():
     tokens_model = slots_model.with_dynamics("tokens")
     td = TensorDict(slots=torch.randn(2, 3, 16), action=torch.eye(6)[:2], batch_size=[2])
     for wm in (slots_model, tokens_model, make_compas_world_model(COMPASConfig.tiny(), OneHot(6))):
-        written = {k for k in wm(td.copy()).keys(include_nested=True, leaves_only=True) if k not in td.keys(include_nested=True)}
+        written = {
+            k
+            for k in wm(td.copy()).keys(include_nested=True, leaves_only=True)
+            if k not in td.keys(include_nested=True)
+        }
         assert set(wm.out_keys) == written, wm.dynamics
 
 

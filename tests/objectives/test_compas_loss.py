@@ -13,7 +13,7 @@ from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
 
 def _grads(loss, params):
     grads = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
-    return [torch.zeros_like(p) if g is None else g for p, g in zip(params, grads)]
+    return [torch.zeros_like(p) if g is None else g for p, g in zip(params, grads, strict=True)]
 
 
 def test_output_keys(world_model, cfg):
@@ -40,7 +40,7 @@ def test_gradient_isolation(world_model, cfg):
         assert sum(g.abs().sum() for g in _grads(out[key], trans)) > 0, key
     tokens_loss = out["loss_current_tokens"] + out["loss_next_tokens"]
     named = list(world_model.slot_encoder.named_parameters()) + list(world_model.transformer.named_parameters())
-    for (name, _), g in zip(named, _grads(tokens_loss, slot + trans)):
+    for (name, _), g in zip(named, _grads(tokens_loss, slot + trans), strict=True):
         assert g.abs().sum() > 0, name
     # the no-op token trains only through L_t, the action projection only through L_t+1
     net = world_model.transformer.transformer

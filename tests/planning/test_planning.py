@@ -9,7 +9,7 @@ from torchrl.data import Bounded, OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.envs import COMPASEnv
-from torchrl_compas.planning import CEMPlanner, MPPIPlanner, planning_policy
+from torchrl_compas.planning import CEMPlanner, ReturnMPPIPlanner, planning_policy
 
 TARGET = torch.tensor([0.7, -0.4, 0.2])
 
@@ -56,7 +56,9 @@ def test_planner_finds_the_rewarding_continuous_action(make):
     if make == "cem":
         planner = CEMPlanner(env, planning_horizon=2, optim_steps=6, num_candidates=200, top_k=20)
     else:
-        planner = MPPIPlanner(env, planning_horizon=2, optim_steps=6, num_candidates=200, generator=torch.Generator().manual_seed(0))
+        planner = ReturnMPPIPlanner(
+            env, planning_horizon=2, optim_steps=6, num_candidates=200, generator=torch.Generator().manual_seed(0)
+        )
     action = planner(env.reset())["action"]
     assert action.shape == (3,)
     assert (action - TARGET).abs().max() < 0.15, action
@@ -69,7 +71,7 @@ def test_planner_picks_the_rewarding_discrete_action_and_stays_in_the_spec(make)
     if make == "cem":
         planner = CEMPlanner(env, planning_horizon=1, optim_steps=4, num_candidates=64, top_k=8)
     else:
-        planner = MPPIPlanner(env, planning_horizon=1, optim_steps=4, num_candidates=64)
+        planner = ReturnMPPIPlanner(env, planning_horizon=1, optim_steps=4, num_candidates=64)
     out = planner(env.reset())
     action = out["action"]
     assert env.action_spec.is_in(action) and ((action >= 0) & (action <= 1)).all()
@@ -79,7 +81,7 @@ def test_planner_picks_the_rewarding_discrete_action_and_stays_in_the_spec(make)
 
 def test_planning_policy_acts_on_pixels_within_the_spec():
     env = _toy_env(discrete=False)
-    planner = MPPIPlanner(env, planning_horizon=2, optim_steps=2, num_candidates=16)
+    planner = ReturnMPPIPlanner(env, planning_horizon=2, optim_steps=2, num_candidates=16)
     policy = planning_policy(env, planner)
     td = TensorDict(pixels=torch.randint(0, 256, (3, 16, 16), dtype=torch.uint8), batch_size=[])
     action = policy(td)["action"]
@@ -89,9 +91,9 @@ def test_planning_policy_acts_on_pixels_within_the_spec():
 def test_bad_planner_arguments():
     env = _toy_env(discrete=False)
     with pytest.raises(ValueError, match="num_candidates must be >= 1; got 0"):
-        MPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=0)
+        ReturnMPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=0)
     with pytest.raises(ValueError, match="temperature must be > 0"):
-        MPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=4, temperature=0.0)
+        ReturnMPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=4, temperature=0.0)
 
 
 def test_plan_recipe_controls_trifinger_push(tmp_path):
@@ -103,7 +105,9 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
     root = Path(__file__).resolve().parents[2]
     cmd = [sys.executable, str(root / "recipes" / "plan.py"), "--preset", "tiny", "--episodes", "2", "--steps", "3",
            "--planners", "mppi", "cem", "random", "--candidates", "8", "--out", str(tmp_path)]  # fmt: skip
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=300, env={**__import__("os").environ, "MUJOCO_GL": "egl"})
+    res = subprocess.run(
+        cmd, capture_output=True, text=True, cwd=root, timeout=300, env={**__import__("os").environ, "MUJOCO_GL": "egl"}
+    )
     assert res.returncode == 0, res.stderr[-3000:]
     table = (tmp_path / "plan.md").read_text()
     for row in ("| mppi (tokens dynamics) |", "| cem (slots dynamics) |", "| random |"):

@@ -15,7 +15,9 @@ pytest.importorskip("hydra")
 
 
 def _cswm(tmp, run, preset="cswm", *extra):
-    return _args(tmp, run, f"model={preset}", "model.image_size=32", "model.hidden_dim=32", "optim.batch_size=8", *extra)
+    return _args(
+        tmp, run, f"model={preset}", "model.image_size=32", "model.hidden_dim=32", "optim.batch_size=8", *extra
+    )
 
 
 def _script(name, *args):
@@ -55,20 +57,30 @@ def test_cswm_trains_resumes_and_reports(tmp_path):
 
 def test_compare_tables_every_model_with_seeds(tmp_path):
     for run, extra in (("compas", ["model=tiny"]), ("soft", None), ("hard0", None), ("hard1", ["seed=1"])):
-        args = _args(tmp_path, run, *extra) if run == "compas" else _cswm(tmp_path, run, "cswm_" + run[:4], *(extra or []))
+        args = (
+            _args(tmp_path, run, *extra) if run == "compas" else _cswm(tmp_path, run, "cswm_" + run[:4], *(extra or []))
+        )
         res = _run(args + ["validation.every=0"])
         assert res.returncode == 0, res.stderr[-3000:]
     runs = [tmp_path / r for r in ("compas", "soft", "hard0", "hard1")]
     res = _script("compare.py", *runs, "--horizons", 1, 3, "--cswm-distance", "flat", "--out", tmp_path / "cmp")
     assert res.returncode == 0, res.stderr[-3000:]
     table = (tmp_path / "cmp" / "compare.md").read_text()
-    assert "### 2D Shapes, eval split shapes-32px/eval-2x10-seed1 (runs: COMPAS (tiny) 1, C-SWM soft attention 1, C-SWM hard attention 2)" in table
+    assert (
+        "### 2D Shapes, eval split shapes-32px/eval-2x10-seed1 "
+        "(runs: COMPAS (tiny) 1, C-SWM soft attention 1, C-SWM hard attention 2)" in table
+    )
     rows = [line.split(" | ")[0] for line in table.splitlines() if line.startswith("| ") and "---" not in line][1:]
     assert rows == ["| COMPAS (tiny)", "| C-SWM soft attention", "| C-SWM hard attention",
                     "| copy baseline (COMPAS (tiny) encoder)", "| copy baseline (C-SWM soft attention encoder)",
                     "| copy baseline (C-SWM hard attention encoder)"]  # fmt: skip
-    assert "mean ± std over each model's runs" in table and "Hungarian-matched slots for COMPAS, objects in their own order" in table
-    hard = json.loads((tmp_path / "cmp" / "compare.json").read_text())["shapes/shapes-32px/eval-2x10-seed1"]["C-SWM hard attention"]
+    assert (
+        "mean ± std over each model's runs" in table
+        and "Hungarian-matched slots for COMPAS, objects in their own order" in table
+    )
+    hard = json.loads((tmp_path / "cmp" / "compare.json").read_text())["shapes/shapes-32px/eval-2x10-seed1"][
+        "C-SWM hard attention"
+    ]
     assert hard["protocol"]["runs"] == 2
 
 
@@ -86,7 +98,9 @@ def test_reports_follow_the_checkpoint(tmp_path):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["checkpoint"]["step"] == 3 and len(metrics["checkpoint"]["sha256"]) == 64
     protocol = {k: metrics["protocol"][k] for k in ("pool_size", "ties", "seed", "horizons", "distance_rule")}
-    assert compare._cached(run, protocol, checkpoint_identity(run)) is not None  # the report of the checkpoint in the folder
+    assert (
+        compare._cached(run, protocol, checkpoint_identity(run)) is not None
+    )  # the report of the checkpoint in the folder
     # the run moves on without a final evaluation: its metrics.json now belongs to an older checkpoint
     res = _run(_args(tmp_path, "run", "resume=true", const, "validation.final_eval=false"))
     assert res.returncode == 0, res.stderr[-3000:]

@@ -99,8 +99,9 @@ def test_resume_gives_the_same_run(tmp_path):
 
 def test_a_divergence_names_a_checkpoint_that_is_good(tmp_path):
     # lr 1e30 with a checkpoint at every step: the update after step 1 already breaks the weights
-    res = _run(_args(tmp_path, "nan", "optim.lr=1e30", "optim.dvae_lr=1e30", "checkpoint.every=1", "optim.grad_clip=null",
-                     "optim.warmup_steps=0", "optim.dvae_warmup_steps=0"))  # fmt: skip
+    overrides = ["optim.lr=1e30", "optim.dvae_lr=1e30", "checkpoint.every=1", "optim.grad_clip=null",
+                 "optim.warmup_steps=0", "optim.dvae_warmup_steps=0"]  # fmt: skip
+    res = _run(_args(tmp_path, "nan", *overrides))
     assert res.returncode == 1
     assert "Non-finite" in res.stderr and "stopping" in res.stderr, res.stderr[-2000:]
     run = tmp_path / "nan"
@@ -121,18 +122,32 @@ def test_a_new_run_never_lands_on_an_old_one(tmp_path):
     fresh = _run(_args(tmp_path, "run", "optim.max_steps=2", "overwrite=true"))
     assert fresh.returncode == 0, fresh.stderr[-3000:]
     assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["step"] == 2
-    steps = [int(line.split(",")[0]) for line in (tmp_path / "run" / "logs" / "scalars" / "train" / "loss.csv").read_text().split()]
+    steps = [
+        int(line.split(",")[0])
+        for line in (tmp_path / "run" / "logs" / "scalars" / "train" / "loss.csv").read_text().split()
+    ]
     assert steps == [1, 2]  # the old run's rows are gone, not mixed in
     res = _run(_args(tmp_path, "typo", "resume=true"))
-    assert res.returncode != 0 and "holds no checkpoint" in res.stderr and not (tmp_path / "typo" / "checkpoint.pt").exists()
+    assert (
+        res.returncode != 0
+        and "holds no checkpoint" in res.stderr
+        and not (tmp_path / "typo" / "checkpoint.pt").exists()
+    )
 
 
 def test_resume_is_exact_or_refused(tmp_path):
     const = "optim.lr_schedule=constant"
     assert _run(_args(tmp_path, "run", "optim.max_steps=5", const)).returncode == 0  # checkpoints at 3 and 5
-    for change, named in (("optim.lr=0.01", "optim.lr"), ("seed=5", "seed 0 -> 5"), ("optim.batch_size=8", "optim.batch_size")):
+    for change, named in (
+        ("optim.lr=0.01", "optim.lr"),
+        ("seed=5", "seed 0 -> 5"),
+        ("optim.batch_size=8", "optim.batch_size"),
+    ):
         res = _run(_args(tmp_path, "run", "resume=true", const, change))
-        assert res.returncode != 0 and "comes from another config" in res.stderr and named in res.stderr, (change, res.stderr[-1500:])
+        assert res.returncode != 0 and "comes from another config" in res.stderr and named in res.stderr, (
+            change,
+            res.stderr[-1500:],
+        )
     cosine = _run(_args(tmp_path, "run", "resume=true", "optim.max_steps=8"))
     assert cosine.returncode != 0 and "optim.lr_schedule" in cosine.stderr
     # a kill after step 5 was logged but before its checkpoint: the step-3 checkpoint is the latest
@@ -216,11 +231,20 @@ def test_every_yaml_composes():
         assert paper.optim.batch_size == 128 and paper.optim.epochs == 150 and paper.env.train_episodes == 1200
         quick = compose("train")  # the README's main job: COMPAS (small) on 2D Shapes at 20 px
         assert (quick.env.name, quick.model.preset, quick.optim.max_steps) == ("shapes", "small", 3400)
-        assert quick.env.eval_episodes >= 200 and quick.validation.pool_size is None and quick.validation.ties == "pessimistic"
+        assert (
+            quick.env.eval_episodes >= 200
+            and quick.validation.pool_size is None
+            and quick.validation.ties == "pessimistic"
+        )
         pong = compose("train", overrides=["experiment=pong_quick"])
         assert (pong.env.name, pong.model.preset, pong.optim.max_steps) == ("pong", "paper", 240)
         paper = compose("train", overrides=["experiment=paper"])  # the paper's settings, untouched
-        assert (paper.env.name, paper.model.preset, paper.optim.codebook_coef, paper.optim.dvae_warmup_steps) == ("pong", "paper", 0.0, 0)
+        assert (paper.env.name, paper.model.preset, paper.optim.codebook_coef, paper.optim.dvae_warmup_steps) == (
+            "pong",
+            "paper",
+            0.0,
+            0,
+        )
         assert paper.optim.lr_schedule == "constant" and paper.model.position_std is None
         with pytest.raises(Exception, match="nonexistent"):
             compose("train", overrides=["optim.nonexistent=1"])

@@ -22,7 +22,12 @@ def test_quality_curve_pairs_minutes_with_hits(tmp_path):
     _log(tmp_path, "val/train_minutes", [(100, 1.5), (200, 3.0), (300, 4.5)])
     _log(tmp_path, "val/hits_at_1_h5", [(100, 0.2), (200, 0.6), (300, 0.8)])
     _log(tmp_path, "val/copy_hits_at_1_h5", [(200, 0.5), (300, 0.5)])  # a validation without copy: dropped
-    assert quality_curve(tmp_path, 5) == {"steps": [200, 300], "minutes": [3.0, 4.5], "model": [0.6, 0.8], "copy": [0.5, 0.5]}
+    assert quality_curve(tmp_path, 5) == {
+        "steps": [200, 300],
+        "minutes": [3.0, 4.5],
+        "model": [0.6, 0.8],
+        "copy": [0.5, 0.5],
+    }
 
 
 def _run_folder(tmp_path, data_root):
@@ -43,7 +48,9 @@ def test_load_run_follows_a_checkpoint_data_root_only_to_a_real_dataset(tmp_path
     from torchrl_compas.training.runs import load_run
 
     run = _run_folder(tmp_path, tmp_path / "nowhere")
-    with pytest.raises(FileNotFoundError, match=r"eval split of run .* is not at .*nowhere/shapes-20px/eval-3x6-seed1.*--data-root"):
+    with pytest.raises(
+        FileNotFoundError, match=r"eval split of run .* is not at .*nowhere/shapes-20px/eval-3x6-seed1.*--data-root"
+    ):
         load_run(run)
     # a run folder that ships a poisoned dataset and points its checkpoint at it
     split = split_path(run / "data", "shapes", "eval", image_size=20, episodes=3, steps=6, seed=1)

@@ -19,17 +19,17 @@ def test_schedules():
     assert cosine_tau(0) == 1.0 and cosine_tau(30_000) == pytest.approx(0.1) and cosine_tau(10**6) == pytest.approx(0.1)
     assert cosine_tau(15_000) == pytest.approx(0.55)
     taus = [cosine_tau(s, 1.0, 0.1, 100) for s in range(101)]
-    assert all(a >= b for a, b in zip(taus, taus[1:]))
+    assert all(a >= b for a, b in zip(taus, taus[1:], strict=False))
     assert [linear_warmup(s, 4) for s in range(5)] == [0.25, 0.5, 0.75, 1.0, 1.0]
 
 
 def test_optimizer_groups_and_warmup():
     wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
 
-    class O:
+    class Optim:
         dvae_lr, lr, warmup_steps = 3e-4, 1e-4, 10
 
-    opt, sched = make_optimizer(wm, O)
+    opt, sched = make_optimizer(wm, Optim)
     dvae, rest = opt.param_groups
     assert {id(p) for p in dvae["params"]} == {id(p) for p in wm.tokenizer.parameters()}
     assert len(dvae["params"]) + len(rest["params"]) == len(list(wm.parameters()))
@@ -54,7 +54,7 @@ def test_checkpoint_round_trip_is_weights_only(tmp_path):
     assert (random.random(), np.random.rand()) == expected[:2] and torch.equal(torch.rand(1), expected[2])
     wm2 = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
     wm2.load_state_dict(ckpt.load_checkpoint(path)["model"])
-    assert all(torch.equal(a, b) for a, b in zip(wm.state_dict().values(), wm2.state_dict().values()))
+    assert all(torch.equal(a, b) for a, b in zip(wm.state_dict().values(), wm2.state_dict().values(), strict=True))
 
 
 def test_a_kill_during_a_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
@@ -94,7 +94,10 @@ except OSError as err:
 
 
 def test_keep_previous_and_non_finite():
-    state = {"model": {"w": torch.ones(2)}, "optimizer": {"state": {3: {"exp_avg_sq": torch.tensor([1.0, float("inf")])}}}}
+    state = {
+        "model": {"w": torch.ones(2)},
+        "optimizer": {"state": {3: {"exp_avg_sq": torch.tensor([1.0, float("inf")])}}},
+    }
     assert ckpt.non_finite(state) == ["optimizer.state.3.exp_avg_sq"]
     assert ckpt.non_finite({"model": {"w": torch.ones(2)}, "step": 3, "ids": torch.arange(3)}) == []
     assert ckpt.state_bytes(state) == 16

@@ -61,7 +61,9 @@ class CSWMConfig:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1; got {getattr(self, name)}.")
         if self.hidden_dim < 16:
-            raise ValueError(f"hidden_dim must be >= 16 (the CNN has hidden_dim // 16 channels); got {self.hidden_dim}.")
+            raise ValueError(
+                f"hidden_dim must be >= 16 (the CNN has hidden_dim // 16 channels); got {self.hidden_dim}."
+            )
         if self.encoder == "small" and self.image_size < 5:
             raise ValueError(f"the small encoder needs image_size >= 5 (a 5x5 grid); got {self.image_size}.")
         if self.encoder == "medium" and self.image_size < 5:
@@ -104,7 +106,9 @@ class CSWMConfig:
     @classmethod
     def tiny(cls, **overrides: Any) -> CSWMConfig:
         """A small model for tests: 20x20 frames, hidden width 64."""
-        base = dict(image_size=20, encoder="small", num_objects=5, embedding_dim=2, hidden_dim=64, action_binding="per_object")
+        base = dict(
+            image_size=20, encoder="small", num_objects=5, embedding_dim=2, hidden_dim=64, action_binding="per_object"
+        )
         return cls(**{**base, **overrides})
 
     def to_dict(self) -> dict[str, Any]:

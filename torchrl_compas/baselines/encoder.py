@@ -31,8 +31,9 @@ def _extractor(cfg: CSWMConfig) -> nn.Sequential:
 class ObjectEncoder(nn.Module):
     """Frames ``[B, C, H, W]`` in ``[0, 1]`` -> object embeddings ``[B, K, D]``.
 
-    The extractor's ``K`` sigmoid feature maps ``[B, K, S, S]`` (one per object, kept as
-    :attr:`last_maps` for inspection) are flattened and encoded by one MLP shared by the objects:
+    The extractor's ``K`` sigmoid feature maps ``[B, K, S, S]`` (one per object; read them with
+    :meth:`feature_maps`, which ``ObjectEncoderModule`` writes at ``slot_attention``) are flattened
+    and encoded by one MLP shared by the objects:
     ``Linear(S*S, F) - ReLU - Linear(F, F) - LayerNorm - ReLU - Linear(F, D)``, as C-SWM.
 
     Examples:

@@ -103,7 +103,9 @@ class CSWMLoss(LossModule):
                 "loss_negative": (self.hinge - negative).clamp_min(0.0).mean(),
                 "energy_positive": positive.detach().mean(),
                 "energy_negative": negative.detach().mean(),
-                "attention_max": weights.detach().max(dim=-1).values.mean() if weights is not None else torch.tensor(1.0),
+                "attention_max": weights.detach().max(dim=-1).values.mean()
+                if weights is not None
+                else torch.tensor(1.0),
             },
             batch_size=[],
         )

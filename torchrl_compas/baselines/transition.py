@@ -107,7 +107,9 @@ class CSWMTransition(nn.Module):
             node_action = action_dim // k
         else:
             node_action = action_dim
-        self.attention = ActionAttention(cfg.embedding_dim, action_dim, cfg.attention_dim) if self.mode != "none" else None
+        self.attention = (
+            ActionAttention(cfg.embedding_dim, action_dim, cfg.attention_dim) if self.mode != "none" else None
+        )
         self.gnn = TransitionGNN(cfg.embedding_dim, node_action, cfg.hidden_dim, k)
 
     def attention_weights(self, z: torch.Tensor, action: torch.Tensor) -> torch.Tensor | None:

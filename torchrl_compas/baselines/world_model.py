@@ -18,9 +18,9 @@ from torchrl_compas._checks import check_pixels, fold, get_key, unfold
 from torchrl_compas.baselines.config import CSWMConfig
 from torchrl_compas.baselines.encoder import ObjectEncoder
 from torchrl_compas.baselines.transition import CSWMTransition
+from torchrl_compas.keys import COMPASKeys, next_key
 from torchrl_compas.models import SlotRewardHead
 from torchrl_compas.modules.slot_transition import SlotSpaceTransition
-from torchrl_compas.keys import COMPASKeys, next_key
 from torchrl_compas.modules.world_model import action_size_from_spec
 from torchrl_compas.protocol import roll_out
 
@@ -128,7 +128,9 @@ class CSWMWorldModel(WorldModelWrapper):
     def step(self, slots: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
         """One transition: ``slots [*, K, D]``, ``action [*, A]`` -> ``("next", ...)`` ``[*]``
         with ``slots`` and ``reward``."""
-        td = TensorDict({self.keys.slots: slots, self.keys.action: action}, batch_size=slots.shape[:-2], device=slots.device)
+        td = TensorDict(
+            {self.keys.slots: slots, self.keys.action: action}, batch_size=slots.shape[:-2], device=slots.device
+        )
         return self(td).get(K.NEXT)
 
     def rollout(self, tensordict: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:

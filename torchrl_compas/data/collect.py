@@ -38,7 +38,13 @@ FORMAT_VERSION = 1
 
 
 PREPROCESSING = {
-    "pong": {"id": "ALE/Pong-v5", "frame_skip": 8, "repeat_action_probability": 0.0, "crop_rows": [35, 190], "resize": "bicubic, antialiased, torch"},
+    "pong": {
+        "id": "ALE/Pong-v5",
+        "frame_skip": 8,
+        "repeat_action_probability": 0.0,
+        "crop_rows": [35, 190],
+        "resize": "bicubic, antialiased, torch",
+    },
     "trifinger_push": {"task": "push", "control_dt": 0.04, "action": "absolute fingertip targets in [-1, 1]"},
     "trifinger_stack": {"task": "stack", "control_dt": 0.04, "action": "absolute fingertip targets in [-1, 1]"},
     "shapes": {"grid": 5, "objects": 5, "actions": 20},
@@ -92,7 +98,7 @@ def _episode_rows(batch: TensorDictBase, steps: int) -> list[TensorDictBase]:
         rows = batch[w]
         traj = rows.get(("collector", "traj_ids"))
         cuts = (torch.nonzero(traj[1:] != traj[:-1]).flatten() + 1).tolist()
-        for a, b in zip([0, *cuts], [*cuts, rows.shape[0]]):
+        for a, b in zip([0, *cuts], [*cuts, rows.shape[0]], strict=True):
             pieces.append(rows[a:b])
     return pieces
 
@@ -166,7 +172,6 @@ def collect_dataset(
     }
     write_metadata(path, metadata)
     try:
-
         if custom:
             make = functools.partial(_make_custom_env, env, steps, workers > 1)
         else:
@@ -191,7 +196,9 @@ def collect_dataset(
         if progress:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=episodes * steps, unit="frame", desc=f"collect {name}", dynamic_ncols=True, mininterval=1.0)
+            bar = tqdm(
+                total=episodes * steps, unit="frame", desc=f"collect {name}", dynamic_ncols=True, mininterval=1.0
+            )
         t0 = time.perf_counter()
         t_first = None  # worker start-up ends with the first batch
         try:
@@ -261,13 +268,15 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="Collect the paper's random-policy datasets.")
     parser.add_argument("--env", choices=ENV_NAMES, required=True)
     parser.add_argument("--split", choices=("train", "eval", "both"), default="both")
-    parser.add_argument("--root", type=Path, default=Path("data"),
-                        help="datasets go to ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED (train.py's env.data_root)")  # fmt: skip
+    where = "datasets go to ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED (train.py's env.data_root)"
+    parser.add_argument("--root", type=Path, default=Path("data"), help=where)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--episodes", type=int, default=None, help="override the split's episode count")
     parser.add_argument("--steps", type=int, default=None, help="override the split's episode length")
     parser.add_argument("--image-size", type=int, default=None)
-    parser.add_argument("--data-seed", type=int, default=0, help="train seed 2*S, eval seed 2*S+1 (train.py's env.data_seed)")
+    parser.add_argument(
+        "--data-seed", type=int, default=0, help="train seed 2*S, eval seed 2*S+1 (train.py's env.data_seed)"
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace a folder that already holds data")
     parser.add_argument("--verify", action="store_true",
                         help="collect nothing: check the split(s) against their sizes and checksums")  # fmt: skip

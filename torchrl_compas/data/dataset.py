@@ -33,9 +33,7 @@ class COMPASDataset:
         if not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be an int >= 1; got {horizon!r}.")
         if horizon + 1 > metadata["steps"]:
-            raise ValueError(
-                f"horizon + 1 = {horizon + 1} steps do not fit in episodes of {metadata['steps']} steps."
-            )
+            raise ValueError(f"horizon + 1 = {horizon + 1} steps do not fit in episodes of {metadata['steps']} steps.")
         self.data = data
         self.metadata = metadata
         self.horizon = horizon
@@ -118,7 +116,10 @@ def load_dataset(
     """
     path = Path(path)
     meta_path = path / METADATA
-    again = "Collect it again (collect_dataset(..., overwrite=True), recipes/collect.py --overwrite, or train.py env.overwrite=true)"
+    again = (
+        "Collect it again (collect_dataset(..., overwrite=True), recipes/collect.py --overwrite, "
+        "or train.py env.overwrite=true)"
+    )
     if not meta_path.exists():
         raise FileNotFoundError(
             f"No dataset at {str(path)!r} (no {METADATA}). Collect one with "
@@ -165,7 +166,9 @@ def _check_against_metadata(path: Path, data: TensorDictBase, metadata: dict[str
     if missing:
         raise CorruptDataset(f"Corrupt storage in {where!r}: no {missing} entries. {again}.")
     if data.shape[0] < n:
-        raise CorruptDataset(f"Corrupt storage in {where!r}: {data.shape[0]} rows for {n} expected ({episodes} x {steps}). {again}.")
+        raise CorruptDataset(
+            f"Corrupt storage in {where!r}: {data.shape[0]} rows for {n} expected ({episodes} x {steps}). {again}."
+        )
     ids = data.get("episode")[:n].as_subclass(torch.Tensor)
     if not torch.equal(ids, torch.arange(episodes).repeat_interleave(steps)) or not torch.equal(
         data.get("step")[:n].as_subclass(torch.Tensor), torch.arange(steps).repeat(episodes)

@@ -107,7 +107,8 @@ def verify_checksums(storage: str | Path, recorded: dict[str, str] | None) -> No
     collection (or when none was recorded)."""
     if not recorded:
         raise CorruptDataset(
-            f"No checksums recorded for {str(storage)!r} (collected by an older version?): collect it again to verify it."
+            f"No checksums recorded for {str(storage)!r} (collected by an older version?): "
+            "collect it again to verify it."
         )
     actual = checksums(storage)
     bad = sorted(k for k in set(recorded) | set(actual) if recorded.get(k) != actual.get(k))

@@ -38,7 +38,9 @@ def split_seed(split: str, data_seed: int = 0) -> int:
     return 2 * data_seed + (split == "eval")
 
 
-def split_path(root: str | Path, env: str, split: str, *, image_size: int, episodes: int, steps: int, seed: int) -> Path:
+def split_path(
+    root: str | Path, env: str, split: str, *, image_size: int, episodes: int, steps: int, seed: int
+) -> Path:
     """The folder of a split (see the module docstring).
 
     Examples:
@@ -50,7 +52,9 @@ def split_path(root: str | Path, env: str, split: str, *, image_size: int, episo
     return Path(root) / f"{env}-{int(image_size)}px" / f"{split}-{int(episodes)}x{int(steps)}-seed{int(seed)}"
 
 
-def collect_command(root: str | Path, env: str, split: str, *, image_size: int, episodes: int, steps: int, data_seed: int) -> str:
+def collect_command(
+    root: str | Path, env: str, split: str, *, image_size: int, episodes: int, steps: int, data_seed: int
+) -> str:
     """The ``recipes/collect.py`` command that writes exactly :func:`split_path`'s folder."""
     return (
         f"python recipes/collect.py --env {env} --split {split} --root {root} --image-size {image_size} "

@@ -76,7 +76,9 @@ class COMPASEnv(ModelBasedEnvBase):
             low = 0.0 if world_model.discrete else -1.0
             action_spec = Bounded(low, 1.0, shape=(a,), dtype=torch.float32)
         if tuple(action_spec.shape) != (a,):
-            raise ValueError(f"action_spec must have shape [{a}] (the world model's action size); got {list(action_spec.shape)}.")
+            raise ValueError(
+                f"action_spec must have shape [{a}] (the world model's action size); got {list(action_spec.shape)}."
+            )
         k, d = cfg.slots.num_slots, cfg.slots.slot_dim
         t = cfg.tokenizer
         obs = {keys.slots: Unbounded(shape=(k, d), dtype=torch.float32)}

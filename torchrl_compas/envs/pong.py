@@ -39,9 +39,7 @@ class PongEnv(GymEnv):
     def _make_specs(self, env, batch_size=None) -> None:
         super()._make_specs(env, batch_size=batch_size)
         s = self.image_size
-        self.observation_spec[K.PIXELS] = Bounded(
-            0, 255, shape=(3, s, s), dtype=torch.uint8, device=self.device
-        )
+        self.observation_spec[K.PIXELS] = Bounded(0, 255, shape=(3, s, s), dtype=torch.uint8, device=self.device)
 
     def read_obs(self, observations) -> dict[str, Any]:
         frame = torch.from_numpy(np.ascontiguousarray(observations))  # [210, 160, 3]

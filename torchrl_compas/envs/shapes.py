@@ -16,9 +16,7 @@ from torchrl_compas.envs.sizes import check_image_size
 NUM_OBJECTS = 5
 GRID = 5
 DIRECTIONS = torch.tensor([[-1, 0], [0, 1], [1, 0], [0, -1]])  # up, right, down, left (row, col)
-COLORS = torch.tensor(
-    [[230, 25, 75], [60, 180, 75], [0, 130, 200], [255, 225, 25], [240, 50, 230]], dtype=torch.uint8
-)
+COLORS = torch.tensor([[230, 25, 75], [60, 180, 75], [0, 130, 200], [255, 225, 25], [240, 50, 230]], dtype=torch.uint8)
 """Red, green, blue, yellow, magenta: one colour per object."""
 SHAPES = ("square", "circle", "triangle", "cross", "diamond")
 
@@ -54,7 +52,11 @@ class Shapes2DEnv(EnvBase):
     """
 
     def __init__(
-        self, image_size: int = 64, max_steps: int | None = None, seed: int | None = None, num_objects: int = NUM_OBJECTS
+        self,
+        image_size: int = 64,
+        max_steps: int | None = None,
+        seed: int | None = None,
+        num_objects: int = NUM_OBJECTS,
     ) -> None:
         check_image_size("shapes", image_size)
         if isinstance(num_objects, bool) or not isinstance(num_objects, int) or not 1 <= num_objects <= NUM_OBJECTS:
@@ -102,7 +104,9 @@ class Shapes2DEnv(EnvBase):
         self.positions = torch.stack([cells // GRID, cells % GRID], dim=1)
         self.steps = 0
         false = torch.zeros(1, dtype=torch.bool)
-        return TensorDict({**self._obs(), "done": false, "terminated": false, "truncated": false.clone()}, batch_size=[])
+        return TensorDict(
+            {**self._obs(), "done": false, "terminated": false, "truncated": false.clone()}, batch_size=[]
+        )
 
     def move(self, positions: torch.Tensor, action: int) -> torch.Tensor:
         """Positions after action index ``action`` (object ``action // 4``, direction ``action % 4``)."""
@@ -116,7 +120,7 @@ class Shapes2DEnv(EnvBase):
         return positions
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = int(tensordict.get(K.ACTION).to(torch.uint8).argmax())
+        action = int(tensordict.get(K.ACTION).argmax())  # one-hot, or any float scores
         self.positions = self.move(self.positions, action)
         self.steps += 1
         truncated = torch.tensor([self.max_steps is not None and self.steps >= self.max_steps])

@@ -2,7 +2,8 @@
 
 A round walled arena, 6.5 cm cubes (Push: one; Stack: two, often starting stacked) and three
 position-controlled fingertips, seen by a fixed camera at 96x96. Only ``mujoco`` is needed;
-rendering is offscreen (``MUJOCO_GL=egl`` is set before mujoco is imported, unless already set).
+rendering is offscreen (``torchrl_compas`` sets ``MUJOCO_GL=egl`` unless already set; the renderer
+switches to EGL when mujoco was imported first).
 
 Labels of the per-pixel object map: 0 background (floor, rim), 1-3 fingertips, 4.. cubes.
 """
@@ -10,14 +11,11 @@ Labels of the per-pixel object map: 0 background (floor, rim), 1-3 fingertips, 4
 from __future__ import annotations
 
 import os
+from typing import Any, Literal
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco loads: offscreen rendering on CPU
+import numpy as np
 
-from typing import Any, Literal  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from torchrl_compas.envs.sizes import check_image_size  # noqa: E402
+from torchrl_compas.envs.sizes import check_image_size
 
 try:  # noqa: SIM105
     import gymnasium as gym
@@ -168,9 +166,15 @@ class TriFingerEnv(_GymBase):
         self._label_of_geom = np.zeros(m.ngeom + 1, dtype=np.uint8)  # index 0 <-> geom id -1
         for label, gid in enumerate(self._finger_geoms + self._cube_geoms, start=1):
             self._label_of_geom[gid + 1] = label
-        self._cube_qpos = [int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"cube{i}")]) for i in range(self.n_cubes)]
+        self._cube_qpos = [
+            int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"cube{i}")]) for i in range(self.n_cubes)
+        ]
         self._finger_qpos = np.array(
-            [int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"finger{i}_{a}")]) for i in range(3) for a in "xyz"]
+            [
+                int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"finger{i}_{a}")])
+                for i in range(3)
+                for a in "xyz"
+            ]
         )
         self._ctrl_lo, self._ctrl_hi = m.actuator_ctrlrange[:, 0].copy(), m.actuator_ctrlrange[:, 1].copy()
         s = image_size

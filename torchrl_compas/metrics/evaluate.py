@@ -21,7 +21,6 @@ from torchrl_compas.metrics.pixels import fg_ari, mse, psnr
 from torchrl_compas.metrics.ranking import Ties, hits_at_k, mean_reciprocal_rank
 from torchrl_compas.protocol import SlotWorldModel
 
-
 Distance = Literal["hungarian", "flat"]
 """How predicted and target slots are compared (:data:`DISTANCES` describes each)."""
 
@@ -108,7 +107,9 @@ def evaluate(
     # pixel metrics need predicted tokens and a decoder (not C-SWM, not COMPAS's slot-space
     # head); FG-ARI needs slot masks on the token grid (COMPAS)
     decodes = world_model.has_decoder and world_model.predicts_tokens
-    labels_key = "labels" if "labels" in dataset.data.keys() and world_model.has_decoder and world_model.has_slot_masks else None
+    labels_key = (
+        "labels" if "labels" in dataset.data.keys() and world_model.has_decoder and world_model.has_slot_masks else None
+    )
     aris = []
     start_slots, pred_slots, pred_pixels = [], {h: [] for h in horizons}, {h: [] for h in horizons}
     target_slots, target_pixels, start_pixels = {h: [] for h in horizons}, {h: [] for h in horizons}, []

@@ -34,7 +34,9 @@ def fg_ari(true_labels: torch.Tensor, pred_labels: torch.Tensor, background: int
         without foreground.
     """
     if true_labels.shape != pred_labels.shape:
-        raise ValueError(f"label maps must have the same shape; got {list(true_labels.shape)} and {list(pred_labels.shape)}.")
+        raise ValueError(
+            f"label maps must have the same shape; got {list(true_labels.shape)} and {list(pred_labels.shape)}."
+        )
     b = true_labels.shape[0]
     t = true_labels.reshape(b, -1).long()
     p = pred_labels.reshape(b, -1).long()
@@ -54,5 +56,9 @@ def fg_ari(true_labels: torch.Tensor, pred_labels: torch.Tensor, background: int
     expected = sum_a * sum_c / comb2(n).clamp_min(1e-12)
     maximum = (sum_a + sum_c) / 2
     denom = maximum - expected
-    ari = torch.where(denom.abs() < 1e-12, torch.ones_like(denom), (index - expected) / denom.where(denom.abs() >= 1e-12, torch.ones_like(denom)))
+    ari = torch.where(
+        denom.abs() < 1e-12,
+        torch.ones_like(denom),
+        (index - expected) / denom.where(denom.abs() >= 1e-12, torch.ones_like(denom)),
+    )
     return ari.where(n > 0, torch.full_like(ari, float("nan"))).float()

@@ -52,7 +52,10 @@ def markdown_table(result: dict[str, Any], title: str = "COMPAS", model_name: st
     horizons = list(result["model"])
     proto = result["protocol"]
     head, rule = _ranking_header(horizons)
-    rows = [_ranking_row(model_name, result["model"], horizons), _ranking_row("copy baseline", result["copy"], horizons)]
+    rows = [
+        _ranking_row(model_name, result["model"], horizons),
+        _ranking_row("copy baseline", result["copy"], horizons),
+    ]
     pixel_table: list[str] = []
     if "mse" in result["model"][horizons[0]]:
         pix_head = "| model | " + " | ".join(f"{h} step MSE | {h} step PSNR (dB)" for h in horizons) + " |"
@@ -149,7 +152,8 @@ def protocol_folder(protocol: dict[str, Any]) -> str:
     go to ``RUN/eval/<this>/``.
 
     Examples:
-        >>> protocol_folder({"pool_size": 30, "ties": "optimistic", "distance_rule": "hungarian", "seed": 0, "horizons": [1, 5, 10]})
+        >>> p = {"pool_size": 30, "ties": "optimistic", "distance_rule": "hungarian", "seed": 0, "horizons": [1, 5, 10]}
+        >>> protocol_folder(p)
         'pool30-optimistic-hungarian-seed0-h1_5_10'
     """
     pool = protocol.get("pool_size")

@@ -28,6 +28,8 @@ def attention(
             attn = F.dropout(scores.softmax(dim=-1), dropout_p, training=dropout_p > 0)
             return torch.matmul(attn.to(v.dtype), v).to(q.dtype)
         with torch.autocast("cpu", enabled=False):  # CPU autocast would cast SDPA back to bf16
-            out = F.scaled_dot_product_attention(q.float(), k.float(), v.float(), dropout_p=dropout_p, is_causal=is_causal)
+            out = F.scaled_dot_product_attention(
+                q.float(), k.float(), v.float(), dropout_p=dropout_p, is_causal=is_causal
+            )
         return out.to(q.dtype)
     return F.scaled_dot_product_attention(q, k, v, dropout_p=dropout_p, is_causal=is_causal)

@@ -56,7 +56,9 @@ class KVCache:
         return self.k[:, :, : pos + 1], self.v[:, :, : pos + 1]
 
 
-def fold_cross_attention(cross_attn: CrossAttention, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def fold_cross_attention(
+    cross_attn: CrossAttention, memory: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Fold a cross-attention's query and output projections into the memory.
 
     With ``q_h = x Wq_h^T + bq_h``, the scores of head h are ``x (s Wq_h^T k_h^T) + s bq_h k_h^T``
@@ -215,7 +217,14 @@ def generate_cached(
             cache.allocate(b, heads, model.cfg.width // heads, dtype, memory.device)
     step = compiled_decode_step() if compile else decode_step
     norm = model.norm
-    args = (model.token_embedding.weight, model.position_embedding[0], norm.weight, norm.bias, norm.eps, model.head.weight)
+    args = (
+        model.token_embedding.weight,
+        model.position_embedding[0],
+        norm.weight,
+        norm.bias,
+        norm.eps,
+        model.head.weight,
+    )
     token = torch.full((b,), model.bos, dtype=torch.long, device=memory.device)
     all_logits = []
     for i in range(n):

@@ -14,7 +14,8 @@ from torchrl_compas.config import TokenizerConfig
 
 
 def _conv_stack(c_in: int, c_hidden: int, c_out: int, first_kernel: int, first_stride: int = 1):
-    """``first_kernel`` conv, three 1x1 convs, all ReLU, then a 1x1 conv to ``c_out`` (ReLU-free)."""
+    """One decoder stage of Table 6 before its PixelShuffle: a ``first_kernel`` conv and two 1x1
+    convs, each followed by ReLU, then a 1x1 conv to ``c_out`` (its ReLU is added by the caller)."""
     return [
         nn.Conv2d(c_in, c_hidden, first_kernel, first_stride, padding=(first_kernel - first_stride) // 2),
         nn.ReLU(),

@@ -65,9 +65,7 @@ class SlotAttention(nn.Module):
         self.to_q = nn.Linear(slot_dim, slot_dim, bias=False)
         self.gru = nn.GRUCell(slot_dim, slot_dim)
         self.norm_mlp = nn.LayerNorm(slot_dim)
-        self.mlp = nn.Sequential(
-            nn.Linear(slot_dim, mlp_hidden), nn.ReLU(), nn.Linear(mlp_hidden, slot_dim)
-        )
+        self.mlp = nn.Sequential(nn.Linear(slot_dim, mlp_hidden), nn.ReLU(), nn.Linear(mlp_hidden, slot_dim))
 
     def initial_slots(
         self,
@@ -99,9 +97,7 @@ class SlotAttention(nn.Module):
         ).expand(batch, -1, -1)
         return self.slots_mu + self.slots_log_sigma.exp() * noise
 
-    def step(
-        self, slots: torch.Tensor, k: torch.Tensor, v: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    def step(self, slots: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One iteration.
 
         Args:
@@ -143,9 +139,7 @@ class SlotAttention(nn.Module):
         inputs = self.norm_inputs(inputs)
         k, v = self.to_k(inputs), self.to_v(inputs)
         if slots is None:
-            slots = self.initial_slots(
-                inputs.shape[0], generator, device=inputs.device, dtype=inputs.dtype
-            )
+            slots = self.initial_slots(inputs.shape[0], generator, device=inputs.device, dtype=inputs.dtype)
         init = slots
         with torch.no_grad():
             for _ in range(self.iterations - 1):
@@ -180,10 +174,10 @@ class SlotEncoder(nn.Module):
         e = cfg.embed_dim
         self.token_embedding = nn.Embedding(vocab_size, e)
         self.position_embedding = nn.Parameter(torch.zeros(1, num_tokens, e))
-        nn.init.trunc_normal_(self.position_embedding, std=cfg.position_std, a=-2 * cfg.position_std, b=2 * cfg.position_std)
-        self.mlp = nn.Sequential(
-            nn.LayerNorm(e), nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, e)
+        nn.init.trunc_normal_(
+            self.position_embedding, std=cfg.position_std, a=-2 * cfg.position_std, b=2 * cfg.position_std
         )
+        self.mlp = nn.Sequential(nn.LayerNorm(e), nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, e))
         self.slot_attention = SlotAttention(
             e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon, cfg.init
         )

@@ -30,7 +30,9 @@ class SlotDynamics(nn.Module):
         self.action_dim = action_dim
         self.slot_in = nn.Sequential(nn.LayerNorm(slot_dim), nn.Linear(slot_dim, w))
         self.action_in = nn.Sequential(nn.Linear(action_dim, w), nn.GELU(), nn.Linear(w, w))
-        layer = nn.TransformerEncoderLayer(w, cfg.heads, 4 * w, dropout=0.0, activation="gelu", batch_first=True, norm_first=True)
+        layer = nn.TransformerEncoderLayer(
+            w, cfg.heads, 4 * w, dropout=0.0, activation="gelu", batch_first=True, norm_first=True
+        )
         self.encoder = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
         self.out = nn.Sequential(nn.LayerNorm(w), nn.Linear(w, slot_dim))
         nn.init.zeros_(self.out[1].weight)  # start as the identity (copy) transition

@@ -15,6 +15,7 @@ from torchrl_compas.config import TransformerConfig
 from torchrl_compas.models.attention import attention
 from torchrl_compas.models.decode import generate_cached
 
+
 class CausalSelfAttention(nn.Module):
     """Multi-head causal self-attention over decoded positions."""
 

@@ -87,10 +87,10 @@ class SlotEncoderModule(TensorDictModuleBase):
         if init is None and self.fixed_init_seed is not None:
             sa = self.encoder.slot_attention
             dtype = sa.slots_mu.dtype
-            init = sa.initial_slots(flat.shape[0], int(self.fixed_init_seed), device=flat.device, dtype=dtype, shared=True)
-        out, attn = self.encoder(
-            flat, generator=self.generator if generator is None else generator, slots=init
-        )
+            init = sa.initial_slots(
+                flat.shape[0], int(self.fixed_init_seed), device=flat.device, dtype=dtype, shared=True
+            )
+        out, attn = self.encoder(flat, generator=self.generator if generator is None else generator, slots=init)
         return unfold(out, lead), unfold(attn, lead)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -9,8 +9,8 @@ from tensordict.utils import NestedKey
 
 from torchrl_compas import keys as K
 from torchrl_compas._checks import check_action, fold, get_key, unfold
-from torchrl_compas.models.slot_dynamics import SlotDynamics
 from torchrl_compas.keys import next_key
+from torchrl_compas.models.slot_dynamics import SlotDynamics
 
 
 class SlotSpaceTransition(TensorDictModuleBase):

@@ -51,9 +51,7 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
             action = fold(check_action(action, self.transformer.action_dim, lead, one_hot=self.one_hot_actions), 1)[0]
         return self.transformer.memory(flat, action), lead
 
-    def logits(
-        self, slots: torch.Tensor, action: torch.Tensor | None, tokens: torch.Tensor
-    ) -> torch.Tensor:
+    def logits(self, slots: torch.Tensor, action: torch.Tensor | None, tokens: torch.Tensor) -> torch.Tensor:
         """Teacher-forced logits ``[*, N, V]``.
 
         Args:
@@ -90,9 +88,7 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
         targets = torch.cat(
             [
                 check_tokens(tokens, net.num_tokens, net.vocab_size, "tokens").reshape(-1, net.num_tokens),
-                check_tokens(next_tokens, net.num_tokens, net.vocab_size, "next tokens").reshape(
-                    -1, net.num_tokens
-                ),
+                check_tokens(next_tokens, net.num_tokens, net.vocab_size, "next tokens").reshape(-1, net.num_tokens),
             ]
         )
         logits_t, logits_next = net(memory, targets).chunk(2, dim=0)
@@ -116,7 +112,11 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
         """
         memory, lead = self._memory(slots, action)
         tokens = self.transformer.generate(
-            memory, greedy=greedy, temperature=temperature, generator=generator, use_cache=use_cache,
+            memory,
+            greedy=greedy,
+            temperature=temperature,
+            generator=generator,
+            use_cache=use_cache,
             compile=compile,
         )
         return unfold(tokens, lead)

@@ -220,9 +220,7 @@ class COMPASWorldModel(WorldModelWrapper):
         return self(td).get(K.NEXT)
 
     @torch.no_grad()
-    def rollout(
-        self, tensordict: TensorDictBase, actions: torch.Tensor, *, decode: bool = False
-    ) -> TensorDictBase:
+    def rollout(self, tensordict: TensorDictBase, actions: torch.Tensor, *, decode: bool = False) -> TensorDictBase:
         """Predict ``k`` steps ahead from the current frame and ``k`` actions.
 
         Args:

@@ -137,8 +137,7 @@ class COMPASLoss(LossModule):
     ) -> None:
         if not isinstance(world_model, COMPASWorldModel):
             raise ValueError(
-                f"COMPASLoss needs a COMPASWorldModel (from make_compas_world_model); got "
-                f"{type(world_model).__name__}."
+                f"COMPASLoss needs a COMPASWorldModel (from make_compas_world_model); got {type(world_model).__name__}."
             )
         super().__init__()
         self.world_model = world_model

@@ -7,13 +7,13 @@ from __future__ import annotations
 from torchrl.modules.planners import CEMPlanner
 
 from torchrl_compas.planning.control import TimedPolicy, control
-from torchrl_compas.planning.mppi import ActionSequence, MPPIPlanner
+from torchrl_compas.planning.mppi import ActionSequence, ReturnMPPIPlanner
 from torchrl_compas.planning.policy import ObservationEncoder, ToEnvAction, planning_policy
 
 __all__ = [
     "ActionSequence",
     "CEMPlanner",
-    "MPPIPlanner",
+    "ReturnMPPIPlanner",
     "ObservationEncoder",
     "TimedPolicy",
     "ToEnvAction",

@@ -49,7 +49,11 @@ def control(
     timed = TimedPolicy(policy) if policy is not None else None
     torch.manual_seed(seed)  # the random policy
     collector = Collector(
-        make_env, policy=timed, frames_per_batch=steps, total_frames=episodes * steps, auto_register_policy_transforms=False
+        make_env,
+        policy=timed,
+        frames_per_batch=steps,
+        total_frames=episodes * steps,
+        auto_register_policy_transforms=False,
     )
     collector.set_seed(seed)
     returns, finals = [], []

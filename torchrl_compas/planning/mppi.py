@@ -1,7 +1,12 @@
 """Model-predictive path integral control over a model-based env, from imagined rewards alone.
 
-TorchRL's ``MPPIPlanner`` weighs candidates with an advantage module (a value network); a world
-model without a value function needs the plain form: candidates weighted by their imagined return.
+Named apart from TorchRL's ``torchrl.modules.planners.MPPIPlanner``, which weighs candidates by
+what an ``advantage_module`` writes at ``"advantage"`` (a reward-to-go module would do, not
+necessarily a value network), with ``exp(temperature * advantage)`` over its top-k, no
+standardisation, no floor on the refined std, the global generator, and a hard-coded
+``"action"`` key. :class:`ReturnMPPIPlanner` weighs candidates by their imagined return with a
+scale-free softmax over standardised returns, floors the std, takes a seeded generator and
+respects ``action_key``.
 """
 
 from __future__ import annotations
@@ -29,8 +34,8 @@ class ActionSequence:
         return tensordict
 
 
-class MPPIPlanner(MPCPlannerBase):
-    """MPPI: sample ``num_candidates`` action sequences around a Gaussian, imagine them for
+class ReturnMPPIPlanner(MPCPlannerBase):
+    """MPPI on imagined returns: sample ``num_candidates`` action sequences around a Gaussian, imagine them for
     ``planning_horizon`` steps, and move the Gaussian to the average of the candidates weighted
     by ``softmax(z / temperature)``, ``z`` the candidates' returns standardised over the
     candidates (scale-free: returns of any unit work with the default temperature). Repeats
@@ -63,7 +68,11 @@ class MPPIPlanner(MPCPlannerBase):
         action_key: NestedKey = "action",
     ) -> None:
         super().__init__(env=env, action_key=action_key)
-        for name, value in (("planning_horizon", planning_horizon), ("optim_steps", optim_steps), ("num_candidates", num_candidates)):
+        for name, value in (
+            ("planning_horizon", planning_horizon),
+            ("optim_steps", optim_steps),
+            ("num_candidates", num_candidates),
+        ):
             if int(value) < 1:
                 raise ValueError(f"{name} must be >= 1; got {value}.")
         if not temperature > 0:

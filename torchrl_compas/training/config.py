@@ -17,7 +17,9 @@ class EnvConfig:
     steps: int = 100  # steps per episode
     collect: bool = True  # collect the dataset when it is missing
     workers: int = 2  # collector processes
-    data_seed: int = 0  # collection seeds: train 2*data_seed, eval 2*data_seed+1 (the paper's 0 / 1); not the model seed
+    data_seed: int = (
+        0  # collection seeds: train 2*data_seed, eval 2*data_seed+1 (the paper's 0 / 1); not the model seed
+    )
     overwrite: bool = False  # collect the splits again even when present (replaces an incomplete or corrupt one)
 
 
@@ -25,7 +27,9 @@ class EnvConfig:
 class ModelConfig:
     preset: str = "paper"  # paper (Tables 5-7) | small (CPU) | tiny | cswm | cswm_soft | cswm_hard
     image_size: int | None = None  # None: the env's paper size (tiny: 32)
-    num_slots: int | None = None  # None: the preset's (Pong 5, TriFinger 6; C-SWM objects: Shapes 5, Pong 3, TriFinger 6)
+    num_slots: int | None = (
+        None  # None: the preset's (Pong 5, TriFinger 6; C-SWM objects: Shapes 5, Pong 3, TriFinger 6)
+    )
     slot_init: str = "gaussian"  # gaussian (paper) | learned (deterministic)
     dynamics: str = "tokens"  # tokens (the paper's transition) | slots (adds and steps with the slot-space head)
     # Where we differ from the paper (README); None: the preset's (ours), the paper's value in brackets
@@ -103,7 +107,9 @@ class TrainConfig:
     compile: bool = False  # torch.compile the dVAE and the transformer
     threads: int | None = None  # torch CPU threads (None: torch's default); 1 per run when runs share the cores
     resume: bool = False  # continue from RUN_DIR/checkpoint.pt
-    overwrite: bool = False  # start afresh in a RUN_DIR that holds a run (its checkpoints, logs and reports are deleted)
+    overwrite: bool = (
+        False  # start afresh in a RUN_DIR that holds a run (its checkpoints, logs and reports are deleted)
+    )
     run_dir: str = "runs/default"
     progress: bool = True
 
@@ -174,11 +180,18 @@ def check_config(cfg: Any) -> None:
             f"optim.tau_steps >= 1; got {o.tau_start}, {o.tau_end}, {o.tau_steps}."
         )
     # everything the run would only trip over later: checked before any data or training
-    for dotted, value, low in (("checkpoint.every", cfg.checkpoint.every, 1), ("logger.every", cfg.logger.every, 1),
-                               ("validation.every", cfg.validation.every, 0), ("validation.batches", cfg.validation.batches, 1),
-                               ("env.steps", cfg.env.steps, 2), ("env.train_episodes", cfg.env.train_episodes, 1),
-                               ("env.eval_episodes", cfg.env.eval_episodes, 1), ("env.workers", cfg.env.workers, 1),
-                               ("env.data_seed", cfg.env.data_seed, 0)):  # fmt: skip
+    lower_bounds = (
+        ("checkpoint.every", cfg.checkpoint.every, 1),
+        ("logger.every", cfg.logger.every, 1),
+        ("validation.every", cfg.validation.every, 0),
+        ("validation.batches", cfg.validation.batches, 1),
+        ("env.steps", cfg.env.steps, 2),
+        ("env.train_episodes", cfg.env.train_episodes, 1),
+        ("env.eval_episodes", cfg.env.eval_episodes, 1),
+        ("env.workers", cfg.env.workers, 1),
+        ("env.data_seed", cfg.env.data_seed, 0),
+    )
+    for dotted, value, low in lower_bounds:
         if value < low:
             raise ValueError(f"{dotted} must be >= {low}; got {value}.")
     if cfg.optim.max_steps is not None and cfg.optim.max_steps < 1:
@@ -186,10 +199,15 @@ def check_config(cfg: Any) -> None:
     if cfg.model.num_slots is not None and cfg.model.num_slots < 1:
         raise ValueError(f"model.num_slots must be >= 1 (or null for the preset's); got {cfg.model.num_slots}.")
     v, steps = cfg.validation, cfg.env.steps
-    for name, horizons in (("validation.horizons", list(v.horizons)), ("validation.curve_horizons", list(v.curve_horizons))):
+    for name, horizons in (
+        ("validation.horizons", list(v.horizons)),
+        ("validation.curve_horizons", list(v.curve_horizons)),
+    ):
         bad = [h for h in horizons if not 1 <= h < steps]
         if bad or (name == "validation.horizons" and v.final_eval and not horizons):
-            raise ValueError(f"{name}={horizons}: every horizon must lie in [1, env.steps) = [1, {steps}) (bad: {bad}).")
+            raise ValueError(
+                f"{name}={horizons}: every horizon must lie in [1, env.steps) = [1, {steps}) (bad: {bad})."
+            )
     if v.pool_size is not None and not 1 <= v.pool_size <= cfg.env.eval_episodes:
         raise ValueError(
             f"validation.pool_size={v.pool_size} must lie in [1, env.eval_episodes={cfg.env.eval_episodes}] "
@@ -286,7 +304,10 @@ def model_config(cfg: Any) -> COMPASConfig:
     else:
         base = COMPASConfig.paper_pong()
     m = cfg.model
-    slot_changes: dict[str, Any] = {"num_slots": base.slots.num_slots if m.num_slots is None else m.num_slots, "init": m.slot_init}
+    slot_changes: dict[str, Any] = {
+        "num_slots": base.slots.num_slots if m.num_slots is None else m.num_slots,
+        "init": m.slot_init,
+    }
     if m.position_std is not None:
         slot_changes["position_std"] = float(m.position_std)
     decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}

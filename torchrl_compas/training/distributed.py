@@ -66,7 +66,7 @@ def average_gradients(params: list[torch.nn.Parameter], ctx: DistContext) -> Non
     dist.all_reduce(flat)
     flat /= ctx.world_size
     offset = 0
-    for p, g in zip(params, grads):
+    for p, g in zip(params, grads, strict=True):
         n = g.numel()
         p.grad = flat[offset : offset + n].view_as(g).clone()
         offset += n

@@ -58,7 +58,9 @@ def build_model(cfg: Any, action_spec) -> tuple[SlotWorldModel, Any, Any]:
     return world_model, loss_fn, model_cfg
 
 
-def make_optimizer(world_model: SlotWorldModel, optim_cfg: Any, total_steps: int | None = None) -> tuple[torch.optim.Adam, LambdaLR]:
+def make_optimizer(
+    world_model: SlotWorldModel, optim_cfg: Any, total_steps: int | None = None
+) -> tuple[torch.optim.Adam, LambdaLR]:
     """Adam with the paper's two groups: the dVAE at ``dvae_lr`` without warmup, everything
     else at ``lr`` with a linear warmup over ``warmup_steps``. A model without a dVAE (C-SWM)
     gets one group at ``lr`` (C-SWM: 5e-4, no warmup).
@@ -92,7 +94,10 @@ def make_optimizer(world_model: SlotWorldModel, optim_cfg: Any, total_steps: int
     ids = {id(p) for p in dvae}
     rest = [p for p in world_model.parameters() if id(p) not in ids]
     optimizer = torch.optim.Adam(
-        [{"params": dvae, "lr": optim_cfg.dvae_lr, "name": "dvae"}, {"params": rest, "lr": optim_cfg.lr, "name": "rest"}]
+        [
+            {"params": dvae, "lr": optim_cfg.dvae_lr, "name": "dvae"},
+            {"params": rest, "lr": optim_cfg.lr, "name": "rest"},
+        ]
     )
     scheduler = LambdaLR(optimizer, [decay, rest_factor])
     return optimizer, scheduler

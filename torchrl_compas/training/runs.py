@@ -30,7 +30,9 @@ def load_run(
     run_dir = Path(run_dir)
     path = run_dir / LATEST
     if not path.exists():
-        raise FileNotFoundError(f"No checkpoint at {str(path)!r}: is {str(run_dir)!r} a run folder of recipes/train.py?")
+        raise FileNotFoundError(
+            f"No checkpoint at {str(path)!r}: is {str(run_dir)!r} a run folder of recipes/train.py?"
+        )
     saved = load_checkpoint(path, map_location=device)
     cfg = saved["config"]
     if data_root is not None:
@@ -39,7 +41,9 @@ def load_run(
     if not (split / "metadata.json").is_file():
         # the checkpoint's data_root is a plain string from the run folder: it is followed only to
         # a real dataset (load_dataset then checks its env and storage, and never unpickles)
-        origin = "--data-root" if data_root is not None else f"the checkpoint's env.data_root {cfg['env']['data_root']!r}"
+        origin = (
+            "--data-root" if data_root is not None else f"the checkpoint's env.data_root {cfg['env']['data_root']!r}"
+        )
         raise FileNotFoundError(
             f"The eval split of run {str(run_dir)!r} is not at {str(split.resolve())!r} (from {origin}, "
             f"relative to {str(Path.cwd())!r}). Pass the folder that holds it with --data-root (data_root=), "
@@ -91,8 +95,20 @@ def quality_curve(run_dir: str | Path, horizon: int) -> dict[str, list[float]]:
             "copy": [copy[s] for s in steps]}  # fmt: skip
 
 
-RUN_ARTIFACTS = ("checkpoint.pt", "checkpoint.prev.pt", "checkpoint.pt.tmp", "checkpoint.bad.pt", "config.yaml", "logs", "metrics.json",
-                 "report.md", "slot_masks.png", "rollout.png", "rollout.gif", "eval")  # fmt: skip
+RUN_ARTIFACTS = (
+    "checkpoint.pt",
+    "checkpoint.prev.pt",
+    "checkpoint.pt.tmp",
+    "checkpoint.bad.pt",
+    "config.yaml",
+    "logs",
+    "metrics.json",
+    "report.md",
+    "slot_masks.png",
+    "rollout.png",
+    "rollout.gif",
+    "eval",
+)
 """What recipes/train.py writes into a run folder (and ``overwrite=true`` deletes)."""
 
 
