@@ -50,7 +50,7 @@ def test_loss_is_the_cswm_formula(attention):
     perm = torch.randperm(6)
     z = wm.encoder.encode(td["pixels"])[0]
     z_next = wm.encoder.encode(td["next", "pixels"])[0]
-    net = wm.transition.dynamics
+    net = wm.dynamics
     if attention == "hard":
         # expectation over which object receives the (projected) action
         w, value = net.attention(z, td["action"])
@@ -73,9 +73,9 @@ def test_gradients_reach_every_trained_part(attention):
     wm = make_cswm_world_model(cfg, OneHot(20))
     out = CSWMLoss(wm)(_batch(cfg))
     (out["loss_transition"] + out["loss_negative"]).backward()
-    parts = {"encoder": wm.encoder, "gnn": wm.transition.dynamics.gnn}
+    parts = {"encoder": wm.encoder, "gnn": wm.dynamics.gnn}
     if attention != "none":
-        parts["attention"] = wm.transition.dynamics.attention
+        parts["attention"] = wm.dynamics.attention
     for name, module in parts.items():
         grads = [p.grad for p in module.parameters() if p.grad is not None]
         assert grads and sum(g.abs().sum() for g in grads) > 0, name

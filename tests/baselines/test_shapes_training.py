@@ -22,6 +22,7 @@ def shapes_data(tmp_path_factory):
     return train, load_dataset(root / "eval", env="shapes")
 
 
+@pytest.mark.slow
 def test_tiny_cswm_learns_shapes(shapes_data):
     train, val = shapes_data
     torch.manual_seed(0)

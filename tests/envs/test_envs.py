@@ -208,3 +208,15 @@ def test_shapes_with_fewer_objects():
     assert int(moved.max()) <= 1  # one object per step at most
     with pytest.raises(ValueError, match=r"num_objects must be an int in \[1, 5\]; got 0"):
         Shapes2DEnv(20, num_objects=0)
+
+
+def test_shapes_reads_float_actions_by_their_argmax():
+    """A float action that is not 0/1 picks its largest entry (before, a cast to uint8 made
+    [0.3, 0.6, ...] all zeros, i.e. action 0)."""
+    env = Shapes2DEnv(seed=1)
+    td = env.reset()
+    before = td["positions"].clone()
+    scores = torch.full((20,), 0.1)
+    scores[9] = 0.6  # object 2, direction 1
+    td["action"] = scores
+    assert torch.equal(env.step(td)["next", "positions"], env.move(before, 9))

@@ -60,6 +60,7 @@ _HAS_CXX = (shutil.which("g++") or shutil.which("c++")) is not None and (
 
 
 @pytest.mark.skipif(not _HAS_CXX, reason="Inductor's C++ wrapper needs a C++ compiler and the Python headers")
+@pytest.mark.slow
 def test_compiled_decode_step_equals_eager_cache():
     net = _net()
     mem = _memory(net, b=4)

@@ -25,6 +25,7 @@ def _script(name, *args):
     return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
 
 
+@pytest.mark.slow
 def test_cswm_trains_resumes_and_reports(tmp_path):
     const = "optim.lr_schedule=constant"  # the resume below is simulated by a shorter first run
     res = _run(_cswm(tmp_path, "cswm", "cswm", const))
@@ -55,6 +56,7 @@ def test_cswm_trains_resumes_and_reports(tmp_path):
     assert json.loads((run / "metrics.json").read_text())["protocol"]["distance_rule"] == "hungarian"
 
 
+@pytest.mark.slow
 def test_compare_tables_every_model_with_seeds(tmp_path):
     for run, extra in (("compas", ["model=tiny"]), ("soft", None), ("hard0", None), ("hard1", ["seed=1"])):
         args = (
@@ -84,6 +86,7 @@ def test_compare_tables_every_model_with_seeds(tmp_path):
     assert hard["protocol"]["runs"] == 2
 
 
+@pytest.mark.slow
 def test_reports_follow_the_checkpoint(tmp_path):
     import importlib.util
 

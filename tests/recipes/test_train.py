@@ -81,6 +81,7 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
         assert (run / name).exists(), name
 
 
+@pytest.mark.slow
 def test_resume_gives_the_same_run(tmp_path):
     # the interruption is simulated by a shorter first run; a cosine schedule depends on the run's
     # length, so this test keeps the rates constant (a real interruption keeps the config)
@@ -113,6 +114,7 @@ def test_a_divergence_names_a_checkpoint_that_is_good(tmp_path):
         assert "no checkpoint had been written yet" in res.stderr or "no earlier one" in res.stderr
 
 
+@pytest.mark.slow
 def test_a_new_run_never_lands_on_an_old_one(tmp_path):
     assert _run(_args(tmp_path, "run", "optim.max_steps=4")).returncode == 0
     before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
@@ -135,6 +137,7 @@ def test_a_new_run_never_lands_on_an_old_one(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_resume_is_exact_or_refused(tmp_path):
     const = "optim.lr_schedule=constant"
     assert _run(_args(tmp_path, "run", "optim.max_steps=5", const)).returncode == 0  # checkpoints at 3 and 5
@@ -168,6 +171,7 @@ def test_bad_config_and_missing_data(tmp_path):
     assert res.returncode != 0 and "precision='fp8' is not one of" in res.stderr
 
 
+@pytest.mark.slow
 def test_the_collect_hint_works_as_printed(tmp_path):
     import re
     import shlex

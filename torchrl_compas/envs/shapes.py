@@ -120,7 +120,7 @@ class Shapes2DEnv(EnvBase):
         return positions
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = int(tensordict.get(K.ACTION).argmax())  # one-hot, or any float scores
+        action = int(tensordict.get(K.ACTION).float().argmax())  # one-hot (bool, int or float) or float scores
         self.positions = self.move(self.positions, action)
         self.steps += 1
         truncated = torch.tensor([self.max_steps is not None and self.steps >= self.max_steps])
