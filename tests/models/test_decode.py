@@ -10,31 +10,17 @@ from pathlib import Path
 import pytest
 import torch
 
-from torchrl_compas import TransformerConfig
+from tests.models import nets
 from torchrl_compas.models import ActionSlotTransformer
 from torchrl_compas.models.decode import DecodeLayer, KVCache, decode_position
 from torchrl_compas.models.transformer import Block
 
-CFG = TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2)
-
-
-def _net(seed=0):
-    torch.manual_seed(seed)
-    net = ActionSlotTransformer(CFG, 32, 16, 16, 6)
-    # larger weights than the init so that logits depend visibly on every input
-    with torch.no_grad():
-        for p in net.parameters():
-            p.add_(torch.randn_like(p) * 0.1)
-    return net.eval()
-
-
-def _memory(net, b=3):
-    return net.memory(torch.randn(b, 3, 16), torch.eye(6)[:b])
+CFG = nets.CFG
 
 
 def test_cached_greedy_equals_uncached():
-    net = _net()
-    mem = _memory(net, b=4)
+    net = nets.net()
+    mem = nets.memory(net, b=4)
     cached, logits_c = net.generate(mem, use_cache=True, return_logits=True)
     uncached, logits_u = net.generate(mem, use_cache=False, return_logits=True)
     assert torch.equal(cached, uncached)
@@ -45,8 +31,8 @@ def test_cached_greedy_equals_uncached():
 
 
 def test_cached_sampling_equals_uncached_with_the_same_generator():
-    net = _net()
-    mem = _memory(net, b=4)
+    net = nets.net()
+    mem = nets.memory(net, b=4)
     a = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(7))
     b = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(7), use_cache=False)
     c = net.generate(mem, greedy=False, generator=torch.Generator().manual_seed(8))
@@ -62,8 +48,8 @@ _HAS_CXX = (shutil.which("g++") or shutil.which("c++")) is not None and (
 @pytest.mark.skipif(not _HAS_CXX, reason="Inductor's C++ wrapper needs a C++ compiler and the Python headers")
 @pytest.mark.slow
 def test_compiled_decode_step_equals_eager_cache():
-    net = _net()
-    mem = _memory(net, b=4)
+    net = nets.net()
+    mem = nets.memory(net, b=4)
     tokens, logits = net.generate(mem, return_logits=True)
     tokens_c, logits_c = net.generate(mem, compile=True, return_logits=True)
     assert torch.equal(tokens_c, tokens)
@@ -79,7 +65,7 @@ def test_cache_under_bf16_autocast_matches_the_reference_logits():
     sequences part; the contract is that each cached step's logits are the reference
     (teacher-forced) logits of the cached prefix, within bf16 rounding. Before, this test
     asserted only the shape and dtype."""
-    net = _net()
+    net = nets.net()
     with torch.autocast("cpu", dtype=torch.bfloat16):
         for b in (4, 64):
             mem = net.memory(torch.randn(b, 3, 16), torch.eye(6)[torch.arange(b) % 6])
@@ -119,7 +105,7 @@ def test_the_decode_layer_reads_every_submodule_of_the_block():
 
 def test_checkpoints_from_before_the_named_mlp_still_load():
     """The MLP was an nn.Sequential (mlp.0 / mlp.2): old state dicts load into fc_in / fc_out."""
-    net = _net()
+    net = nets.net()
     old = {k.replace("mlp.fc_in.", "mlp.0.").replace("mlp.fc_out.", "mlp.2."): v for k, v in net.state_dict().items()}
     assert "blocks.0.mlp.0.weight" in old
     fresh = ActionSlotTransformer(CFG, 32, 16, 16, 6)

@@ -3,28 +3,15 @@ from __future__ import annotations
 import pytest
 import torch
 
+from tests.models import nets
 from torchrl_compas import TransformerConfig
 from torchrl_compas.models import ActionSlotTransformer
 from torchrl_compas.models.attention import attention
 
 
-def _net(seed=0):
-    torch.manual_seed(seed)
-    net = ActionSlotTransformer(TransformerConfig(layers=2, heads=2, width=32, mlp_ratio=2), 32, 16, 16, 6)
-    # larger weights than the init so that logits depend visibly on every input
-    with torch.no_grad():
-        for p in net.parameters():
-            p.add_(torch.randn_like(p) * 0.1)
-    return net.eval()
-
-
-def _memory(net, b=3):
-    return net.memory(torch.randn(b, 3, 16), torch.eye(6)[:b])
-
-
 def test_logits_shape():
-    net = _net()
-    mem = _memory(net)
+    net = nets.net()
+    mem = nets.memory(net)
     assert mem.shape == (3, 4, 32)
     assert net(mem, torch.randint(0, 32, (3, 16))).shape == (3, 16, 32)
 
@@ -32,8 +19,8 @@ def test_logits_shape():
 @pytest.mark.parametrize("j", [0, 5, 15])
 def test_causal_mask(j):
     """Changing token j changes no logit at positions <= j (position i sees tokens < i)."""
-    net = _net()
-    mem = _memory(net)
+    net = nets.net()
+    mem = nets.memory(net)
     tokens = torch.randint(0, 32, (3, 16))
     other = tokens.clone()
     other[:, j] = (other[:, j] + 1) % 32
@@ -44,7 +31,7 @@ def test_causal_mask(j):
 
 
 def test_logits_depend_on_slots_and_action():
-    net = _net()
+    net = nets.net()
     slots = torch.randn(2, 3, 16)
     tokens = torch.randint(0, 32, (2, 16))
     base = net(net.memory(slots, torch.eye(6)[:2]), tokens)
@@ -53,7 +40,7 @@ def test_logits_depend_on_slots_and_action():
 
 
 def test_noop_is_its_own_embedding_not_a_zero_action():
-    net = _net()
+    net = nets.net()
     slots = torch.randn(2, 3, 16)
     noop = net.memory(slots, None)[:, -1]
     zero = net.memory(slots, torch.zeros(2, 6))[:, -1]
@@ -64,13 +51,13 @@ def test_noop_is_its_own_embedding_not_a_zero_action():
 
 
 def test_bad_temperature():
-    net = _net()
+    net = nets.net()
     with pytest.raises(ValueError, match="temperature must be > 0 for sampling; got 0.0"):
-        net.generate(_memory(net), greedy=False, temperature=0.0)
+        net.generate(nets.memory(net), greedy=False, temperature=0.0)
 
 
 def test_sampling_follows_the_softmax():
-    net = _net()
+    net = nets.net()
     probs = torch.tensor([0.2, 0.3, 0.5])
     logits = probs.log().expand(20000, 3)
     picks = net._pick(logits, greedy=False, temperature=1.0, generator=torch.Generator().manual_seed(0))
@@ -119,8 +106,8 @@ def test_memory_norm_puts_slots_and_action_at_the_decoder_scale():
 
 
 def test_input_mask_hides_the_prefix_in_training_only():
-    net = _net()
-    mem = _memory(net)
+    net = nets.net()
+    mem = nets.memory(net)
     tokens = torch.randint(0, 32, (3, 16))
     net.cfg.input_mask = 1.0
     eval_logits = net(mem, tokens)
