@@ -8,8 +8,8 @@ Two objects, because with five the copy baseline is too strong for a minute's tr
 "Results"). With two objects, 3-step HITS@1 (copy in brackets) was 0.44 (0.19) for seed 0 at 2
 threads, as CI runs it; at 1 thread 0.40 (0.19), 0.40 (0.19) and 0.09 (0.16) for seeds 0, 1 and 2;
 seed 2 at 2 threads gave 0.21 (0.18). So a minute is enough for most seeds, not all: the test
-pins seed 0. On the code before the fixes the dVAE merged objects and the slot-dependence gap
-was 0.00."""
+pins seed 0 (``LEARNING_TEST_SEED`` picks another). On the code before the fixes the dVAE merged
+objects and the slot-dependence gap was 0.00."""
 
 from __future__ import annotations
 
@@ -30,6 +30,7 @@ from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 BF16 = torch.backends.mkldnn.is_available() and os.environ.get("LEARNING_TEST_BF16", "1") == "1"
 STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
+SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the module docstring
 
 
 def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr: float = 5e-4, num_slots: int = 6):
@@ -66,7 +67,7 @@ def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path):
                                progress=False, env_kwargs=two)  # fmt: skip
     train = load_dataset(train, horizon=1, batch_size=64, env="shapes")
     held_out = load_dataset(held_out, horizon=1, batch_size=64, env="shapes")
-    wm = train_small_compas(train, STEPS, num_slots=3)  # two objects and the background
+    wm = train_small_compas(train, STEPS, seed=SEED, num_slots=3)  # two objects and the background
     result = evaluate(wm, held_out, horizons=[1, 3], seed=0)  # every episode, pessimistic ties
     diag = diagnose(wm, held_out)
     elapsed = time.perf_counter() - t0

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 
 import pytest
 import torch
@@ -93,7 +94,9 @@ def test_a_perfect_model_ranks_first_and_beats_the_copy_baseline(shapes):
     r = evaluate(PerfectShapesModel(), shapes, horizons=(1, 5, 10), seed=0)
     for h in (1, 5, 10):
         assert r["model"][h]["hits_at_1"] == 1.0 and r["model"][h]["mrr"] == 1.0
-        assert r["model"][h]["mse"] == 0.0
+        assert r["model"][h]["mse"] == 0.0 and r["model"][h]["psnr"] == pytest.approx(100.0)
+        # the copy baseline's PSNR is that of its mean MSE, however many frames it copies exactly
+        assert r["copy"][h]["psnr"] == pytest.approx(10 * math.log10(1 / r["copy"][h]["mse"]), rel=1e-5)
     assert r["copy"][10]["hits_at_1"] < 1.0
     assert r["protocol"]["pool_size"] == 16 and r["protocol"]["ties"] == "pessimistic"
     assert max(r["protocol"]["start_steps"]) <= 20 - 1 - 10

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import pytest
 import torch
@@ -110,3 +111,15 @@ def test_psnr_known_answer():
     b = torch.full((1, 3, 4, 4), 0.1)
     assert float(psnr(b, a)[0]) == pytest.approx(20.0, rel=1e-5)  # MSE 0.01
     assert float(psnr(torch.full((1, 3, 2, 2), 255, dtype=torch.uint8), torch.ones(1, 3, 2, 2))[0]) > 90
+
+
+def test_reports_take_the_psnr_of_the_mean_mse():
+    """One identical frame must not lift the reported PSNR: before, the per-image mean counted it
+    as 100 dB (the copy baseline showed 46.9 dB beside an MSE of 0.0104, i.e. 19.8 dB)."""
+    from torchrl_compas.metrics.pixels import psnr_of_mean_mse
+
+    target = torch.zeros(4, 3, 4, 4)
+    pred = target.clone()
+    pred[1:] += 0.2  # MSE 0, 0.04, 0.04, 0.04: mean 0.03
+    assert psnr_of_mean_mse(pred, target) == pytest.approx(10 * math.log10(1 / 0.03), rel=1e-6)  # 15.23 dB
+    assert float(psnr(pred, target).mean()) == pytest.approx((100 + 3 * 10 * math.log10(25)) / 4, rel=1e-5)

@@ -17,7 +17,7 @@ from tensordict import TensorDict
 from torchrl_compas import keys as K
 from torchrl_compas.data import COMPASDataset
 from torchrl_compas.metrics.matching import slot_distance_matrix
-from torchrl_compas.metrics.pixels import fg_ari, mse, psnr
+from torchrl_compas.metrics.pixels import fg_ari, mse, psnr_of_mean_mse
 from torchrl_compas.metrics.ranking import Ties, hits_at_k, mean_reciprocal_rank
 from torchrl_compas.protocol import SlotWorldModel
 
@@ -80,7 +80,8 @@ def evaluate(
 
     Returns:
         ``{"protocol": {...}, "model": {k: {...}}, "copy": {k: {...}}}`` with ``hits_at_1``,
-        ``mrr`` per horizon, ``mse`` and ``psnr`` when the model predicts frames
+        ``mrr`` per horizon, ``mse`` (mean over the pool) and ``psnr`` (of that mean MSE) when
+        the model predicts frames
         (``has_decoder`` and ``predicts_tokens``: COMPAS with token dynamics; not C-SWM or the
         slot-space head), and ``fg_ari`` (slot masks of the start frames against the label maps)
         when the dataset has ``labels`` (TriFinger) and the model has slot masks on its token
@@ -175,7 +176,7 @@ def evaluate(
             result[name][h] = {"hits_at_1": hits_at_k(d, 1, ties), "mrr": mean_reciprocal_rank(d, ties)}
             if decodes:
                 real = torch.cat(target_pixels[h])
-                result[name][h].update(mse=float(mse(frames, real).mean()), psnr=float(psnr(frames, real).mean()))
+                result[name][h].update(mse=float(mse(frames, real).mean()), psnr=psnr_of_mean_mse(frames, real))
     return result
 
 

@@ -12,8 +12,23 @@ def mse(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 
 def psnr(prediction: torch.Tensor, target: torch.Tensor, eps: float = 1e-10) -> torch.Tensor:
-    """Per-image PSNR in dB ``[*]`` for frames in ``[0, 1]``: ``10 log10(1 / MSE)``."""
+    """Per-image PSNR in dB ``[*]`` for frames in ``[0, 1]``: ``10 log10(1 / MSE)`` (identical
+    frames give ``10 log10(1 / eps)`` = 100 dB). Average it over images only knowingly: one
+    identical frame lifts the mean by tens of dB; :func:`psnr_of_mean_mse` is what reports use."""
     return 10.0 * torch.log10(1.0 / mse(prediction, target).clamp_min(eps))
+
+
+def psnr_of_mean_mse(prediction: torch.Tensor, target: torch.Tensor, eps: float = 1e-10) -> float:
+    """PSNR in dB of the MSE averaged over every image (torchmetrics' convention), for frames
+    ``[*, C, H, W]`` in ``[0, 1]``.
+
+    Examples:
+        >>> a, b = torch.zeros(2, 3, 4, 4), torch.zeros(2, 3, 4, 4)
+        >>> b[0] += 0.1  # MSE 0.01 and 0: per-image PSNR 20 and 100 dB, of the mean MSE 23 dB
+        >>> round(psnr_of_mean_mse(b, a), 2), [round(float(v)) for v in psnr(b, a)]
+        (23.01, [20, 100])
+    """
+    return float(10.0 * torch.log10(1.0 / mse(prediction, target).mean().clamp_min(eps)))
 
 
 def _unit(x: torch.Tensor) -> torch.Tensor:

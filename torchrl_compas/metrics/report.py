@@ -63,17 +63,22 @@ def markdown_table(result: dict[str, Any], title: str = "COMPAS", model_name: st
         for name, label in (("model", model_name), ("copy", "copy baseline")):
             cells = [f"{_fmt_small(result[name][h]['mse'])} | {_cell(result[name][h]['psnr'])}" for h in horizons]
             pixel_table.append(f"| {label} | " + " | ".join(cells) + " |")
-    return "\n".join([f"### {title}", "", head, rule, *rows, *pixel_table, "", caption(proto), ""])
+    notes = [caption(proto)]
+    if pixel_table:
+        notes.append("MSE: mean over the pool's frames in [0, 1]; PSNR: of that mean MSE (torchmetrics' convention).")
+    return "\n".join([f"### {title}", "", head, rule, *rows, *pixel_table, "", *notes, ""])
 
 
 def caption(protocol: dict[str, Any]) -> str:
-    """One line: pool, tie rule, seed, runs and distance of a result's protocol."""
+    """One line: pool, tie rule, seed, runs, distance and start steps of a result's protocol."""
     runs = protocol.get("runs", 1)
     rule = DISTANCE_NAMES.get(protocol.get("distance_rule", "hungarian"), protocol.get("distance_rule"))
     return (
         f"Pool {protocol['pool_size']} episodes, ties {protocol['ties']}, seed {protocol['seed']}"
         + (f", mean ± std over {runs} runs" if runs != 1 else "")
-        + f". Distance: {rule}."
+        + f". Distance: {rule}. Start steps are drawn once per episode for the largest horizon"
+        + (f" ({max(protocol['horizons'])})" if protocol.get("horizons") else "")
+        + ", so a horizon's numbers depend on the horizons evaluated with it."
     )
 
 
