@@ -5,11 +5,19 @@ object in its own token, and has a decoder that depends on its slots (issue 11, 
 Two objects, because with five the copy baseline is too strong for a minute's training: there
 (850 steps, 95 s on the 2-core machine) HITS@1 was 0.93 / 0.60 at 1 / 3 steps against copy's
 0.92 / 0.73; the main job (11 minutes) beats copy at 5 and 10 steps with five (README,
-"Results"). With two objects, 3-step HITS@1 (copy in brackets) was 0.44 (0.19) for seed 0 at 2
-threads, as CI runs it; at 1 thread 0.40 (0.19), 0.40 (0.19) and 0.09 (0.16) for seeds 0, 1 and 2;
-seed 2 at 2 threads gave 0.21 (0.18). So a minute is enough for most seeds, not all: the test
-pins seed 0 (``LEARNING_TEST_SEED`` picks another). On the code before the fixes the dVAE merged
-objects and the slot-dependence gap was 0.00."""
+"Results"). Four slots: the two objects, the background and a spare one.
+
+This protocol at 2 threads (as CI runs it), 3-step HITS@1 against copy's:
+
+| seed | K = 4 (this test) | K = 3 |
+|---|---|---|
+| 0 | 0.28 vs 0.11 | 0.37 vs 0.17 |
+| 1 | 0.40 vs 0.18 | 0.15 vs 0.15 |
+| 2 | 0.16 vs 0.14 | 0.12 vs 0.15 |
+
+A minute is enough for most seeds, not for all. The test pins seed 0; ``LEARNING_TEST_SEED`` picks
+another. With the paper's settings where we differ (position std 0.02, no memory norm, no codebook
+term, no dVAE warm start; K = 3) it gave 0.08 against 0.19."""
 
 from __future__ import annotations
 
@@ -67,7 +75,7 @@ def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path):
                                progress=False, env_kwargs=two)  # fmt: skip
     train = load_dataset(train, horizon=1, batch_size=64, env="shapes")
     held_out = load_dataset(held_out, horizon=1, batch_size=64, env="shapes")
-    wm = train_small_compas(train, STEPS, seed=SEED, num_slots=3)  # two objects and the background
+    wm = train_small_compas(train, STEPS, seed=SEED, num_slots=4)  # two objects, the background, a spare
     result = evaluate(wm, held_out, horizons=[1, 3], seed=0)  # every episode, pessimistic ties
     diag = diagnose(wm, held_out)
     elapsed = time.perf_counter() - t0
