@@ -21,11 +21,13 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_compas.data import collect_dataset, load_dataset, split_seed
 from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
+from torchrl_compas.pretrained import describe
 from torchrl_compas.training import checkpoint as ckpt
 from torchrl_compas.training.config import (
     MODEL_NAMES,
@@ -118,6 +120,9 @@ def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:
 @hydra.main(version_base="1.3", config_path="config", config_name="train")
 def main(cfg: DictConfig) -> None:
     check_config(cfg)
+    # the command line that made this run (the exported model card quotes it)
+    overrides = list(HydraConfig.get().overrides.task) if HydraConfig.initialized() else []
+    command = " ".join(["python", "recipes/train.py", *overrides])
     if cfg.threads is not None:
         torch.set_num_threads(int(cfg.threads))  # two runs with 2 threads each on 2 cores ran 5-8x slower
     ctx = init_distributed(cfg.device)
@@ -195,6 +200,8 @@ def main(cfg: DictConfig) -> None:
             "rng": ckpt.rng_state(),
             "config": OmegaConf.to_container(cfg, resolve=True),
             "model_config": model_cfg.to_dict(),
+            "world_model": describe(world_model),  # rebuilds the model without the dataset
+            "command": command,
         }
         ckpt.save_checkpoint(ckpt_path, state, keep_previous=True)
 

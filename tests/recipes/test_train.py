@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -79,6 +80,22 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     assert "| copy baseline |" in res.stdout and "report: " in res.stdout
     for name in ("metrics.json", "report.md", "slot_masks.png", "rollout.png"):
         assert (run / name).exists(), name
+    # the checkpoint describes its model and its command; the export loads with no data
+    assert saved["world_model"]["action_size"] == 20 and saved["world_model"]["discrete"]
+    assert saved["command"].startswith("python recipes/train.py env=shapes model=tiny")
+    out = tmp_path / "export"
+    exported = subprocess.run([sys.executable, str(ROOT / "recipes" / "export.py"), str(run), str(out)],
+                              capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
+    assert exported.returncode == 0, exported.stderr[-3000:]
+    shutil.rmtree(tmp_path / "data")  # no dataset from here on
+    from torchrl_compas import COMPASWorldModel
+
+    model = COMPASWorldModel.from_pretrained(out)
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, saved["model"][k]), k
+    card = (out / "README.md").read_text()
+    assert "| copy baseline |" in card and saved["command"] in card and "![rollout.png](rollout.png)" in card
+    assert {"model.safetensors", "config.json", "config.yaml", "rollout.png"} <= {p.name for p in out.iterdir()}
 
 
 @pytest.mark.slow

@@ -92,6 +92,17 @@ class CSWMWorldModel(WorldModelWrapper):
         self.action_size = action_size
         self.discrete = discrete
 
+    @classmethod
+    def from_pretrained(cls, path, device: str | torch.device = "cpu") -> CSWMWorldModel:
+        """The trained baseline in an exported folder or a run folder
+        (:func:`~torchrl_compas.pretrained.load_pretrained`), in eval mode."""
+        from torchrl_compas.pretrained import load_pretrained
+
+        model = load_pretrained(path, device=device)
+        if not isinstance(model, cls):
+            raise ValueError(f"{str(path)!r} holds a {type(model).__name__}, not a {cls.__name__}.")
+        return model
+
     @property
     def transition(self) -> SlotSpaceTransition:
         return self.module[0]

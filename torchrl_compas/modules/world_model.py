@@ -111,6 +111,18 @@ class COMPASWorldModel(WorldModelWrapper):
         self.action_size = action_size
         self.discrete = discrete
 
+    @classmethod
+    def from_pretrained(cls, path, device: str | torch.device = "cpu") -> COMPASWorldModel:
+        """The trained model in an exported folder (``recipes/export.py``: ``model.safetensors`` +
+        ``config.json``, no pickle, no dataset) or a run folder of ``recipes/train.py``
+        (:func:`~torchrl_compas.pretrained.load_pretrained`), in eval mode."""
+        from torchrl_compas.pretrained import load_pretrained
+
+        model = load_pretrained(path, device=device)
+        if not isinstance(model, cls):
+            raise ValueError(f"{str(path)!r} holds a {type(model).__name__}, not a {cls.__name__}.")
+        return model
+
     @property
     def transition(self) -> TensorDictModuleBase:
         """The transition the world model steps with (``(slots, action) -> ("next", slots)``)."""

@@ -50,7 +50,11 @@ def load_run(
             f"or collect it: {collect_hint(cfg, 'eval')}"
         )
     dataset = load_dataset(split, env=cfg["env"]["name"])
-    if is_cswm(cfg):
+    if "world_model" in saved:  # the checkpoint describes its model: no spec from the data
+        from torchrl_compas.pretrained import build
+
+        world_model = build(saved["world_model"])
+    elif is_cswm(cfg):
         from torchrl_compas.baselines import CSWMConfig, make_cswm_world_model
 
         world_model = make_cswm_world_model(CSWMConfig.from_dict(saved["model_config"]), action_spec_of(dataset))

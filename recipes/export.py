@@ -1,0 +1,100 @@
+"""Export a trained run as a shareable folder: ``python recipes/export.py RUN_DIR OUT_DIR``.
+
+    python recipes/export.py runs/shapes-small-seed0 exports/shapes-small-seed0
+
+OUT_DIR gets ``model.safetensors`` (the weights), ``config.json`` (what rebuilds the model), the
+run's ``config.yaml`` and figures, and a model card ``README.md``: the data, the evaluation
+protocol, the metrics table with the copy baseline, the figures and the training command. Load it
+anywhere, without the dataset and without unpickling anything::
+
+    from torchrl_compas import COMPASWorldModel
+    world_model = COMPASWorldModel.from_pretrained("exports/shapes-small-seed0")
+
+(``CSWMWorldModel.from_pretrained`` for a C-SWM run.) Runs whose checkpoint predates the model
+description read the action spec from their eval dataset (``--data-root`` as in evaluate.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from torchrl_compas.metrics import markdown_table
+from torchrl_compas.pretrained import CARD, load_pretrained, save_pretrained
+from torchrl_compas.training.checkpoint import LATEST, load_checkpoint
+from torchrl_compas.training.runs import load_run, model_name
+
+FIGURES = ("slot_masks.png", "rollout.png", "rollout.gif")
+
+
+def model_card(run: Path, saved: dict, title: str) -> str:
+    """The README of an exported model: data, protocol, metrics against copy, figures, command."""
+    cfg = saved["config"]
+    env, model = cfg["env"], cfg["model"]
+    lines = [
+        f"# {title} on {env['name']}",
+        "",
+        f"A torchrl_compas world model: `{model['preset']}` preset, trained {saved['step']} steps "
+        f"({saved.get('train_seconds', 0.0) / 60:.1f} training minutes), exported from `{run.name}`.",
+        "",
+        "```python",
+        "from torchrl_compas.pretrained import load_pretrained",
+        "world_model = load_pretrained('.')  # model.safetensors + config.json: no dataset, no pickle",
+        "```",
+        "",
+        "## Data",
+        "",
+        f"- env `{env['name']}`, {env['train_episodes']} train / {env['eval_episodes']} eval episodes of "
+        f"{env['steps']} steps, random policy, data seed {env.get('data_seed', 0)} "
+        "(`recipes/collect.py` writes the same splits)",
+        f"- frames {saved['model_config'].get('tokenizer', {}).get('image_size', model.get('image_size'))} px",
+        "",
+        "## Training",
+        "",
+        "```bash",
+        saved.get("command", "python recipes/train.py  # overrides not recorded: see config.yaml"),
+        "```",
+        "",
+        "The resolved configuration is `config.yaml`.",
+        "",
+    ]
+    metrics = run / "metrics.json"
+    if metrics.is_file():
+        result = json.loads(metrics.read_text())
+        result["model"] = {int(h): v for h, v in result["model"].items()}
+        result["copy"] = {int(h): v for h, v in result["copy"].items()}
+        lines += ["## Evaluation", "", markdown_table(result, title=f"{title}: HITS@1 / MRR", model_name=title)]
+    else:
+        lines += ["## Evaluation", "", "The run has no `metrics.json`: evaluate it with `recipes/evaluate.py`.", ""]
+    figures = [name for name in FIGURES if (run / name).is_file()]
+    if figures:
+        lines += ["## Figures", ""] + [f"![{name}]({name})" for name in figures] + [""]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="Export a trained run (weights, config, model card).")
+    parser.add_argument("run", type=Path, help="a run folder of recipes/train.py")
+    parser.add_argument("out", type=Path, help="the folder to write")
+    parser.add_argument("--data-root", default=None, help="for runs whose checkpoint predates the model description")
+    args = parser.parse_args()
+    checkpoint = args.run / LATEST
+    if not checkpoint.is_file():
+        raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
+    saved = load_checkpoint(checkpoint)
+    if "world_model" in saved:
+        world_model = load_pretrained(args.run)
+    else:
+        world_model, _, _ = load_run(args.run, data_root=args.data_root)
+    title = model_name(saved["config"])
+    paths = save_pretrained(world_model, args.out, card=model_card(args.run, saved, title))
+    for name in (*FIGURES, "config.yaml"):
+        if (args.run / name).is_file():
+            shutil.copy2(args.run / name, args.out / name)
+    print(f"exported {args.run} to {args.out}: {', '.join(p.name for p in paths.values())} ({CARD} is the model card)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, OneHot
+
+from torchrl_compas import COMPASConfig, COMPASKeys, COMPASWorldModel, make_compas_world_model
+from torchrl_compas.baselines import CSWMConfig, CSWMWorldModel, make_cswm_world_model
+from torchrl_compas.config import DynamicsConfig
+from torchrl_compas.pretrained import describe, load_pretrained, save_pretrained
+from torchrl_compas.training.checkpoint import save_checkpoint
+
+
+def _perturbed(wm):
+    torch.manual_seed(1)
+    with torch.no_grad():
+        for p in wm.parameters():
+            p.add_(torch.randn_like(p) * 0.05)  # not the init: a round trip must carry the weights
+    return wm.eval()
+
+
+def _same_state(a, b):
+    sa, sb = a.state_dict(), b.state_dict()
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        assert sa[k].dtype == sb[k].dtype and torch.equal(sa[k], sb[k]), k
+
+
+def test_an_export_round_trips_bit_for_bit(tmp_path):
+    cfg = COMPASConfig.tiny()
+    cfg.dynamics = DynamicsConfig(kind="slots", layers=1, heads=2, width=16)
+    keys = COMPASKeys(pixels=("obs", "rgb"), tokens="z")
+    wm = _perturbed(make_compas_world_model(cfg, Bounded(-1.0, 1.0, shape=(9,)), keys=keys))
+    paths = save_pretrained(wm.with_dynamics("tokens"), tmp_path / "m", card="# card\n")  # a sibling exports too
+    assert sorted(p.name for p in (tmp_path / "m").iterdir()) == ["README.md", "config.json", "model.safetensors"]
+    assert json.loads(paths["config"].read_text())["keys"]["pixels"] == ["obs", "rgb"]
+    back = COMPASWorldModel.from_pretrained(tmp_path / "m")
+    _same_state(wm, back)
+    assert back.keys == keys and back.action_size == 9 and not back.discrete and back.dynamics == "slots"
+    px = torch.randint(0, 256, (2, 3, 16, 16), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
+    a, b = (m.encode_pixels(px, generator=0) for m in (wm, back))
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+    with pytest.raises(ValueError, match="holds a COMPASWorldModel, not a CSWMWorldModel"):
+        CSWMWorldModel.from_pretrained(tmp_path / "m")
+
+
+def test_cswm_exports_and_loads_from_a_run_folder_without_data(tmp_path):
+    wm = _perturbed(make_cswm_world_model(CSWMConfig.tiny(), OneHot(20)))
+    save_pretrained(wm, tmp_path / "m")
+    _same_state(wm, CSWMWorldModel.from_pretrained(tmp_path / "m"))
+    # a run folder: its checkpoint describes the model, so no dataset is needed
+    save_checkpoint(tmp_path / "run" / "checkpoint.pt", {"model": wm.state_dict(), "world_model": describe(wm)})
+    run = load_pretrained(tmp_path / "run")
+    _same_state(wm, run)
+    td = TensorDict(slots=torch.randn(3, 5, 2), action=torch.eye(20)[:3], batch_size=[3])
+    assert torch.equal(wm.step(td["slots"], td["action"])["slots"], run.step(td["slots"], td["action"])["slots"])
+
+
+def test_what_cannot_be_loaded_says_why(tmp_path):
+    with pytest.raises(FileNotFoundError, match="expected an exported folder"):
+        load_pretrained(tmp_path)
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    save_checkpoint(tmp_path / "old" / "checkpoint.pt", {"model": wm.state_dict()})
+    with pytest.raises(ValueError, match="predates checkpoints that describe their model.*load_run"):
+        load_pretrained(tmp_path / "old")
