@@ -95,7 +95,7 @@ def main() -> None:
         result = None if args.fresh else _cached(run, protocol, identity)
         if result is None:
             result = evaluate(world_model, dataset, horizons=horizons, pool_size=pool, ties=args.ties,
-                              distance=distance, seed=args.seed, device=args.device)  # fmt: skip
+                              distance=distance, seed=args.seed, device=args.device, progress=True)  # fmt: skip
             result["checkpoint"] = identity
         split = dataset_path(cfg, "eval")
         grouped[(cfg["env"]["name"], f"{split.parent.name}/{split.name}")][model_name(cfg)].append(result)

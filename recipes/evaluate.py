@@ -67,7 +67,7 @@ def main() -> None:
                 f"below {dataset.steps}."
             )
         result = evaluate(world_model, dataset, horizons=args.horizons, pool_size=args.pool, ties=args.ties,
-                          distance=args.distance, seed=args.seed, device=args.device)  # fmt: skip
+                          distance=args.distance, seed=args.seed, device=args.device, progress=True)  # fmt: skip
         result["checkpoint"] = checkpoint_identity(run)
         if hasattr(world_model, "tokenizer"):  # COMPAS: collapse diagnostics beside the ranking
             result["diagnostics"] = diagnose(world_model, dataset, seed=args.seed, device=args.device)

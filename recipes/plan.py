@@ -87,7 +87,7 @@ def main() -> None:
                         imagined, args.horizon, args.optim_steps, args.candidates, generator=gen
                     )
                 key, policy = f"{name} ({head} dynamics)", planning_policy(imagined, planner)
-            r = control(make_real_env, policy, episodes=args.episodes, steps=args.steps, seed=args.seed)
+            r = control(make_real_env, policy, episodes=args.episodes, steps=args.steps, seed=args.seed, progress=True)
             r["final_distance"] = (-r["final_reward"][0], r["final_reward"][1])
             results[key] = r
             speed = f", {r['actions_per_s']:.2f} actions/s" if "actions_per_s" in r else ""

@@ -49,6 +49,7 @@ from torchrl_compas.training.helpers import (
     action_spec_of,
     build_model,
     clip_grad_norm_per_group,
+    flat_hparams,
     make_logger,
     make_optimizer,
     step_losses,
@@ -130,6 +131,8 @@ def main(cfg: DictConfig) -> None:
     device = ctx.device
     # before any work: a new run never lands on an old one, a resume needs a checkpoint
     claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite, delete=ctx.is_main)
+    if ctx.is_main and not cfg.resume and (run_dir / "train.log").exists():
+        (run_dir / "train.log").write_text("")  # Hydra's log file; our lines go there too (a resume appends)
 
     # Data: (t, t+1) transitions from the train split, held-out episodes for validation.
     train_ds = get_dataset(cfg, "train", ctx, cfg.optim.batch_size)
@@ -180,6 +183,8 @@ def main(cfg: DictConfig) -> None:
             truncate_scalar_logs(run_dir, step)
         (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
         logger = make_logger(cfg.logger.backend, str(run_dir), cfg.logger.project)
+        if logger is not None and step == 0:
+            logger.log_hparams(flat_hparams(OmegaConf.to_container(cfg, resolve=True)))
 
     def save(at_step: int) -> None:
         # every rank checks (the replicas are identical), so that all of them stop together
@@ -206,6 +211,18 @@ def main(cfg: DictConfig) -> None:
         ckpt.save_checkpoint(ckpt_path, state, keep_previous=True)
 
     bar = None
+
+    def say(line: str, error: bool = False) -> None:
+        """Print a line (above the progress bar when there is one) and append it to RUN/train.log."""
+        if not ctx.is_main:
+            return
+        if bar is not None and not error:
+            bar.write(line)
+        else:
+            print(line, file=sys.stderr if error else sys.stdout)
+        with open(run_dir / "train.log", "a") as log:
+            log.write(line + "\n")
+
     if ctx.is_main and cfg.progress:
         from tqdm.auto import tqdm
 
@@ -327,9 +344,9 @@ def main(cfg: DictConfig) -> None:
                     if "slot_gap_next" in val:
                         parts += [f"slot gap {val['slot_gap_next']:.3f}", f"object recall {val['object_recall']:.2f}",
                                   f"changed recall {val['changed_recall']:.2f}"]  # fmt: skip
-                    (bar.write if bar is not None else print)(", ".join(parts))
+                    say(", ".join(parts))
                 for line in warnings:
-                    print(f"warning (step {step}): {line}", file=sys.stderr)
+                    say(f"warning (step {step}): {line}", error=True)
                 t_clock = time.perf_counter()
             if step % cfg.checkpoint.every == 0 or step == total_steps:
                 train_seconds += time.perf_counter() - t_clock
@@ -342,7 +359,7 @@ def main(cfg: DictConfig) -> None:
     except TrainingDiverged as err:
         if bar is not None:
             bar.close()
-        print(f"error: {err}", file=sys.stderr)
+        say(f"error: {err}", error=True)
         cleanup()
         sys.exit(1)
     if bar is not None:
@@ -350,8 +367,8 @@ def main(cfg: DictConfig) -> None:
     if ctx.is_main:
         if len(history) > 1:
             (s0, l0), (s1, l1) = history[0], history[-1]
-            print(f"loss {l0:.4f} at step {s0} -> {l1:.4f} at step {s1}")
-        print(f"done: {step} steps; run folder {run_dir} (config.yaml, logs/, {ckpt.LATEST})")
+            say(f"loss {l0:.4f} at step {s0} -> {l1:.4f} at step {s1}")
+        say(f"done: {step} steps; run folder {run_dir} (config.yaml, train.log, logs/, {ckpt.LATEST})")
         v = cfg.validation
         if v.final_eval and val_ds is not None:
             # Multi-step prediction ranked by HITS@1 / MRR against the copy baseline (DESIGN 5).
@@ -361,11 +378,11 @@ def main(cfg: DictConfig) -> None:
             if not cswm:
                 result["diagnostics"] = diagnose(world_model, val_ds, seed=cfg.seed, device=device)
                 for line in collapse_warnings(result["diagnostics"]):
-                    print(f"warning: {line}", file=sys.stderr)
+                    say(f"warning: {line}", error=True)
             title = f"{MODEL_NAMES[cfg.model.preset]} on {cfg.env.name}"
             paths = write_evaluation(run_dir, result, world_model, val_ds, title=title)
-            print(markdown_table(result, title=title, model_name=MODEL_NAMES[cfg.model.preset]))
-            print(f"report: {paths['report']}")
+            say(markdown_table(result, title=title, model_name=MODEL_NAMES[cfg.model.preset]))
+            say(f"report: {paths['report']}")
     cleanup()
 
 

@@ -80,6 +80,10 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     assert "| copy baseline |" in res.stdout and "report: " in res.stdout
     for name in ("metrics.json", "report.md", "slot_masks.png", "rollout.png"):
         assert (run / name).exists(), name
+    # progress=false still prints validation lines, and train.log keeps them; hparams are logged
+    log = (run / "train.log").read_text()
+    assert "step 3: val loss" in log and "done: 6 steps" in log and "| copy baseline |" in log
+    assert "optim.lr: " in next((run / "logs" / "texts").glob("hparams*.txt")).read_text()
     # the checkpoint describes its model and its command; the export loads with no data
     assert saved["world_model"]["action_size"] == 20 and saved["world_model"]["discrete"]
     assert saved["command"].startswith("python recipes/train.py env=shapes model=tiny")

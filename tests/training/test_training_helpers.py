@@ -108,3 +108,19 @@ def test_save_keeps_one_previous_checkpoint(tmp_path):
     for step in (1, 2, 3):
         ckpt.save_checkpoint(path, {"step": step}, keep_previous=True)
     assert ckpt.load_checkpoint(path)["step"] == 3 and ckpt.load_checkpoint(tmp_path / ckpt.PREVIOUS)["step"] == 2
+
+
+def test_a_missing_logger_package_names_its_extra(monkeypatch):
+    import importlib.util
+
+    import pytest
+
+    from torchrl_compas.training.helpers import check_logger_backend
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a))
+    with pytest.raises(
+        ImportError, match=r"logger.backend=wandb needs the 'wandb' package.*pip install -e \"\.\[wandb\]\""
+    ):
+        check_logger_backend("wandb")
+    check_logger_backend("csv")  # needs nothing

@@ -62,6 +62,7 @@ def evaluate(
     seed: int = 0,
     batch_size: int = 50,
     device: torch.device | str = "cpu",
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Evaluate multi-step slot prediction on a dataset's episodes.
 
@@ -77,6 +78,7 @@ def evaluate(
         seed: start steps and slot initialisations.
         batch_size: episodes per batched rollout.
         device: where the model runs.
+        progress: a progress bar over the pool's episodes (the full protocol takes minutes).
 
     Returns:
         ``{"protocol": {...}, "model": {k: {...}}, "copy": {k: {...}}}`` with ``hits_at_1``,
@@ -117,6 +119,11 @@ def evaluate(
     # Encoding must be a function of the frame alone: no per-episode slot noise may link the
     # encoding of a start frame to that of its target (that would hand the copy baseline a
     # fingerprint); the default slot encoder draws one fixed initialisation for every frame.
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=p, desc=f"evaluate {p} episodes, horizons {horizons}", unit="ep", dynamic_ncols=True)
     with world_model.fixed_slot_init(seed + 1):
         try:
             for a in range(0, p, batch_size):
@@ -143,8 +150,12 @@ def evaluate(
                     if decodes:
                         pred_pixels[h].append(world_model.decode(out.get(keys.tokens)[:, h - 1]).cpu())
                         target_pixels[h].append(pxh.cpu())
+                if bar is not None:
+                    bar.update(len(idx))
         finally:
             world_model.train(was_training)
+            if bar is not None:
+                bar.close()
 
     copy_slots, copy_pixels = torch.cat(start_slots), torch.cat(start_pixels)
     result: dict[str, Any] = {

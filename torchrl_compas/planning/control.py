@@ -37,9 +37,11 @@ def control(
     episodes: int,
     steps: int,
     seed: int = 0,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Run ``episodes`` seeded episodes of ``steps`` steps with ``policy`` (None: random actions)
-    through a ``Collector``; the env must end its episodes after ``steps`` steps.
+    through a ``Collector``; the env must end its episodes after ``steps`` steps. ``progress``
+    shows a bar over the episodes.
 
     Returns ``{"returns": [...], "final_rewards": [...], "return": (mean, std),
     "final_reward": (mean, std), "actions_per_s": policy calls per second of policy time}``.
@@ -57,14 +59,23 @@ def control(
     )
     collector.set_seed(seed)
     returns, finals = [], []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=episodes, desc="control episodes", unit="ep", dynamic_ncols=True)
     t0 = time.perf_counter()
     try:
         for batch in collector:
             reward = batch.get(("next", "reward")).reshape(-1)
             returns.append(float(reward.sum()))
             finals.append(float(reward[-1]))
+            if bar is not None:
+                bar.update(1)
     finally:
         collector.shutdown()
+        if bar is not None:
+            bar.close()
     wall = time.perf_counter() - t0
 
     def stats(values):

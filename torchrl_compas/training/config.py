@@ -167,6 +167,9 @@ def check_config(cfg: Any) -> None:
             value = getattr(value, part)
         if value not in allowed:
             raise ValueError(f"{dotted}={value!r} is not one of {allowed}.")
+    from torchrl_compas.training.helpers import check_logger_backend
+
+    check_logger_backend(cfg.logger.backend)  # a missing tensorboard/wandb fails now, not after collection
     if cfg.threads is not None and cfg.threads < 1:
         raise ValueError(f"threads must be >= 1 (or null for torch's default); got {cfg.threads}.")
     if cfg.optim.dvae_warmup_steps < 0:

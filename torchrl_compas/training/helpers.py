@@ -124,10 +124,47 @@ def step_seed(seed: int, step: int, stream: int = 0) -> int:
     return (seed * 1_000_003 + step * 7_919 + stream * 104_729) % (2**62)
 
 
+LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
+"""The package each optional logger backend needs (each is an extra of the same name)."""
+
+
+def check_logger_backend(backend: str) -> None:
+    """Raise ``ImportError`` naming the extra to install when ``backend`` needs a missing package."""
+    import importlib.util
+
+    package = LOGGER_PACKAGES.get(backend)
+    if package is not None and importlib.util.find_spec(package) is None:
+        raise ImportError(
+            f"logger.backend={backend} needs the {package!r} package, which is not installed: "
+            f'pip install -e ".[{backend}]" (or pip install {package}), or pick logger.backend=csv.'
+        )
+
+
+def flat_hparams(config: dict, prefix: str = "") -> dict[str, Any]:
+    """A nested config as ``{"optim.lr": 1e-4, ...}`` with plain values (lists and None as text),
+    what every TorchRL logger's ``log_hparams`` accepts.
+
+    Examples:
+        >>> flat_hparams({"optim": {"lr": 0.001, "max_steps": None}, "horizons": [1, 5]})
+        {'optim.lr': 0.001, 'optim.max_steps': 'None', 'horizons': '[1, 5]'}
+    """
+    out: dict[str, Any] = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flat_hparams(value, prefix=f"{name}."))
+        elif isinstance(value, bool | int | float | str):
+            out[name] = value
+        else:
+            out[name] = str(value)
+    return out
+
+
 def make_logger(backend: str, run_dir: str, project: str):
     """A TorchRL logger writing under ``run_dir`` (None for ``"none"``)."""
     if backend == "none":
         return None
+    check_logger_backend(backend)
     from torchrl.record.loggers import get_logger
 
     kwargs: dict[str, Any] = {}
