@@ -86,7 +86,8 @@ def main() -> None:
                     planner = ReturnMPPIPlanner(
                         imagined, args.horizon, args.optim_steps, args.candidates, generator=gen
                     )
-                key, policy = f"{name} ({head} dynamics)", planning_policy(imagined, planner)
+                real_spec = make_real_env().action_spec  # actions in the real env's dtype and bounds
+                key, policy = f"{name} ({head} dynamics)", planning_policy(imagined, planner, action_spec=real_spec)
             r = control(make_real_env, policy, episodes=args.episodes, steps=args.steps, seed=args.seed, progress=True)
             r["final_distance"] = (-r["final_reward"][0], r["final_reward"][1])
             results[key] = r

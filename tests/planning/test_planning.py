@@ -129,3 +129,24 @@ def test_an_env_on_a_custom_transition_advertises_what_it_steps(discrete):
     env = _toy_env(discrete)
     assert not env.token_dynamics and "tokens" not in env.observation_spec.keys()
     check_env_specs(env)
+
+
+def test_planned_actions_fit_the_real_env_and_set_specs_from_env_works():
+    """TorchRL conventions: the policy's actions are in the real env's action spec (a bool
+    OneHot), and Dreamer's ``model_env.set_specs_from_env(real_env)`` leaves a working env
+    (before: a float vector, is_in False; and argmax() on bool actions raised)."""
+    from torchrl_compas.config import TokenizerConfig
+    from torchrl_compas.envs import make_env
+
+    cfg = COMPASConfig.tiny()
+    cfg.tokenizer = TokenizerConfig(image_size=20, vocab_size=32, hidden=16)
+    wm = make_compas_world_model(cfg, OneHot(20)).eval()
+    frames = torch.randint(0, 256, (4, 3, 20, 20), dtype=torch.uint8)
+    real = make_env("shapes", 20, max_steps=3)
+    env = COMPASEnv(wm, frames, seed=0)
+    policy = planning_policy(env, ReturnMPPIPlanner(env, 1, 1, 4), action_spec=real.action_spec)
+    action = policy(real.reset())["action"]
+    assert action.dtype == torch.bool and real.action_spec.is_in(action) and int(action.sum()) == 1
+    model_env = COMPASEnv(wm, frames, seed=0)
+    model_env.set_specs_from_env(real)
+    assert model_env.rollout(2)["next", "slots"].shape == (2, 3, 16)

@@ -109,8 +109,8 @@ class COMPASEnv(ModelBasedEnvBase):
     def model_action(self, action: torch.Tensor) -> torch.Tensor:
         """The world model's action for a planner's float action ``[*, A]`` (one-hot of the
         argmax for discrete models)."""
-        if self.world_model.discrete:
-            return torch.nn.functional.one_hot(action.argmax(-1), action.shape[-1]).to(torch.float32)
+        if self.world_model.discrete:  # any dtype: float scores, or a bool one-hot after set_specs_from_env
+            return torch.nn.functional.one_hot(action.float().argmax(-1), action.shape[-1]).to(torch.float32)
         return action.to(torch.float32)
 
     def _done(self, shape: torch.Size) -> dict:

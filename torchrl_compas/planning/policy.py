@@ -5,6 +5,7 @@ from __future__ import annotations
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
+from torchrl.data import TensorSpec
 
 from torchrl_compas.envs.compas_env import COMPASEnv
 
@@ -30,13 +31,15 @@ class ObservationEncoder(TensorDictModuleBase):
 
 
 class ToEnvAction(TensorDictModuleBase):
-    """Maps the planner's float action to the real env's: the float one-hot of the argmax for a
-    discrete world model (cast it if the env wants another dtype), unchanged otherwise."""
+    """Maps the planner's float action to the real env's: the one-hot of the argmax for a
+    discrete world model, unchanged otherwise; with the real env's ``action_spec``, projected
+    into it and cast to its dtype (e.g. a bool ``OneHot``), so that ``action_spec.is_in`` holds."""
 
-    def __init__(self, env: COMPASEnv, action_key: NestedKey = "action") -> None:
+    def __init__(self, env: COMPASEnv, action_key: NestedKey = "action", action_spec: TensorSpec | None = None) -> None:
         super().__init__()
         self.env = env
         self.action_key = action_key
+        self.action_spec = action_spec
         self.in_keys = [action_key]
         self.out_keys = [action_key]
 
@@ -44,10 +47,22 @@ class ToEnvAction(TensorDictModuleBase):
         action = tensordict.get(self.action_key)
         if self.env.world_model.discrete:
             action = self.env.model_action(action)  # float one-hot [*, A]
+        if self.action_spec is not None:
+            if not self.env.world_model.discrete:
+                action = self.action_spec.project(action.to(self.action_spec.dtype))
+            action = action.to(device=self.action_spec.device, dtype=self.action_spec.dtype)
         tensordict.set(self.action_key, action)
         return tensordict
 
 
-def planning_policy(env: COMPASEnv, planner: TensorDictModuleBase) -> TensorDictSequential:
-    """``pixels -> slots (-> tokens) -> planned action``: a policy for a real env's collector."""
-    return TensorDictSequential(ObservationEncoder(env), planner, ToEnvAction(env))
+def planning_policy(
+    env: COMPASEnv, planner: TensorDictModuleBase, action_spec: TensorSpec | None = None
+) -> TensorDictSequential:
+    """``pixels -> slots (-> tokens) -> planned action``: a policy for a real env's collector.
+
+    Pass the real env's ``action_spec`` to get actions in its dtype and bounds (a bool
+    ``OneHot`` for our discrete envs). TorchRL 0.14.1's ``Collector`` warns that any module policy
+    needs an ``InitTracker``; this one keeps no recurrent state, so build the collector with
+    ``auto_register_policy_transforms=False`` (as :func:`~torchrl_compas.planning.control` does).
+    """
+    return TensorDictSequential(ObservationEncoder(env), planner, ToEnvAction(env, action_spec=action_spec))
