@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import socket
@@ -242,6 +243,7 @@ def test_every_yaml_composes():
     from omegaconf import OmegaConf
 
     from torchrl_compas.training.config import TrainConfig, check_config
+    from torchrl_compas.training.helpers import LOGGER_PACKAGES
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     groups = {p.name: sorted(f.stem for f in p.glob("*.yaml")) for p in CONFIG.iterdir() if p.is_dir()}
@@ -250,7 +252,13 @@ def test_every_yaml_composes():
         for group, options in groups.items():
             for option in options:
                 cfg = compose("train", overrides=[f"{group}={option}"])
-                check_config(cfg)
+                package = LOGGER_PACKAGES.get(option) if group == "logger" else None
+                if package is not None and importlib.util.find_spec(package) is None:
+                    # a logger whose package is missing is refused up front, naming its extra
+                    with pytest.raises(ImportError, match=rf"pip install -e \"\.\[{option}\]\""):
+                        check_config(cfg)
+                else:
+                    check_config(cfg)
                 OmegaConf.to_container(cfg, resolve=True)
         paper = compose("train", overrides=["experiment=paper", "env=trifinger_stack"])
         assert paper.optim.batch_size == 128 and paper.optim.epochs == 150 and paper.env.train_episodes == 1200
