@@ -16,6 +16,7 @@ protocol (``--fresh`` re-evaluates). Writes OUT/compare.md and OUT/compare.json.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -116,6 +117,12 @@ def main() -> None:
         title = f"{ENV_TITLES.get(env, env)}, eval split {split} (runs: {runs})"
         tables.append(comparison_table(merged, title=title))
         summary[f"{env}/{split}"] = merged
+        if importlib.util.find_spec("matplotlib") is not None:  # the figure needs the recipes extra
+            from torchrl_compas.figures import horizon_figure, save_figure
+
+            name = f"horizons-{env}-{split.replace('/', '-')}.png"
+            save_figure(horizon_figure(merged, title=ENV_TITLES.get(env, env)), args.out / name)
+            tables.append(f"![HITS@1 and MRR against the horizon]({name})\n")
     text = "\n".join(tables)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -12,6 +12,7 @@ resolved config.yaml, the TorchRL logs and checkpoint.pt.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import sys
@@ -383,6 +384,13 @@ def main(cfg: DictConfig) -> None:
             paths = write_evaluation(run_dir, result, world_model, val_ds, title=title)
             say(markdown_table(result, title=title, model_name=MODEL_NAMES[cfg.model.preset]))
             say(f"report: {paths['report']}")
+        if cfg.logger.backend == "csv" and importlib.util.find_spec("matplotlib") is not None:
+            from torchrl_compas.figures import curves_figure, save_figure
+
+            tags = ["train/loss_transition", "train/loss_negative"] if cswm else ["train/loss_reconstruction",
+                                                                                  "train/loss_next_tokens"]  # fmt: skip
+            tags += ["val/hits_at_1"] if v.every > 0 else []
+            say(f"curves: {save_figure(curves_figure([run_dir], tags), run_dir / 'curves.png')}")
     cleanup()
 
 

@@ -166,6 +166,17 @@ def protocol_folder(protocol: dict[str, Any]) -> str:
             f"-seed{protocol['seed']}-h{'_'.join(str(h) for h in protocol['horizons'])}")  # fmt: skip
 
 
+def _figures():
+    """:mod:`torchrl_compas.figures` when matplotlib is installed (the ``recipes`` extra), else None."""
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:
+        return None
+    from torchrl_compas import figures
+
+    return figures
+
+
 def write_evaluation(
     run_dir, result: dict[str, Any], world_model: SlotWorldModel | None = None, dataset=None, title: str = "COMPAS"
 ) -> dict:
@@ -189,6 +200,7 @@ def write_evaluation(
         lines += [f"FG-ARI of the slot masks against the object label maps: {_cell(result['fg_ari'])}", ""]
     if "diagnostics" in result:
         lines += diagnostics_table(result["diagnostics"])
+    figures = _figures()  # labelled matplotlib figures when matplotlib is installed
     if world_model is not None and dataset is not None:
         ep = dataset.episode(0)
         with torch.no_grad():
@@ -201,6 +213,11 @@ def write_evaluation(
                 paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
                 lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
                           "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
+                if figures is not None:
+                    fig = figures.slots_figure(frames, attn, title=f"{title}: slots on eval episode 0")
+                    paths["slots_figure"] = figures.save_figure(fig, run_dir / "slots.png")
+                    lines += ["", "Each frame, its argmax-slot segmentation, then every slot's mask with its "
+                              "share of the frame:", "", "![slots](slots.png)"]  # fmt: skip
             if world_model.has_decoder and world_model.predicts_tokens:
                 # predicted frames exist only for token dynamics (not C-SWM, not the slot-space head)
                 actions = ep[K.ACTION][None, :steps].float()
@@ -212,5 +229,17 @@ def write_evaluation(
                 paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", side_by_side)
                 lines += ["", f"Eval episode 0, {steps} steps: real frames (top), predicted (bottom); "
                           "rollout.gif plays them side by side:", "", "![rollout](rollout.png)"]  # fmt: skip
+                if figures is not None:
+                    fig = figures.rollout_figure(real, pred, actions[0], start=ep[K.PIXELS][0],
+                                                 env=dataset.env, title=f"{title}: eval episode 0")  # fmt: skip
+                    paths["rollout_figure"] = figures.save_figure(fig, run_dir / "rollout_labelled.png")
+                    lines += ["", "The same rollout, labelled: each column's step and action, and the pixel "
+                              "error of the model and of copying the start frame:", "",
+                              "![labelled rollout](rollout_labelled.png)"]  # fmt: skip
+    if figures is not None:
+        fig = figures.horizon_figure({title: result}, title=title)
+        paths["horizon_figure"] = figures.save_figure(fig, run_dir / "metrics_vs_horizon.png")
+        lines += ["", "HITS@1 and MRR against the horizon (copy baseline dashed):", "",
+                  "![metrics against the horizon](metrics_vs_horizon.png)"]  # fmt: skip
     paths["report"].write_text("\n".join(lines) + "\n")
     return paths

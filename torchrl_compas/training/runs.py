@@ -109,7 +109,11 @@ RUN_ARTIFACTS = (
     "metrics.json",
     "report.md",
     "slot_masks.png",
+    "slots.png",
     "rollout.png",
+    "rollout_labelled.png",
+    "metrics_vs_horizon.png",
+    "curves.png",
     "rollout.gif",
     "eval",
 )

@@ -1,0 +1,246 @@
+"""Figures a reader understands without the caption (matplotlib; ``pip install -e ".[recipes]"``).
+
+- :func:`rollout_figure`: the real frames above the predicted ones, each column labelled ``t+k``
+  with the action taken, and the model's and the copy baseline's pixel error per step;
+- :func:`slots_figure`: the frame, a coloured argmax segmentation over it, then one alpha-masked
+  view per slot with its index (SLATE / SlotFormer style): collapsed slots look collapsed;
+- :func:`horizon_figure`: HITS@1 and MRR against the horizon for every model and its copy
+  baseline, the protocol in the title;
+- :func:`curves_figure`: scalars logged by training runs (``RUN/logs/scalars/TAG.csv``) against
+  the step.
+
+Every function returns a ``matplotlib.figure.Figure``; :func:`save_figure` writes it and closes it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+SLOT_COLOURS = [
+    (0.90, 0.10, 0.29), (0.24, 0.71, 0.29), (0.26, 0.39, 0.85), (1.00, 0.88, 0.10), (0.57, 0.12, 0.71),
+    (0.27, 0.94, 0.94), (0.94, 0.20, 0.90), (0.74, 0.96, 0.05), (0.98, 0.75, 0.83), (0.00, 0.50, 0.50),
+]  # fmt: skip
+"""One colour per slot index (Sasha Trubetskoy's distinct colours)."""
+
+_ARROWS = "↑→↓←"  # Shapes directions: up, right, down, left (envs/shapes.py DIRECTIONS)
+
+
+def _plt():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as err:  # pragma: no cover - depends on the install
+        raise ImportError('Figures need matplotlib: pip install -e ".[recipes]" (or pip install matplotlib).') from err
+    return plt
+
+
+def _image(frame: torch.Tensor) -> Any:
+    """``[3, H, W]`` uint8 or float in [0, 1] -> ``[H, W, 3]`` float numpy for ``imshow``."""
+    x = frame.detach().float().cpu()
+    if frame.dtype == torch.uint8:
+        x = x / 255.0
+    return x.clamp(0, 1).permute(1, 2, 0).numpy()
+
+
+def action_label(action: torch.Tensor, env: str | None = None) -> str:
+    """A short label for one action ``[A]``: object and arrow on 2D Shapes (one-hot of
+    ``4 * object + direction``), the index for other discrete actions, the norm for continuous ones.
+
+    Examples:
+        >>> action_label(torch.eye(20)[9], "shapes"), action_label(torch.eye(6)[2], "pong")
+        ('obj 2 →', 'a=2')
+        >>> action_label(torch.tensor([0.3, -0.4]), "trifinger_push")
+        '|a|=0.50'
+    """
+    a = action.detach().float().cpu()
+    discrete = bool(((a == 0) | (a == 1)).all()) and float(a.sum()) == 1.0
+    if not discrete:
+        return f"|a|={float(a.norm()):.2f}"
+    index = int(a.argmax())
+    if env == "shapes":
+        return f"obj {index // 4} {_ARROWS[index % 4]}"
+    return f"a={index}"
+
+
+def rollout_figure(
+    real: torch.Tensor,
+    predicted: torch.Tensor,
+    actions: torch.Tensor,
+    *,
+    start: torch.Tensor | None = None,
+    env: str | None = None,
+    title: str = "",
+) -> Any:
+    """Real frames ``[T, 3, H, W]`` (top row) above predicted ones (bottom row); column k is step
+    ``t+k`` with the action that led to it; below, the model's and the copy baseline's MSE per step.
+
+    Args:
+        real: the frames t+1 .. t+T.
+        predicted: the model's decoded predictions of the same frames.
+        actions: ``[T, A]``, ``actions[k - 1]`` led to frame t+k.
+        start: frame t ``[3, H, W]`` (the copy baseline's prediction); default: none drawn and no copy error.
+        env: names the action labels (see :func:`action_label`).
+        title: figure title.
+    """
+    plt = _plt()
+    t = real.shape[0]
+    cols = t + (start is not None)
+    fig = plt.figure(figsize=(1.2 * cols + 0.6, 4.2))
+    grid = fig.add_gridspec(3, cols, height_ratios=[1, 1, 0.9], hspace=0.35)
+    from torchrl_compas.metrics.pixels import mse
+
+    offset = 0
+    if start is not None:
+        ax = fig.add_subplot(grid[0, 0])
+        ax.imshow(_image(start), interpolation="nearest")
+        ax.set_title("t (start)", fontsize=8)
+        ax.set_xticks([]), ax.set_yticks([])
+        ax.set_ylabel("ground truth", fontsize=8)
+        fig.add_subplot(grid[1, 0]).axis("off")
+        offset = 1
+    for k in range(t):
+        top = fig.add_subplot(grid[0, k + offset])
+        top.imshow(_image(real[k]), interpolation="nearest")
+        top.set_title(f"t+{k + 1}\n{action_label(actions[k], env)}", fontsize=8)
+        bottom = fig.add_subplot(grid[1, k + offset])
+        bottom.imshow(_image(predicted[k]), interpolation="nearest")
+        for ax in (top, bottom):
+            ax.set_xticks([]), ax.set_yticks([])
+        if k + offset == 0:
+            top.set_ylabel("ground truth", fontsize=8)
+        if k == 0:
+            bottom.set_ylabel("prediction", fontsize=8)
+    ax = fig.add_subplot(grid[2, :])
+    steps = list(range(1, t + 1))
+    ax.plot(steps, mse(predicted, real).tolist(), "o-", label="model")
+    if start is not None:
+        ax.plot(steps, mse(start.expand_as(real), real).tolist(), "s--", color="grey", label="copy baseline")
+    ax.set_xlabel("steps ahead k")
+    ax.set_ylabel("pixel MSE")
+    ax.set_xticks(steps)
+    ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def slots_figure(frames: torch.Tensor, attention: torch.Tensor, *, title: str = "") -> Any:
+    """Per frame (a row): the frame, its argmax-slot segmentation in the slot colours over it, then
+    each slot's mask as alpha over the frame, titled with its index and its share of the frame.
+
+    Args:
+        frames: ``[F, 3, H, W]``.
+        attention: ``[F, K, N]`` masks over an ``sqrt(N) x sqrt(N)`` grid (softmax over slots).
+        title: figure title.
+    """
+    plt = _plt()
+    f, k, n = attention.shape
+    g = int(round(n**0.5))
+    h, w = frames.shape[-2:]
+    masks = torch.nn.functional.interpolate(attention.float().reshape(f * k, 1, g, g), size=(h, w), mode="nearest")
+    masks = masks.reshape(f, k, h, w).cpu()
+    colours = torch.tensor([SLOT_COLOURS[i % len(SLOT_COLOURS)] for i in range(k)])  # [K, 3]
+    fig, axes = plt.subplots(f, k + 2, figsize=(1.3 * (k + 2), 1.45 * f + 0.4), squeeze=False)
+    for r in range(f):
+        image = torch.from_numpy(_image(frames[r]))  # [H, W, 3]
+        segmentation = colours[masks[r].argmax(0)]  # [H, W, 3]
+        panels = [(image, "frame", ""), (0.45 * image + 0.55 * segmentation, "argmax slot", "")]
+        for s in range(k):
+            alpha = masks[r, s].unsqueeze(-1)  # white where the slot is absent
+            share = f"{float(masks[r, s].mean()):.0%}"
+            panels.append((alpha * image + (1 - alpha) * 1.0, f"slot {s} ({share})", share))
+        for c, (panel, label, share) in enumerate(panels):
+            ax = axes[r, c]
+            ax.imshow(panel.clamp(0, 1).numpy(), interpolation="nearest")
+            ax.set_xticks([]), ax.set_yticks([])
+            colour = colours[c - 2].tolist() if c >= 2 else "black"
+            if r == 0:
+                ax.set_title(label, fontsize=8, color=colour)
+            elif share:
+                ax.set_title(share, fontsize=7, color=colour)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def horizon_figure(results: dict[str, dict[str, Any]], *, title: str = "") -> Any:
+    """HITS@1 and MRR against the horizon: a line per model, its copy baseline dashed.
+
+    Args:
+        results: display name -> an :func:`~torchrl_compas.metrics.evaluate` result.
+        title: prefix of the title; the protocol (pool, ties, distance, seed) of the first
+            result follows it.
+    """
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    for i, (name, result) in enumerate(results.items()):
+        horizons = sorted(int(h) for h in result["model"])
+        colour = f"C{i}"
+        for ax, metric in zip(axes, ("hits_at_1", "mrr"), strict=True):
+            model = [_mean(result["model"], h, metric) for h in horizons]
+            copy = [_mean(result["copy"], h, metric) for h in horizons]
+            ax.plot(horizons, model, "o-", color=colour, label=name)
+            ax.plot(horizons, copy, "s--", color=colour, alpha=0.6, label=f"copy ({name})")
+    for ax, label in zip(axes, ("HITS@1", "MRR"), strict=True):
+        ax.set_xlabel("prediction horizon (steps)")
+        ax.set_ylabel(label)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[1].legend(fontsize=7, loc="lower left")
+    proto = next(iter(results.values()))["protocol"]
+    pool = proto.get("pool_size")
+    fig.suptitle(
+        f"{title + ': ' if title else ''}pool {pool if pool is not None else 'all'} episodes, "
+        f"{proto['ties']} ties, {proto.get('distance_rule', 'hungarian')} distance, seed {proto['seed']}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    return fig
+
+
+def _mean(per_horizon: dict, h: int, metric: str) -> float:
+    value = per_horizon.get(h, per_horizon.get(str(h)))[metric]
+    return float(value[0] if isinstance(value, (list, tuple)) else value)
+
+
+def curves_figure(run_dirs: Sequence[str | Path], tags: Sequence[str], *, names: Sequence[str] | None = None) -> Any:
+    """The logged scalars ``tags`` (e.g. ``"train/loss_next_tokens"``) of each run against the step,
+    one panel per tag (``recipes/plot.py``)."""
+    from torchrl_compas.training.runs import read_scalars
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(tags), figsize=(4.2 * len(tags), 3.3), squeeze=False)
+    names = list(names) if names is not None else [Path(r).name for r in run_dirs]
+    for ax, tag in zip(axes[0], tags, strict=True):
+        for run, name in zip(run_dirs, names, strict=True):
+            try:
+                points = read_scalars(run, tag)
+            except FileNotFoundError:  # a run that did not log this tag
+                continue
+            if points:
+                ax.plot([s for s, _ in points], [v for _, v in points], label=name)
+        ax.set_title(tag, fontsize=9)
+        ax.set_xlabel("step")
+        ax.grid(alpha=0.3)
+        if tag.split("/")[-1].startswith("loss"):
+            ax.set_yscale("log")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
+    """Write ``fig`` as PNG (or the format of ``path``'s suffix) and close it."""
+    plt = _plt()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return path
