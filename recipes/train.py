@@ -35,6 +35,7 @@ from torchrl_compas.training.config import (
     TrainConfig,
     check_config,
     collect_hint,
+    collection_workers,
     dataset_path,
     image_size,
     is_cswm,
@@ -56,6 +57,7 @@ from torchrl_compas.training.helpers import (
     step_losses,
     step_seed,
     validate,
+    validation_media,
 )
 from torchrl_compas.training.runs import checkpoint_identity, claim_run_dir, truncate_scalar_logs
 from torchrl_compas.training.schedules import cosine_tau, linear_fade
@@ -80,7 +82,8 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
         episodes = cfg.env.train_episodes if split == "train" else cfg.env.eval_episodes
         collect_dataset(
             cfg.env.name, path, episodes=episodes, steps=cfg.env.steps, seed=split_seed(split, cfg.env.data_seed),
-            image_size=image_size(cfg), workers=cfg.env.workers, progress=cfg.progress, overwrite=cfg.env.overwrite,
+            image_size=image_size(cfg), workers=collection_workers(cfg.env.workers, episodes * cfg.env.steps),
+            progress=cfg.progress, overwrite=cfg.env.overwrite,
         )  # fmt: skip
     if ctx.distributed:
         torch.distributed.barrier()
@@ -332,6 +335,8 @@ def main(cfg: DictConfig) -> None:
                 if logger is not None:
                     for k, v in val.items():
                         logger.log_scalar(f"val/{k}", v, step=step)
+                    for tag, video in validation_media(world_model, val_ds).items():  # rollout, slot masks
+                        logger.log_video(tag, video, step=step)
                 if ctx.is_main:
                     parts = [f"step {step}: val loss {sum(v for k, v in val.items() if k.startswith('loss_')):.4f}"]
                     if "accuracy_next_tokens" in val:

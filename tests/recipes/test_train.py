@@ -85,6 +85,12 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     log = (run / "train.log").read_text()
     assert "step 3: val loss" in log and "done: 6 steps" in log and "| copy baseline |" in log
     assert "optim.lr: " in next((run / "logs" / "texts").glob("hparams*.txt")).read_text()
+    # each validation logs the rollout (real beside predicted) and the slot masks through log_video
+    videos = run / "logs" / "videos" / "val"
+    rollout = torch.load(videos / "rollout_6.pt", weights_only=True)
+    assert rollout.dtype == torch.uint8 and rollout.shape == (1, 9, 3, 32, 64)
+    assert rollout[0, :, :, :, :32].any()  # the real frames (Shapes objects on black) on the left
+    assert (videos / "slot_masks_3.pt").exists() and (run / "curves.png").exists()
     # the checkpoint describes its model and its command; the export loads with no data
     assert saved["world_model"]["action_size"] == 20 and saved["world_model"]["discrete"]
     assert saved["command"].startswith("python recipes/train.py env=shapes model=tiny")

@@ -16,7 +16,7 @@ class EnvConfig:
     eval_episodes: int = 1000
     steps: int = 100  # steps per episode
     collect: bool = True  # collect the dataset when it is missing
-    workers: int = 2  # collector processes
+    workers: int = 2  # collector processes at most (one per 10k frames: small splits collect in one process)
     data_seed: int = (
         0  # collection seeds: train 2*data_seed, eval 2*data_seed+1 (the paper's 0 / 1); not the model seed
     )
@@ -235,6 +235,23 @@ def image_size(cfg: Any) -> int:
     if model["preset"] == "small" and env["name"] == "shapes":
         return 20  # one 4x4 token per grid cell
     return DEFAULT_IMAGE_SIZE[env["name"]]
+
+
+FRAMES_PER_WORKER = 10_000
+"""Collection frames per worker process: starting a second worker costs ~3.5 s on our 2-vCPU Xeon,
+so below ~10k frames one process is faster (2D Shapes 10k frames: 4.1 s with 1, 6.7 s with 2;
+50k: 21.6 s and 17.0 s; Pong 4k: 5.9 s and 7.6 s)."""
+
+
+def collection_workers(requested: int, frames: int) -> int:
+    """Worker processes for collecting ``frames`` frames: ``env.workers`` at most, one per
+    :data:`FRAMES_PER_WORKER` frames, at least one.
+
+    Examples:
+        >>> collection_workers(2, 40), collection_workers(2, 4_000), collection_workers(2, 100_000)
+        (1, 1, 2)
+    """
+    return max(1, min(int(requested), int(frames) // FRAMES_PER_WORKER))
 
 
 def dataset_path(cfg: Any, split: str):

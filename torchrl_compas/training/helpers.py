@@ -161,16 +161,60 @@ def flat_hparams(config: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def make_logger(backend: str, run_dir: str, project: str):
-    """A TorchRL logger writing under ``run_dir`` (None for ``"none"``)."""
+    """A TorchRL logger writing under ``run_dir`` (None for ``"none"``). The CSV logger stores
+    videos as tensors (``logs/videos/TAG_STEP.pt``, ``uint8 [1, T, 3, H, W]``): TorchRL's
+    ``get_logger`` would ask for MP4, which needs torchcodec."""
     if backend == "none":
         return None
     check_logger_backend(backend)
     from torchrl.record.loggers import get_logger
 
+    if backend == "csv":
+        from torchrl.record.loggers.csv import CSVLogger
+
+        return CSVLogger(exp_name="logs", log_dir=run_dir, video_format="pt")
+
     kwargs: dict[str, Any] = {}
     if backend == "wandb":
         kwargs["project"] = project
     return get_logger(backend, logger_name=run_dir, experiment_name="logs", **kwargs)
+
+
+@torch.no_grad()
+def validation_media(world_model: SlotWorldModel, dataset: COMPASDataset, steps: int = 10) -> dict[str, torch.Tensor]:
+    """What each validation logs with ``logger.log_video`` (``uint8 [1, T, 3, H, W]``, TorchRL's
+    video layout; its loggers have no image call, so a still is a one-frame video):
+
+    - ``"val/rollout"``: eval episode 0, real frame beside the predicted one, for ``steps`` steps
+      (models that predict frames);
+    - ``"val/slot_masks"``: the slot-mask picture of four frames of that episode (models with masks).
+    """
+    from tensordict import TensorDict
+
+    from torchrl_compas import keys as K
+    from torchrl_compas.viz import slot_masks_image
+
+    episode = dataset.episode(0)
+    steps = min(steps, dataset.steps - 1)
+    keys = world_model.keys
+    out: dict[str, torch.Tensor] = {}
+    was_training = world_model.training
+    world_model.eval()
+    try:
+        with world_model.fixed_slot_init(0):
+            if world_model.has_decoder and world_model.predicts_tokens:
+                start = TensorDict({keys.pixels: episode[K.PIXELS][:1]}, batch_size=[1])
+                tokens = world_model.rollout(start, episode[K.ACTION][None, :steps].float()).get(keys.tokens)
+                predicted = world_model.decode(tokens[0]).clamp(0, 1).mul(255).round().to(torch.uint8).cpu()
+                out["val/rollout"] = torch.cat([episode[K.PIXELS][1 : steps + 1], predicted], dim=-1)[None]
+            if world_model.has_slot_masks:
+                frames = episode[K.PIXELS][torch.arange(0, steps, max(1, steps // 4))[:4]]
+                td = world_model.encode(TensorDict({keys.pixels: frames}, batch_size=[len(frames)]))
+                image = slot_masks_image(frames, td.get(keys.slot_attention).cpu())  # [H, W, 3]
+                out["val/slot_masks"] = image.permute(2, 0, 1)[None, None]
+    finally:
+        world_model.train(was_training)
+    return out
 
 
 @torch.no_grad()

@@ -5,6 +5,6 @@ train_episodes: 1000
 eval_episodes: 1000
 steps: 100
 collect: true         # collect a missing dataset (false: fail instead)
-workers: 2            # collector processes
+workers: 2            # collector processes at most (one per 10k frames)
 data_seed: 0          # collection seeds: train 2*data_seed, eval 2*data_seed+1 (not the model seed)
 overwrite: false      # collect the splits again even when present
