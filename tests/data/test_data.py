@@ -57,6 +57,27 @@ def test_slices_never_cross_episodes(shapes_ds):
         assert torch.equal(tr["next", "pixels"][b, 0], ds.episode(ep)["pixels"][st + 1])
 
 
+def test_a_raw_buffer_sample_feeds_the_loss(shapes_ds):
+    """``ds.buffer.sample()`` is a batch of transitions (TorchRL's replay-buffer transform), the
+    frame after each one its next row; COMPASLoss takes it as it is."""
+    from torchrl.data import OneHot
+
+    from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
+    from torchrl_compas.config import TokenizerConfig
+
+    ds = load_dataset(shapes_ds, horizon=2, batch_size=8)
+    batch = ds.buffer.sample()
+    assert batch.batch_size == (16,) and {"pixels", "action", ("next", "pixels")} <= set(batch.keys(True, True))
+    for b in range(16):
+        ep, st = int(batch["episode"][b]), int(batch["step"][b])
+        assert torch.equal(batch["next", "pixels"][b], ds.episode(ep)["pixels"][st + 1])
+        assert torch.equal(batch["action"][b], ds.episode(ep)["action"][st].float())
+    cfg = COMPASConfig.tiny()
+    cfg.tokenizer = TokenizerConfig(image_size=32, vocab_size=32, hidden=16)
+    out = COMPASLoss(make_compas_world_model(cfg, OneHot(20)))(batch)
+    assert torch.isfinite(out["loss_next_tokens"])
+
+
 def test_same_seed_same_dataset(tmp_path, shapes_ds):
     again = collect_dataset("shapes", tmp_path / "again", episodes=6, steps=12, seed=0, image_size=32, progress=False)
     other = collect_dataset("shapes", tmp_path / "other", episodes=6, steps=12, seed=1, image_size=32, progress=False)

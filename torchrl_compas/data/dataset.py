@@ -8,7 +8,8 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import SliceSampler, TensorDictReplayBuffer, TensorStorage
+from torchrl.data import ReplayBuffer, SliceSampler, TensorDictReplayBuffer, TensorStorage
+from torchrl.envs.transforms import Transform
 
 from torchrl_compas import keys as K
 from torchrl_compas.data.collect import FORMAT_VERSION, METADATA, STORAGE
@@ -25,8 +26,13 @@ class COMPASDataset:
         batch_size: slices per :meth:`sample`.
 
     Attributes:
-        buffer: ``TensorDictReplayBuffer`` over the rows with a ``SliceSampler`` (``traj_key``
-            ``"episode"``, strict length: slices never cross an episode boundary).
+        buffer: a TorchRL ``ReplayBuffer`` whose ``sample()`` returns ``[batch_size * horizon]``
+            transitions (``pixels``, ``action``, ``("next", "pixels")``, ``("next", "reward")``)
+            that ``COMPASLoss`` takes as they are: a ``SliceSampler`` (``traj_key="episode"``,
+            strict length: slices never cross an episode boundary) and the
+            :class:`SlicesToTransitions` transform.
+        slices: the same rows as a ``TensorDictReplayBuffer`` of raw slices
+            (``[batch_size * (horizon + 1)]`` rows per ``sample()``; :meth:`sample` reshapes them).
     """
 
     def __init__(self, data: TensorDictBase, metadata: dict[str, Any], horizon: int = 1, batch_size: int = 32) -> None:
@@ -40,9 +46,18 @@ class COMPASDataset:
         self.batch_size = batch_size
         self.steps = int(metadata["steps"])
         self.num_episodes = int(metadata["episodes"])
-        sampler = SliceSampler(slice_len=horizon + 1, traj_key="episode", strict_length=True)
-        self.buffer = TensorDictReplayBuffer(
-            storage=TensorStorage(data), sampler=sampler, batch_size=batch_size * (horizon + 1)
+        storage = TensorStorage(data)
+        rows = batch_size * (horizon + 1)
+        self.slices = TensorDictReplayBuffer(
+            storage=storage,
+            sampler=SliceSampler(slice_len=horizon + 1, traj_key="episode", strict_length=True),
+            batch_size=rows,
+        )
+        self.buffer = ReplayBuffer(
+            storage=storage,
+            sampler=SliceSampler(slice_len=horizon + 1, traj_key="episode", strict_length=True),
+            batch_size=rows,
+            transform=SlicesToTransitions(horizon + 1),
         )
 
     @property
@@ -64,12 +79,31 @@ class COMPASDataset:
 
     def sample(self) -> TensorDictBase:
         """``batch_size`` random slices as a tensordict ``[B, horizon + 1]``."""
-        return self.buffer.sample().reshape(self.batch_size, self.horizon + 1)
+        return self.slices.sample().reshape(self.batch_size, self.horizon + 1)
 
     def sample_transitions(self) -> TensorDictBase:
         """``[B, horizon]`` transitions with ``pixels``, ``action`` and ``("next", "pixels")``
         (frame t+1 taken from the next row of the same episode), ready for ``COMPASLoss``."""
         return to_transitions(self.sample())
+
+
+class SlicesToTransitions(Transform):
+    """A replay-buffer transform: sampled rows ``[S * slice_len]`` (consecutive slices of one
+    episode each, as a ``SliceSampler`` draws them) -> transitions ``[S * (slice_len - 1)]``
+    (:func:`to_transitions`). For a ``ReplayBuffer``: a ``TensorDictReplayBuffer`` writes sampling
+    metadata back into the batch and refuses a transform that changes its size."""
+
+    def __init__(self, slice_len: int) -> None:
+        super().__init__()
+        if slice_len < 2:
+            raise ValueError(f"slice_len must be >= 2 (a transition needs two frames); got {slice_len}.")
+        self.slice_len = slice_len
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        rows = tensordict.shape[0]
+        if rows % self.slice_len:
+            raise ValueError(f"{rows} sampled rows do not split into slices of {self.slice_len}.")
+        return to_transitions(tensordict.reshape(rows // self.slice_len, self.slice_len)).reshape(-1)
 
 
 def to_transitions(slices: TensorDictBase) -> TensorDictBase:
