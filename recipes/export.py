@@ -22,7 +22,7 @@ import shutil
 from pathlib import Path
 
 from torchrl_compas.metrics import markdown_table
-from torchrl_compas.pretrained import CARD, load_pretrained, save_pretrained
+from torchrl_compas.pretrained import CARD, from_checkpoint, save_pretrained
 from torchrl_compas.training.checkpoint import LATEST, load_checkpoint
 from torchrl_compas.training.runs import load_run, model_name
 
@@ -85,7 +85,7 @@ def main() -> None:
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
     saved = load_checkpoint(checkpoint)
     if "world_model" in saved:
-        world_model = load_pretrained(args.run)
+        world_model = from_checkpoint(saved).eval()
     else:
         world_model, _, _ = load_run(args.run, data_root=args.data_root)
     title = model_name(saved["config"])

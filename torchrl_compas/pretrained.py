@@ -106,13 +106,36 @@ def save_pretrained(world_model: SlotWorldModel, folder: str | Path, *, card: st
     return paths
 
 
-def load_pretrained(path: str | Path, *, device: str | torch.device = "cpu") -> SlotWorldModel:
+def from_checkpoint(saved: dict[str, Any], *, source: str = "the checkpoint") -> SlotWorldModel:
+    """The trained world model of a loaded ``recipes/train.py`` checkpoint (its ``world_model``
+    description and ``model`` weights), in the mode and on the device it is built in."""
+    if "world_model" not in saved:
+        raise ValueError(
+            f"{source} predates checkpoints that describe their model (action size and kind): "
+            "load it with torchrl_compas.training.runs.load_run (it reads them from the eval dataset), or "
+            "export it with recipes/export.py, which does the same."
+        )
+    model = build(saved["world_model"])
+    model.load_state_dict(saved["model"])
+    return model
+
+
+def load_pretrained(
+    path: str | Path, *, device: str | torch.device = "cpu", expect: type | None = None
+) -> SlotWorldModel:
     """The trained world model (eval mode) in ``path``: an exported folder (``config.json`` +
     ``model.safetensors``), a run folder of ``recipes/train.py``, or its ``checkpoint.pt``.
+    ``expect`` (a world-model class) refuses a model of another kind.
 
     Exported folders are read without pickle; checkpoints with ``torch.load(weights_only=True)``.
     """
-    path = Path(path)
+    model = _load(Path(path), device)
+    if expect is not None and not isinstance(model, expect):
+        raise ValueError(f"{str(path)!r} holds a {type(model).__name__}, not a {expect.__name__}.")
+    return model
+
+
+def _load(path: Path, device: str | torch.device) -> SlotWorldModel:
     if (path / CONFIG).is_file():
         from safetensors.torch import load_model
 
@@ -131,12 +154,4 @@ def load_pretrained(path: str | Path, *, device: str | torch.device = "cpu") -> 
             f"folder of recipes/train.py or its {LATEST}."
         )
     saved = load_checkpoint(checkpoint, map_location=device)
-    if "world_model" not in saved:
-        raise ValueError(
-            f"{str(checkpoint)!r} predates checkpoints that describe their model (action size and kind): "
-            "load it with torchrl_compas.training.runs.load_run (it reads them from the eval dataset), or "
-            "export it with recipes/export.py, which does the same."
-        )
-    model = build(saved["world_model"])
-    model.load_state_dict(saved["model"])
-    return model.to(device).eval()
+    return from_checkpoint(saved, source=repr(str(checkpoint))).to(device).eval()

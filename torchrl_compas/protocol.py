@@ -22,9 +22,9 @@ from contextlib import AbstractContextManager
 from typing import Any, Protocol, runtime_checkable
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 
-from torchrl_compas.keys import COMPASKeys
+from torchrl_compas.keys import NEXT, COMPASKeys
 
 
 @runtime_checkable
@@ -98,6 +98,15 @@ class SlotWorldModel(Protocol):
     def train(self, mode: bool = True) -> Any: ...
 
     def eval(self) -> Any: ...
+
+
+def step_through(world_model: SlotWorldModel, slots: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
+    """What :meth:`SlotWorldModel.step` does for the ``WorldModelWrapper`` models: call the world
+    model on ``slots [*, K, D]`` and ``action [*, A]`` at its keys and return the ``("next", ...)``
+    tensordict ``[*]``."""
+    keys = world_model.keys
+    td = TensorDict({keys.slots: slots, keys.action: action}, batch_size=slots.shape[:-2], device=slots.device)
+    return world_model(td).get(NEXT)
 
 
 def roll_out(

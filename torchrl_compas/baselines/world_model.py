@@ -7,7 +7,7 @@ from __future__ import annotations
 from contextlib import AbstractContextManager, nullcontext
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
@@ -22,7 +22,7 @@ from torchrl_compas.keys import COMPASKeys, next_key
 from torchrl_compas.models import SlotRewardHead
 from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.world_model import action_size_from_spec
-from torchrl_compas.protocol import roll_out
+from torchrl_compas.protocol import roll_out, step_through
 
 
 class ObjectEncoderModule(TensorDictModuleBase):
@@ -98,10 +98,7 @@ class CSWMWorldModel(WorldModelWrapper):
         (:func:`~torchrl_compas.pretrained.load_pretrained`), in eval mode."""
         from torchrl_compas.pretrained import load_pretrained
 
-        model = load_pretrained(path, device=device)
-        if not isinstance(model, cls):
-            raise ValueError(f"{str(path)!r} holds a {type(model).__name__}, not a {cls.__name__}.")
-        return model
+        return load_pretrained(path, device=device, expect=cls)
 
     @property
     def transition(self) -> SlotSpaceTransition:
@@ -139,10 +136,7 @@ class CSWMWorldModel(WorldModelWrapper):
     def step(self, slots: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
         """One transition: ``slots [*, K, D]``, ``action [*, A]`` -> ``("next", ...)`` ``[*]``
         with ``slots`` and ``reward``."""
-        td = TensorDict(
-            {self.keys.slots: slots, self.keys.action: action}, batch_size=slots.shape[:-2], device=slots.device
-        )
-        return self(td).get(K.NEXT)
+        return step_through(self, slots, action)
 
     def rollout(self, tensordict: TensorDictBase, actions: torch.Tensor) -> TensorDictBase:
         """Predict ``k`` steps from ``slots [*, K, D]`` (or ``pixels``, encoded first) and

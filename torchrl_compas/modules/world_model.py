@@ -5,13 +5,12 @@ from __future__ import annotations
 from contextlib import AbstractContextManager
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import unravel_key
 from torchrl.data import Categorical, OneHot, TensorSpec
 from torchrl.modules import WorldModelWrapper
 
-from torchrl_compas import keys as K
 from torchrl_compas._checks import get_key
 from torchrl_compas.config import COMPASConfig
 from torchrl_compas.keys import COMPASKeys, next_key
@@ -21,7 +20,7 @@ from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.tokenizer import TokenizerModule
 from torchrl_compas.modules.transformer import ActionSlotTransformerModule
 from torchrl_compas.modules.transition import COMPASTransition
-from torchrl_compas.protocol import roll_out
+from torchrl_compas.protocol import roll_out, step_through
 
 
 def action_size_from_spec(action_spec: TensorSpec | int) -> tuple[int, bool]:
@@ -118,10 +117,7 @@ class COMPASWorldModel(WorldModelWrapper):
         (:func:`~torchrl_compas.pretrained.load_pretrained`), in eval mode."""
         from torchrl_compas.pretrained import load_pretrained
 
-        model = load_pretrained(path, device=device)
-        if not isinstance(model, cls):
-            raise ValueError(f"{str(path)!r} holds a {type(model).__name__}, not a {cls.__name__}.")
-        return model
+        return load_pretrained(path, device=device, expect=cls)
 
     @property
     def transition(self) -> TensorDictModuleBase:
@@ -227,9 +223,7 @@ class COMPASWorldModel(WorldModelWrapper):
     def step(self, slots: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
         """One transition: ``slots [*, K, D]`` and ``action [*, A]`` -> the ``("next", ...)``
         tensordict ``[*]``: ``slots``, ``reward`` and, with token dynamics, ``tokens``."""
-        keys = self.keys
-        td = TensorDict({keys.slots: slots, keys.action: action}, batch_size=slots.shape[:-2], device=slots.device)
-        return self(td).get(K.NEXT)
+        return step_through(self, slots, action)
 
     @torch.no_grad()
     def rollout(self, tensordict: TensorDictBase, actions: torch.Tensor, *, decode: bool = False) -> TensorDictBase:
@@ -288,6 +282,7 @@ def make_compas_world_model(
         a :class:`COMPASWorldModel` (a ``torchrl.modules.WorldModelWrapper``).
 
     Examples:
+        >>> from tensordict import TensorDict
         >>> from torchrl.data import OneHot
         >>> wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
         >>> td = TensorDict(pixels=torch.randint(0, 256, (2, 3, 16, 16), dtype=torch.uint8), batch_size=[2])

@@ -51,10 +51,10 @@ def load_run(
         )
     dataset = load_dataset(split, env=cfg["env"]["name"])
     if "world_model" in saved:  # the checkpoint describes its model: no spec from the data
-        from torchrl_compas.pretrained import build
+        from torchrl_compas.pretrained import from_checkpoint
 
-        world_model = build(saved["world_model"])
-    elif is_cswm(cfg):
+        return from_checkpoint(saved).to(device).eval(), dataset, cfg
+    if is_cswm(cfg):
         from torchrl_compas.baselines import CSWMConfig, make_cswm_world_model
 
         world_model = make_cswm_world_model(CSWMConfig.from_dict(saved["model_config"]), action_spec_of(dataset))
