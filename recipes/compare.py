@@ -16,15 +16,15 @@ protocol (``--fresh`` re-evaluates). Writes OUT/compare.md and OUT/compare.json.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 from collections import defaultdict
 from pathlib import Path
 
 import torch
 
+from torchrl_compas import figures
 from torchrl_compas.metrics import aggregate, comparison_table, evaluate
-from torchrl_compas.metrics.report import same_protocol
+from torchrl_compas.metrics.report import read_metrics, same_protocol
 from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
 from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
 
@@ -37,13 +37,6 @@ ENV_TITLES = {
 }
 
 
-def _int_keys(result: dict) -> dict:
-    """metrics.json stores horizons as strings; evaluate() returns ints."""
-    for name in ("model", "copy"):
-        result[name] = {int(h): v for h, v in result[name].items()}
-    return result
-
-
 def _cached(run: Path, protocol: dict, checkpoint: dict) -> dict | None:
     """The run's metrics.json when it was computed under ``protocol`` from ``checkpoint``, the
     :func:`checkpoint_identity` (step, SHA-256) of the checkpoint now in the run folder; None
@@ -51,7 +44,7 @@ def _cached(run: Path, protocol: dict, checkpoint: dict) -> dict | None:
     path = run / "metrics.json"
     if not path.exists():
         return None
-    result = _int_keys(json.loads(path.read_text()))
+    result = read_metrics(path)
     same = same_protocol(result.get("protocol", {}), protocol)
     return result if same and result.get("checkpoint") == checkpoint else None
 
@@ -117,11 +110,9 @@ def main() -> None:
         title = f"{ENV_TITLES.get(env, env)}, eval split {split} (runs: {runs})"
         tables.append(comparison_table(merged, title=title))
         summary[f"{env}/{split}"] = merged
-        if importlib.util.find_spec("matplotlib") is not None:  # the figure needs the recipes extra
-            from torchrl_compas.figures import horizon_figure, save_figure
-
+        if figures.available():  # the figure needs matplotlib (the recipes extra)
             name = f"horizons-{env}-{split.replace('/', '-')}.png"
-            save_figure(horizon_figure(merged, title=ENV_TITLES.get(env, env)), args.out / name)
+            figures.save_figure(figures.horizon_figure(merged, title=ENV_TITLES.get(env, env)), args.out / name)
             tables.append(f"![HITS@1 and MRR against the horizon]({name})\n")
     text = "\n".join(tables)
     print(text)

@@ -17,11 +17,11 @@ description read the action spec from their eval dataset (``--data-root`` as in 
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 from pathlib import Path
 
 from torchrl_compas.metrics import markdown_table
+from torchrl_compas.metrics.report import read_metrics
 from torchrl_compas.pretrained import CARD, from_checkpoint, save_pretrained
 from torchrl_compas.training.checkpoint import LATEST, load_checkpoint
 from torchrl_compas.training.runs import load_run, model_name
@@ -62,9 +62,7 @@ def model_card(run: Path, saved: dict, title: str) -> str:
     ]
     metrics = run / "metrics.json"
     if metrics.is_file():
-        result = json.loads(metrics.read_text())
-        result["model"] = {int(h): v for h, v in result["model"].items()}
-        result["copy"] = {int(h): v for h, v in result["copy"].items()}
+        result = read_metrics(metrics)
         lines += ["## Evaluation", "", markdown_table(result, title=f"{title}: HITS@1 / MRR", model_name=title)]
     else:
         lines += ["## Evaluation", "", "The run has no `metrics.json`: evaluate it with `recipes/evaluate.py`.", ""]

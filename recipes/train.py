@@ -12,7 +12,6 @@ resolved config.yaml, the TorchRL logs and checkpoint.pt.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 import sys
@@ -25,6 +24,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_compas import figures
 from torchrl_compas.data import collect_dataset, load_dataset, split_seed
 from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
@@ -389,7 +389,7 @@ def main(cfg: DictConfig) -> None:
             paths = write_evaluation(run_dir, result, world_model, val_ds, title=title)
             say(markdown_table(result, title=title, model_name=MODEL_NAMES[cfg.model.preset]))
             say(f"report: {paths['report']}")
-        if cfg.logger.backend == "csv" and importlib.util.find_spec("matplotlib") is not None:
+        if cfg.logger.backend == "csv" and figures.available():
             from torchrl_compas.figures import curves_figure, save_figure
 
             tags = ["train/loss_transition", "train/loss_negative"] if cswm else ["train/loss_reconstruction",

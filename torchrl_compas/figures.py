@@ -29,6 +29,13 @@ SLOT_COLOURS = [
 _ARROWS = "↑→↓←"  # Shapes directions: up, right, down, left (envs/shapes.py DIRECTIONS)
 
 
+def available() -> bool:
+    """Whether matplotlib is installed (the figures are skipped without it)."""
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
+
+
 def _plt():
     try:
         import matplotlib
@@ -174,14 +181,15 @@ def horizon_figure(results: dict[str, dict[str, Any]], *, title: str = "") -> An
     """HITS@1 and MRR against the horizon: a line per model, its copy baseline dashed.
 
     Args:
-        results: display name -> an :func:`~torchrl_compas.metrics.evaluate` result.
+        results: display name -> an :func:`~torchrl_compas.metrics.evaluate` result (or its
+            :func:`~torchrl_compas.metrics.aggregate`; from a ``metrics.json``: ``read_metrics``).
         title: prefix of the title; the protocol (pool, ties, distance, seed) of the first
             result follows it.
     """
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     for i, (name, result) in enumerate(results.items()):
-        horizons = sorted(int(h) for h in result["model"])
+        horizons = sorted(result["model"])
         colour = f"C{i}"
         for ax, metric in zip(axes, ("hits_at_1", "mrr"), strict=True):
             model = [_mean(result["model"], h, metric) for h in horizons]
@@ -206,7 +214,7 @@ def horizon_figure(results: dict[str, dict[str, Any]], *, title: str = "") -> An
 
 
 def _mean(per_horizon: dict, h: int, metric: str) -> float:
-    value = per_horizon.get(h, per_horizon.get(str(h)))[metric]
+    value = per_horizon[h][metric]
     return float(value[0] if isinstance(value, (list, tuple)) else value)
 
 

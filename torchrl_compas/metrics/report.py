@@ -5,6 +5,8 @@ from __future__ import annotations
 import statistics
 from typing import TYPE_CHECKING, Any
 
+import torch
+
 if TYPE_CHECKING:
     from torchrl_compas.protocol import SlotWorldModel
 
@@ -166,15 +168,50 @@ def protocol_folder(protocol: dict[str, Any]) -> str:
             f"-seed{protocol['seed']}-h{'_'.join(str(h) for h in protocol['horizons'])}")  # fmt: skip
 
 
-def _figures():
-    """:mod:`torchrl_compas.figures` when matplotlib is installed (the ``recipes`` extra), else None."""
-    import importlib.util
+def read_metrics(path) -> dict[str, Any]:
+    """A ``metrics.json`` as :func:`~torchrl_compas.metrics.evaluate` returned it (JSON stores the
+    horizons as strings; they come back as ints)."""
+    import json
+    from pathlib import Path
 
-    if importlib.util.find_spec("matplotlib") is None:
-        return None
-    from torchrl_compas import figures
+    result = json.loads(Path(path).read_text())
+    for name in ("model", "copy"):
+        result[name] = {int(h): v for h, v in result[name].items()}
+    return result
 
-    return figures
+
+@torch.no_grad()
+def episode_pictures(world_model: SlotWorldModel, dataset, steps: int = 10) -> dict[str, torch.Tensor]:
+    """The pictures of eval episode 0 that reports and validation logs show.
+
+    Returns:
+        ``frames [F, 3, H, W]`` (up to four frames of the first ``steps``) and, for a model with
+        slot masks, their ``attention [F, K, N]``; for a model that predicts frames, ``start``
+        (frame 0), ``actions [T, A]``, ``real`` (frames 1..T, uint8), ``predicted`` (decoded, float
+        in [0, 1]) and ``side_by_side`` (real beside predicted, uint8 ``[T, 3, H, 2W]``), with
+        ``T = min(steps, episode length - 1)``.
+    """
+    from tensordict import TensorDict
+
+    from torchrl_compas import keys as K
+
+    ep = dataset.episode(0)
+    steps = min(steps, dataset.steps - 1)
+    keys = world_model.keys
+    frames = ep[K.PIXELS][torch.arange(0, steps, max(1, steps // 4))[:4]]
+    out = {"frames": frames}
+    td = world_model.encode(TensorDict({keys.pixels: frames}, batch_size=[len(frames)]))
+    if world_model.has_slot_masks:
+        out["attention"] = td.get(keys.slot_attention)
+    if world_model.has_decoder and world_model.predicts_tokens:
+        # predicted frames exist only for token dynamics (not C-SWM, not the slot-space head)
+        actions = ep[K.ACTION][None, :steps].float()
+        start = TensorDict({keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
+        tokens = world_model.rollout(start, actions).get(keys.tokens)
+        real, pred = ep[K.PIXELS][1 : steps + 1], world_model.decode(tokens[0]).cpu()
+        side_by_side = torch.cat([real, pred.clamp(0, 1).mul(255).round().to(torch.uint8)], dim=-1)
+        out.update(start=ep[K.PIXELS][0], actions=actions[0], real=real, predicted=pred, side_by_side=side_by_side)
+    return out
 
 
 def write_evaluation(
@@ -185,10 +222,7 @@ def write_evaluation(
     import json
     from pathlib import Path
 
-    import torch
-    from tensordict import TensorDict
-
-    from torchrl_compas import keys as K
+    from torchrl_compas import figures
     from torchrl_compas.viz import rollout_image, save_gif, save_png, slot_masks_image
 
     run_dir = Path(run_dir)
@@ -200,43 +234,34 @@ def write_evaluation(
         lines += [f"FG-ARI of the slot masks against the object label maps: {_cell(result['fg_ari'])}", ""]
     if "diagnostics" in result:
         lines += diagnostics_table(result["diagnostics"])
-    figures = _figures()  # labelled matplotlib figures when matplotlib is installed
+    labelled = figures.available()  # the labelled matplotlib figures need matplotlib
     if world_model is not None and dataset is not None:
-        ep = dataset.episode(0)
-        with torch.no_grad():
-            steps = min(10, dataset.steps - 1)
-            frames = ep[K.PIXELS][torch.arange(0, steps, max(1, steps // 4))[:4]]
-            keys = world_model.keys
-            td = world_model.encode(TensorDict({keys.pixels: frames}, batch_size=[len(frames)]))
-            if world_model.has_slot_masks:
-                attn = td.get(keys.slot_attention)
-                paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
-                lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
-                          "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
-                if figures is not None:
-                    fig = figures.slots_figure(frames, attn, title=f"{title}: slots on eval episode 0")
-                    paths["slots_figure"] = figures.save_figure(fig, run_dir / "slots.png")
-                    lines += ["", "Each frame, its argmax-slot segmentation, then every slot's mask with its "
-                              "share of the frame:", "", "![slots](slots.png)"]  # fmt: skip
-            if world_model.has_decoder and world_model.predicts_tokens:
-                # predicted frames exist only for token dynamics (not C-SWM, not the slot-space head)
-                actions = ep[K.ACTION][None, :steps].float()
-                start = TensorDict({keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
-                tokens = world_model.rollout(start, actions).get(keys.tokens)
-                real, pred = ep[K.PIXELS][1 : steps + 1], world_model.decode(tokens[0])
-                paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))
-                side_by_side = torch.cat([real, pred.clamp(0, 1).mul(255).round().to(torch.uint8)], dim=-1)
-                paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", side_by_side)
-                lines += ["", f"Eval episode 0, {steps} steps: real frames (top), predicted (bottom); "
-                          "rollout.gif plays them side by side:", "", "![rollout](rollout.png)"]  # fmt: skip
-                if figures is not None:
-                    fig = figures.rollout_figure(real, pred, actions[0], start=ep[K.PIXELS][0],
-                                                 env=dataset.env, title=f"{title}: eval episode 0")  # fmt: skip
-                    paths["rollout_figure"] = figures.save_figure(fig, run_dir / "rollout_labelled.png")
-                    lines += ["", "The same rollout, labelled: each column's step and action, and the pixel "
-                              "error of the model and of copying the start frame:", "",
-                              "![labelled rollout](rollout_labelled.png)"]  # fmt: skip
-    if figures is not None:
+        pictures = episode_pictures(world_model, dataset)
+        frames = pictures["frames"]
+        if "attention" in pictures:
+            attn = pictures["attention"]
+            paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
+            lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
+                      "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
+            if labelled:
+                fig = figures.slots_figure(frames, attn, title=f"{title}: slots on eval episode 0")
+                paths["slots_figure"] = figures.save_figure(fig, run_dir / "slots.png")
+                lines += ["", "Each frame, its argmax-slot segmentation, then every slot's mask with its "
+                          "share of the frame:", "", "![slots](slots.png)"]  # fmt: skip
+        if "real" in pictures:
+            real, pred = pictures["real"], pictures["predicted"]
+            paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))
+            paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", pictures["side_by_side"])
+            lines += ["", f"Eval episode 0, {len(real)} steps: real frames (top), predicted (bottom); "
+                      "rollout.gif plays them side by side:", "", "![rollout](rollout.png)"]  # fmt: skip
+            if labelled:
+                fig = figures.rollout_figure(real, pred, pictures["actions"], start=pictures["start"],
+                                             env=dataset.env, title=f"{title}: eval episode 0")  # fmt: skip
+                paths["rollout_figure"] = figures.save_figure(fig, run_dir / "rollout_labelled.png")
+                lines += ["", "The same rollout, labelled: each column's step and action, and the pixel "
+                          "error of the model and of copying the start frame:", "",
+                          "![labelled rollout](rollout_labelled.png)"]  # fmt: skip
+    if labelled:
         fig = figures.horizon_figure({title: result}, title=title)
         paths["horizon_figure"] = figures.save_figure(fig, run_dir / "metrics_vs_horizon.png")
         lines += ["", "HITS@1 and MRR against the horizon (copy baseline dashed):", "",

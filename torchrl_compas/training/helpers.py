@@ -180,40 +180,31 @@ def make_logger(backend: str, run_dir: str, project: str):
     return get_logger(backend, logger_name=run_dir, experiment_name="logs", **kwargs)
 
 
-@torch.no_grad()
 def validation_media(world_model: SlotWorldModel, dataset: COMPASDataset, steps: int = 10) -> dict[str, torch.Tensor]:
     """What each validation logs with ``logger.log_video`` (``uint8 [1, T, 3, H, W]``, TorchRL's
-    video layout; its loggers have no image call, so a still is a one-frame video):
+    video layout; its loggers have no image call, so a still is a one-frame video), from
+    :func:`~torchrl_compas.metrics.report.episode_pictures` in eval mode with a fixed slot init:
 
     - ``"val/rollout"``: eval episode 0, real frame beside the predicted one, for ``steps`` steps
       (models that predict frames);
     - ``"val/slot_masks"``: the slot-mask picture of four frames of that episode (models with masks).
     """
-    from tensordict import TensorDict
-
-    from torchrl_compas import keys as K
+    from torchrl_compas.metrics.report import episode_pictures
     from torchrl_compas.viz import slot_masks_image
 
-    episode = dataset.episode(0)
-    steps = min(steps, dataset.steps - 1)
-    keys = world_model.keys
-    out: dict[str, torch.Tensor] = {}
     was_training = world_model.training
     world_model.eval()
     try:
         with world_model.fixed_slot_init(0):
-            if world_model.has_decoder and world_model.predicts_tokens:
-                start = TensorDict({keys.pixels: episode[K.PIXELS][:1]}, batch_size=[1])
-                tokens = world_model.rollout(start, episode[K.ACTION][None, :steps].float()).get(keys.tokens)
-                predicted = world_model.decode(tokens[0]).clamp(0, 1).mul(255).round().to(torch.uint8).cpu()
-                out["val/rollout"] = torch.cat([episode[K.PIXELS][1 : steps + 1], predicted], dim=-1)[None]
-            if world_model.has_slot_masks:
-                frames = episode[K.PIXELS][torch.arange(0, steps, max(1, steps // 4))[:4]]
-                td = world_model.encode(TensorDict({keys.pixels: frames}, batch_size=[len(frames)]))
-                image = slot_masks_image(frames, td.get(keys.slot_attention).cpu())  # [H, W, 3]
-                out["val/slot_masks"] = image.permute(2, 0, 1)[None, None]
+            pictures = episode_pictures(world_model, dataset, steps)
     finally:
         world_model.train(was_training)
+    out: dict[str, torch.Tensor] = {}
+    if "side_by_side" in pictures:
+        out["val/rollout"] = pictures["side_by_side"][None]
+    if "attention" in pictures:
+        image = slot_masks_image(pictures["frames"], pictures["attention"].cpu())  # [H, W, 3]
+        out["val/slot_masks"] = image.permute(2, 0, 1)[None, None]
     return out
 
 
