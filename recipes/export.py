@@ -81,16 +81,25 @@ def main() -> None:
     checkpoint = args.run / LATEST
     if not checkpoint.is_file():
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
-    saved = load_checkpoint(checkpoint)
-    if "world_model" in saved:
-        world_model = from_checkpoint(saved).eval()
-    else:
-        world_model, _, _ = load_run(args.run, data_root=args.data_root)
-    title = model_name(saved["config"])
-    paths = save_pretrained(world_model, args.out, card=model_card(args.run, saved, title))
-    for name in (*FIGURES, "config.yaml"):
-        if (args.run / name).is_file():
+    from tqdm.auto import tqdm
+
+    figures = [name for name in (*FIGURES, "config.yaml") if (args.run / name).is_file()]
+    with tqdm(total=3 + len(figures), desc="export", unit="file", dynamic_ncols=True) as bar:
+        bar.set_postfix_str("reading the checkpoint")
+        saved = load_checkpoint(checkpoint)
+        if "world_model" in saved:
+            world_model = from_checkpoint(saved).eval()
+        else:
+            world_model, _, _ = load_run(args.run, data_root=args.data_root)
+        bar.update(1)
+        bar.set_postfix_str("writing weights, config and model card")
+        title = model_name(saved["config"])
+        paths = save_pretrained(world_model, args.out, card=model_card(args.run, saved, title))
+        bar.update(2)
+        for name in figures:
+            bar.set_postfix_str(name)
             shutil.copy2(args.run / name, args.out / name)
+            bar.update(1)
     print(f"exported {args.run} to {args.out}: {', '.join(p.name for p in paths.values())} ({CARD} is the model card)")
 
 

@@ -1,16 +1,30 @@
-"""Plan with a trained COMPAS world model on TriFinger Push: ``python recipes/plan.py --run RUN``.
+"""Plan with a trained COMPAS world model: closed-loop control of TriFinger Push, and goal images
+on 2D Shapes.
 
-    python recipes/plan.py --run runs/trifinger_push-paper-seed0             # CEM, MPPI, random; both heads
-    python recipes/plan.py --run RUN --planners cem --dynamics slots --episodes 20
-    python recipes/plan.py --preset tiny --episodes 2 --steps 5              # untrained smoke run (no RUN)
+    python recipes/plan.py --run runs/trifinger_push-small-seed0        # Push: CEM, MPPI (slot head), random, scripted
+    python recipes/plan.py --run RUN --planners cem mppi --dynamics tokens slots --episodes 20
+    python recipes/plan.py --run runs/shapes-small-seed0 --goal-steps 1 2 3 4 5 6   # Shapes goal images
+    python recipes/plan.py --preset tiny --episodes 2 --steps 5          # untrained smoke run (no RUN)
 
-A ``CEMPlanner`` (TorchRL's) or ``ReturnMPPIPlanner`` imagines in :class:`~torchrl_compas.envs.COMPASEnv`
-(token-space dynamics, or the slot-space head when the run trained one: ``model.dynamics=slots``)
-and controls the real env through a TorchRL ``Collector``: every step encodes the camera frame,
-plans ``--horizon`` steps ahead with the reward head, and applies the first action. Reported over
-``--episodes`` seeded episodes (the same initial states for every planner), against the random
-policy: the final cube-to-goal distance (Push's reward is minus that distance), the return, and
-the planning speed in actions per second. Writes OUT/plan.json and OUT/plan.md.
+**TriFinger Push.** A ``CEMPlanner`` (TorchRL's) or ``ReturnMPPIPlanner`` imagines in
+:class:`~torchrl_compas.envs.COMPASEnv` and controls the real env through a TorchRL ``Collector``:
+every step encodes the camera frame, plans ``--horizon`` steps ahead with the reward head, and
+applies the first action. The default head is the slot-space one (``model.dynamics=slots`` at
+training): the token head decodes every imagined frame token by token and plans two orders of
+magnitude slower (``--dynamics tokens`` to measure it). Reported over ``--episodes`` seeded
+episodes (the same initial states for every policy), against the random policy and a scripted
+expert that reads the true cube pose: the final cube-to-goal distance (Push's reward is minus
+that distance) and the return, with 95% Student-t intervals, and the planning speed.
+
+**2D Shapes goal images.** For each ``n`` of ``--goal-steps``, ``--episodes`` tasks: a start scene
+and the scene after ``n`` random moves. A beam search in slot space (:class:`GoalBeamPlanner`)
+minimises the Hungarian-matched distance between imagined slots and the goal frame's slots,
+executes the first action and plans again, for at most ``--budget`` steps (default ``2n + 2``).
+Reported: the success rate (the env's true positions equal the goal's; Wilson 95%) and the steps
+used, against random actions and the breadth-first-search optimum on the true simulator.
+
+Writes OUT/plan.json and OUT/plan.md (and, with ``--gif``, one episode as OUT/plan_*.gif: the
+real frame, the goal, and the planner's imagined best rollout at each step).
 """
 
 from __future__ import annotations
@@ -25,59 +39,109 @@ from torchrl.data import Bounded
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.envs import COMPASEnv, make_env
-from torchrl_compas.planning import CEMPlanner, ReturnMPPIPlanner, control, planning_policy
+from torchrl_compas.planning import (
+    CEMPlanner,
+    GoalBeamPlanner,
+    ReturnMPPIPlanner,
+    control,
+    goal_planning_policy,
+    planning_policy,
+)
+from torchrl_compas.planning.scripted import PushExpert
+from torchrl_compas.planning.shapes_goals import goal_reaching, make_goal_tasks, run_goal_episode
+from torchrl_compas.planning.stats import mean_ci, wilson_ci
 from torchrl_compas.training.runs import load_run
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description="CEM / MPPI control of TriFinger Push with a COMPAS world model.")
-    parser.add_argument("--run", type=Path, default=None, help="a trifinger_push run folder of recipes/train.py")
-    parser.add_argument("--preset", choices=("tiny", "paper"), default="tiny", help="untrained model when no --run")
-    parser.add_argument("--planners", nargs="+", choices=("cem", "mppi", "random"), default=["cem", "mppi", "random"])
-    parser.add_argument("--dynamics", nargs="+", choices=("tokens", "slots"), default=None,
-                        help="heads to plan with (default: every head the model has)")  # fmt: skip
-    parser.add_argument("--episodes", type=int, default=5)
-    parser.add_argument("--steps", type=int, default=30, help="real env steps per episode")
-    parser.add_argument("--horizon", type=int, default=3)
-    parser.add_argument("--candidates", type=int, default=32)
-    parser.add_argument("--optim-steps", type=int, default=2)
-    parser.add_argument("--top-k", type=int, default=4, help="CEM elites")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--data-root", default=None)
-    parser.add_argument("--out", type=Path, default=None, help="report folder (default: the run's, else runs/plan)")
-    args = parser.parse_args()
+def _ci(values) -> str:
+    m, lo, hi = mean_ci(list(values))
+    return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
 
-    if args.run is not None:
-        world_model, dataset, cfg = load_run(args.run, args.device, args.data_root)
-        if cfg["env"]["name"] != "trifinger_push":
-            raise SystemExit(f"--run must be a trifinger_push run; {args.run} trained on {cfg['env']['name']}.")
-        frames = dataset.data["pixels"][: min(256, dataset.data.shape[0])]
-        size = world_model.config.tokenizer.image_size
+
+def _untrained(args) -> tuple:
+    torch.manual_seed(args.seed)
+    cfg = COMPASConfig.tiny() if args.preset == "tiny" else COMPASConfig.paper_trifinger()
+    size = 20 if args.env == "shapes" else 32
+    if args.preset == "tiny":
+        from torchrl_compas.config import TokenizerConfig
+
+        cfg.tokenizer = TokenizerConfig(image_size=size, vocab_size=32, hidden=16)
+    cfg.dynamics = dataclasses.replace(cfg.dynamics, kind="slots")
+    if args.env == "shapes":
+        from torchrl.data import OneHot
+
+        spec = OneHot(20)
     else:
-        torch.manual_seed(args.seed)
-        cfg_model = COMPASConfig.tiny() if args.preset == "tiny" else COMPASConfig.paper_trifinger()
-        if args.preset == "tiny":
-            from torchrl_compas.config import TokenizerConfig
+        spec = Bounded(-1.0, 1.0, shape=(9,))
+    return make_compas_world_model(cfg, spec).to(args.device).eval(), cfg.tokenizer.image_size
 
-            cfg_model.tokenizer = TokenizerConfig(image_size=32, vocab_size=32, hidden=16)
-        cfg_model.dynamics = dataclasses.replace(cfg_model.dynamics, kind="slots")
-        world_model = make_compas_world_model(cfg_model, Bounded(-1.0, 1.0, shape=(9,))).to(args.device).eval()
-        size, frames = cfg_model.tokenizer.image_size, None
-    heads = args.dynamics or (["tokens", "slots"] if world_model.slot_dynamics is not None else ["tokens"])
+
+# ------------------------------------------------------------------------------ TriFinger Push
+def push_goal_frame(size: int) -> torch.Tensor:
+    """A Push frame ``uint8 [3, S, S]`` with the cube at the goal (what the task asks for)."""
+    from torchrl_compas.envs.trifinger import TriFingerEnv
+
+    env = TriFingerEnv("push", image_size=size, labels=False)
+    env.reset(seed=0)
+    adr = env._cube_qpos[0]
+    env.data.qpos[adr : adr + 2] = env.goal
+    env._mujoco.mj_forward(env.model, env.data)
+    frame = torch.from_numpy(env._render()[0])
+    env.close()
+    return frame
+
+
+def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path:
+    """One MPPI episode: real frame | goal | the imagined frames of the refined plan."""
+    from torchrl.envs.utils import step_mdp
+
+    from torchrl_compas.viz import frame_strip, save_gif
+
+    stepping = world_model.with_dynamics(head)
+    imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
+    gen = torch.Generator(device=args.device).manual_seed(args.seed)
+    planner = ReturnMPPIPlanner(imagined, args.horizon, args.optim_steps, args.candidates, generator=gen)
+    real = make_env("trifinger_push", size, max_episode_steps=args.steps)
+    policy = planning_policy(imagined, planner, action_spec=real.action_spec)
+    real.set_seed(args.seed)
+    td = real.reset()
+    goal = push_goal_frame(size)
+    rows = []
+    for _ in range(args.steps):
+        td = policy(td)
+        plan = planner.last_plan["actions"]  # [H, A]
+        slots = td.get("slots")
+        pics = []
+        with world_model.fixed_slot_init(args.seed + 1):
+            for a in plan:
+                slots = stepping.step(slots, a).get("slots")
+                pics.append(world_model.render_slots(slots))
+        pics = (torch.stack(pics).clamp(0, 1) * 255).round().to(torch.uint8)
+        rows.append(frame_strip(torch.cat([td.get("pixels")[None], goal[None], pics])))
+        td = step_mdp(real.step(td), keep_other=False)
+    real.close()
+    path = out / f"plan_push_mppi_{head}.gif"
+    save_gif(path, torch.stack(rows).permute(0, 3, 1, 2), fps=4, scale=3)
+    return path
+
+
+def push_main(args, world_model, frames, size: int, source: str, out: Path) -> None:
+    heads = args.dynamics or (["slots"] if world_model.slot_dynamics is not None else ["tokens"])
+    planners = args.planners or ["cem", "mppi", "random", "scripted"]
 
     def make_real_env():
         return make_env("trifinger_push", size, max_episode_steps=args.steps)
 
+    real_spec = make_real_env().action_spec  # actions in the real env's dtype and bounds
     results: dict[str, dict] = {}
-    for head in heads:
-        stepping = world_model.with_dynamics(head)  # shares every parameter with world_model
-        for name in args.planners:
+    for name in planners:
+        for head in heads if name in ("cem", "mppi") else [None]:
             if name == "random":
-                if "random" in results:
-                    continue
                 key, policy = "random", None
+            elif name == "scripted":
+                key, policy = "scripted expert (true cube pose)", PushExpert()
             else:
+                stepping = world_model.with_dynamics(head)  # shares every parameter with world_model
                 imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
                 if name == "cem":
                     planner = CEMPlanner(imagined, args.horizon, args.optim_steps, args.candidates, args.top_k)
@@ -86,34 +150,179 @@ def main() -> None:
                     planner = ReturnMPPIPlanner(
                         imagined, args.horizon, args.optim_steps, args.candidates, generator=gen
                     )
-                real_spec = make_real_env().action_spec  # actions in the real env's dtype and bounds
                 key, policy = f"{name} ({head} dynamics)", planning_policy(imagined, planner, action_spec=real_spec)
             r = control(make_real_env, policy, episodes=args.episodes, steps=args.steps, seed=args.seed, progress=True)
             r["final_distance"] = (-r["final_reward"][0], r["final_reward"][1])
+            r["final_distance_ci"] = mean_ci([-f for f in r["final_rewards"]])
+            r["return_ci"] = mean_ci(r["returns"])
             results[key] = r
             speed = f", {r['actions_per_s']:.2f} actions/s" if "actions_per_s" in r else ""
-            print(f"{key}: final cube-to-goal distance {r['final_distance'][0]:.4f} ± {r['final_distance'][1]:.4f} m, "
-                  f"return {r['return'][0]:.3f} ± {r['return'][1]:.3f}{speed}")  # fmt: skip
+            print(f"{key}: final cube-to-goal distance {_ci(-f for f in r['final_rewards'])} m, "
+                  f"return {_ci(r['returns'])}{speed}, {r['wall_s']:.0f} s")  # fmt: skip
 
     lines = [
-        "| policy | final cube-to-goal distance (m) | return | planning speed (actions/s) |",
-        "|---|---|---|---|",
+        "| policy | final cube-to-goal distance (m), mean [95% CI] | return, mean [95% CI] | actions/s | wall (s) |",
+        "|---|---|---|---|---|",
     ]
     for key, r in results.items():
-        speed = f"{r['actions_per_s']:.2f}" if "actions_per_s" in r else "-"
-        lines.append(f"| {key} | {r['final_distance'][0]:.4f} ± {r['final_distance'][1]:.4f} | "
-                     f"{r['return'][0]:.3f} ± {r['return'][1]:.3f} | {speed} |")  # fmt: skip
-    source = str(args.run) if args.run is not None else f"untrained {args.preset} model"
-    caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps (seed {args.seed}); model: {source}; "
-               f"horizon {args.horizon}, {args.candidates} candidates, {args.optim_steps} refinements.")  # fmt: skip
-    text = "\n".join(["### Planning", "", *lines, "", caption, ""])
+        speed = f"{r['actions_per_s']:.2f}" if "actions_per_s" in r and key.startswith(("cem", "mppi")) else "-"
+        lines.append(f"| {key} | {_ci(-f for f in r['final_rewards'])} | {_ci(r['returns'])} | {speed} | "
+                     f"{r['wall_s']:.0f} |")  # fmt: skip
+    caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps (seed {args.seed}, the same initial "
+               f"states for every policy); model: {source}; horizon {args.horizon}, {args.candidates} candidates, "
+               f"{args.optim_steps} refinements, CEM top-{args.top_k}. 95% CIs: Student t over episodes.")  # fmt: skip
+    text = "\n".join(["### Planning: TriFinger Push", "", *lines, "", caption, ""])
+    gifs = []
+    if args.gif:
+        gifs = [str(push_gif(args, world_model, heads[0], frames, size, out))]
+    _write(args, out, text, results, source, gifs)
+
+
+# ---------------------------------------------------------------------------- 2D Shapes goals
+def shapes_gif(args, policy, planner, world_model, task, budget: int, size: int, out: Path, head: str) -> Path:
+    """One goal episode: real frame | goal | the planner's imagined best sequence (padded)."""
+    from torchrl_compas.envs.shapes import Shapes2DEnv
+    from torchrl_compas.viz import frame_strip, save_gif
+
+    env = Shapes2DEnv(image_size=size)
+    goal = env.render_positions(task.goal)
+    rows = []
+
+    def record(td):
+        imagined = planner.last_plan["imagined"]
+        pics = imagined.get("pixels") if "pixels" in imagined.keys() else world_model.render_slots(imagined["slots"])
+        pics = (pics.clamp(0, 1) * 255).round().to(torch.uint8)
+        blank = torch.full((args.horizon - pics.shape[0], 3, size, size), 255, dtype=torch.uint8)
+        rows.append(frame_strip(torch.cat([td.get("pixels")[None], goal[None], pics, blank]), scale=3))
+
+    ep = run_goal_episode(env, task, policy, budget, on_step=record)
+    last = frame_strip(torch.cat([ep["frames"][-1:], goal[None], torch.full((args.horizon, 3, size, size), 255,
+                                                                            dtype=torch.uint8)]), scale=3)  # fmt: skip
+    rows.append(last)
+    path = out / f"plan_shapes_goal_{head}.gif"
+    save_gif(path, torch.stack(rows + [last]).permute(0, 3, 1, 2), fps=2, scale=1)
+    return path
+
+
+def shapes_main(args, world_model, size: int, source: str, out: Path) -> None:
+    heads = args.dynamics or ["tokens"]
+    planners = args.planners or ["beam", "random"]
+    num_objects = 5
+    results: dict[str, dict] = {}
+    gifs = []
+    lines = [
+        "| goal moves n | optimum (BFS moves) | policy | success rate [95% CI] | steps used (successes) | actions/s |",
+        "|---|---|---|---|---|---|",
+    ]
+    real_spec = make_env("shapes", size).action_spec
+    for n in args.goal_steps:
+        budget = args.budget or 2 * n + 2
+        tasks = make_goal_tasks(args.episodes, n, num_objects=num_objects, seed=args.seed)
+        optimum = [float(t.optimum) for t in tasks]
+        best = {"success_rate": wilson_ci(len(tasks), len(tasks)), "steps": mean_ci(optimum)}
+        row: dict[str, dict] = {"optimum (BFS)": best}
+        for name in planners:
+            for head in heads if name == "beam" else [None]:
+                if name == "random":
+                    key, policy = "random", None
+                else:
+                    stepping = world_model.with_dynamics(head)
+                    imagined = COMPASEnv(stepping, seed=args.seed, device=args.device,
+                                         decode_pixels=args.gif and head == "tokens")  # fmt: skip
+                    planner = GoalBeamPlanner(imagined, args.horizon, args.beam)
+                    policy = goal_planning_policy(imagined, planner, action_spec=real_spec)
+                    key = f"beam search ({head} dynamics)"
+                r = goal_reaching(tasks, policy, budget, image_size=size, num_objects=num_objects, seed=args.seed,
+                                  progress=True)  # fmt: skip
+                row[key] = r
+                rate, lo, hi = r["success_rate"]
+                steps = "-" if r["steps"] is None else f"{r['steps'][0]:.2f}"
+                print(f"n={n} {key}: success {rate:.2f} [{lo:.2f}, {hi:.2f}], steps {steps}, {r['wall_s']:.0f} s")
+                if args.gif and name == "beam" and n == max(args.goal_steps) and not gifs:
+                    gifs.append(str(shapes_gif(args, policy, planner, world_model, tasks[0], budget, size, out, head)))
+        results[str(n)] = row
+        for key, r in row.items():
+            rate, lo, hi = r["success_rate"]
+            steps = "-" if r["steps"] is None else f"{r['steps'][0]:.2f}"
+            speed = f"{r['actions_per_s']:.1f}" if key.startswith("beam") else "-"
+            lines.append(f"| {n} | {sum(optimum) / len(optimum):.2f} | {key} | {rate:.2f} [{lo:.2f}, {hi:.2f}] | "
+                         f"{steps} | {speed} |")  # fmt: skip
+    caption = (f"2D Shapes goal images, {args.episodes} tasks per n (seed {args.seed}, the same tasks for every "
+               f"policy); budget {args.budget or '2n + 2'} steps; model: {source}; beam search horizon "
+               f"{args.horizon}, width {args.beam}, cost: Hungarian-matched slot distance to the goal frame. "
+               f"Success: the env's true positions equal the goal's (Wilson 95% CI).")  # fmt: skip
+    text = "\n".join(["### Planning: 2D Shapes goal images", "", *lines, "", caption, ""])
+    _write(args, out, text, results, source, gifs)
+
+
+def _write(args, out: Path, text: str, results: dict, source: str, gifs: list) -> None:
     print(text)
-    out = args.out or (args.run if args.run is not None else Path("runs/plan"))
     out.mkdir(parents=True, exist_ok=True)
     (out / "plan.md").write_text(text)
-    report = {"config": vars(args) | {"run": source, "out": str(out)}, "results": results}
+    report = {"config": vars(args) | {"run": source, "out": str(out)}, "results": results, "gifs": gifs}
     (out / "plan.json").write_text(json.dumps(report, indent=2, default=str))
-    print(f"report: {out / 'plan.md'}")
+    print(f"report: {out / 'plan.md'}" + "".join(f"\ngif: {g}" for g in gifs))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="Plan with a COMPAS world model: TriFinger Push or Shapes goals.")
+    parser.add_argument("--run", type=Path, default=None, help="a run folder of recipes/train.py")
+    parser.add_argument("--env", choices=("trifinger_push", "shapes"), default=None,
+                        help="without --run (default trifinger_push); with --run, the run's env")  # fmt: skip
+    parser.add_argument("--preset", choices=("tiny", "paper"), default="tiny", help="untrained model when no --run")
+    parser.add_argument("--planners", nargs="+", choices=("cem", "mppi", "random", "scripted", "beam"), default=None,
+                        help="Push: cem mppi random scripted (default all); Shapes: beam random")  # fmt: skip
+    parser.add_argument("--dynamics", nargs="+", choices=("tokens", "slots"), default=None,
+                        help="heads to plan with (Push default: the slot head if trained; Shapes: tokens)")  # fmt: skip
+    parser.add_argument("--episodes", type=int, default=20, help="Push episodes, or Shapes tasks per n")
+    parser.add_argument("--steps", type=int, default=30, help="Push: real env steps per episode")
+    parser.add_argument("--horizon", type=int, default=3)
+    parser.add_argument("--candidates", type=int, default=64, help="Push: CEM / MPPI candidates")
+    parser.add_argument("--optim-steps", type=int, default=3, help="Push: CEM / MPPI refinements")
+    parser.add_argument("--top-k", type=int, default=8, help="CEM elites")
+    parser.add_argument("--goal-steps", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6], help="Shapes: n")
+    parser.add_argument("--budget", type=int, default=None, help="Shapes: steps per goal episode (default 2n + 2)")
+    parser.add_argument("--beam", type=int, default=16, help="Shapes: beam width")
+    parser.add_argument("--gif", action="store_true", help="write one episode's GIF")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--data-root", default=None)
+    parser.add_argument("--out", type=Path, default=None, help="report folder (default: the run's, else runs/plan)")
+    args = parser.parse_args()
+    for name in ("episodes", "steps", "horizon", "candidates", "optim_steps", "top_k", "beam"):
+        if getattr(args, name) < 1:
+            raise SystemExit(f"--{name.replace('_', '-')} must be >= 1; got {getattr(args, name)}.")
+
+    frames = None
+    if args.run is not None:
+        world_model, dataset, cfg = load_run(args.run, args.device, args.data_root)
+        env = cfg["env"]["name"]
+        if env not in ("trifinger_push", "shapes"):
+            raise SystemExit(f"--run must be a trifinger_push or shapes run; {args.run} trained on {env}.")
+        if args.env is not None and args.env != env:
+            raise SystemExit(f"--env {args.env} but {args.run} trained on {env}.")
+        args.env = env
+        frames = dataset.data["pixels"][: min(256, dataset.data.shape[0])]
+        size = world_model.config.tokenizer.image_size
+        source = str(args.run)
+    else:
+        args.env = args.env or "trifinger_push"
+        world_model, size = _untrained(args)
+        source = f"untrained {args.preset} model"
+    if args.env == "shapes" and any(n < 1 for n in args.goal_steps):
+        raise SystemExit(f"--goal-steps must be >= 1; got {args.goal_steps}.")
+    if args.dynamics and "slots" in args.dynamics and world_model.slot_dynamics is None:
+        raise SystemExit("--dynamics slots needs a model trained with the slot-space head (model.dynamics=slots).")
+    out = args.out or (args.run if args.run is not None else Path("runs/plan"))
+    if args.env == "shapes":
+        bad = [p for p in (args.planners or []) if p not in ("beam", "random")]
+        if bad:
+            raise SystemExit(f"--planners {bad} are Push planners; Shapes goals take beam and random.")
+        shapes_main(args, world_model, size, source, out)
+    else:
+        if args.planners and "beam" in args.planners:
+            raise SystemExit("--planners beam is the Shapes goal planner; Push takes cem, mppi, random, scripted.")
+        push_main(args, world_model, frames, size, source, out)
 
 
 if __name__ == "__main__":

@@ -95,6 +95,8 @@ def test_a_perfect_model_ranks_first_and_beats_the_copy_baseline(shapes):
     for h in (1, 5, 10):
         assert r["model"][h]["hits_at_1"] == 1.0 and r["model"][h]["mrr"] == 1.0
         assert r["model"][h]["mse"] == 0.0 and r["model"][h]["psnr"] == pytest.approx(100.0)
+        # a perfect model does not drift from the re-encoded real frames; copying does, more with h
+        assert r["model"][h]["distance"] == pytest.approx(0.0, abs=1e-6) and r["copy"][h]["distance"] > 0
         # the copy baseline's PSNR is that of its mean MSE, however many frames it copies exactly
         assert r["copy"][h]["psnr"] == pytest.approx(10 * math.log10(1 / r["copy"][h]["mse"]), rel=1e-5)
     assert r["copy"][10]["hits_at_1"] < 1.0
@@ -113,7 +115,10 @@ def test_same_seed_same_numbers_and_pools(shapes):
     wm = make_compas_world_model(cfg, OneHot(20))
     a = evaluate(wm, shapes, horizons=(1, 3), seed=4, batch_size=5)
     b = evaluate(wm, shapes, horizons=(1, 3), seed=4, batch_size=7)
-    assert a == b  # batching does not change the numbers either
+    # batching does not change the numbers either (the mean drift distance up to float rounding)
+    drift = [(r[m][h].pop("distance"), m, h) for r in (a, b) for m in ("model", "copy") for h in (1, 3)]
+    assert a == b
+    assert [d for d, *_ in drift[:4]] == pytest.approx([d for d, *_ in drift[4:]], rel=1e-5)
     c = evaluate(wm, shapes, horizons=(1, 3), seed=5, pool_size=8)
     assert c["protocol"]["pool_size"] == 8 and c["protocol"]["start_steps"] != a["protocol"]["start_steps"][:8]
     with pytest.raises(ValueError, match=r"pool_size must be in \[1, 16\]"):

@@ -104,13 +104,14 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
 
     root = Path(__file__).resolve().parents[2]
     cmd = [sys.executable, str(root / "recipes" / "plan.py"), "--preset", "tiny", "--episodes", "2", "--steps", "3",
-           "--planners", "mppi", "cem", "random", "--candidates", "8", "--out", str(tmp_path)]  # fmt: skip
+           "--planners", "mppi", "cem", "random", "scripted", "--dynamics", "tokens", "slots", "--candidates", "8",
+           "--out", str(tmp_path)]  # fmt: skip
     res = subprocess.run(
         cmd, capture_output=True, text=True, cwd=root, timeout=300, env={**__import__("os").environ, "MUJOCO_GL": "egl"}
     )
     assert res.returncode == 0, res.stderr[-3000:]
     table = (tmp_path / "plan.md").read_text()
-    for row in ("| mppi (tokens dynamics) |", "| cem (slots dynamics) |", "| random |"):
+    for row in ("| mppi (tokens dynamics) |", "| cem (slots dynamics) |", "| random |", "| scripted expert"):
         assert row in table, row
     saved = json.loads((tmp_path / "plan.json").read_text())["results"]
     random, mppi = saved["random"], saved["mppi (slots dynamics)"]

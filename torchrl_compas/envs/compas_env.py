@@ -106,6 +106,13 @@ class COMPASEnv(ModelBasedEnvBase):
         slot attention started from the env's seed (what ``reset`` and the planning actor use)."""
         return self.world_model.encode_pixels(pixels.to(self.device), generator=self._seed)
 
+    @torch.no_grad()
+    def encode_goal(self, pixels: torch.Tensor) -> torch.Tensor:
+        """A goal frame ``pixels [*, 3, H, W]`` -> ``slots [*, K, D]``, encoded as imagined frames
+        are re-encoded (one fixed slot initialisation), so that they compare with imagined slots."""
+        with self.world_model.fixed_slot_init(self._seed + 1):
+            return self.world_model.encode_pixels(pixels.to(self.device))[1]
+
     def model_action(self, action: torch.Tensor) -> torch.Tensor:
         """The world model's action for a planner's float action ``[*, A]`` (one-hot of the
         argmax for discrete models)."""

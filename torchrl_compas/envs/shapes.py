@@ -43,6 +43,8 @@ class Shapes2DEnv(EnvBase):
     object leaves the scene unchanged. Reward 0, never done (cap episodes with ``max_steps`` or a
     ``StepCounter``).
 
+    ``reset`` starts from random cells, or from the ``positions`` of the tensordict passed to it.
+
     Args:
         image_size: frame side; a multiple of 4 and at least 20 (64 for the paper splits).
         max_steps: truncate episodes after this many steps (None: never).
@@ -100,13 +102,28 @@ class Shapes2DEnv(EnvBase):
         return {K.PIXELS: self.render_positions(self.positions), "positions": self.positions.clone()}
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        cells = torch.randperm(GRID * GRID, generator=self._rng)[: self.num_objects]
-        self.positions = torch.stack([cells // GRID, cells % GRID], dim=1)
+        start = None if tensordict is None else tensordict.get("positions", None)
+        if start is not None:  # a chosen scene, e.g. a goal-reaching task's start
+            self.positions = self._checked_positions(start)
+        else:
+            cells = torch.randperm(GRID * GRID, generator=self._rng)[: self.num_objects]
+            self.positions = torch.stack([cells // GRID, cells % GRID], dim=1)
         self.steps = 0
         false = torch.zeros(1, dtype=torch.bool)
         return TensorDict(
             {**self._obs(), "done": false, "terminated": false, "truncated": false.clone()}, batch_size=[]
         )
+
+    def _checked_positions(self, positions: torch.Tensor) -> torch.Tensor:
+        positions = torch.as_tensor(positions).to(torch.long)
+        n = self.num_objects
+        if positions.shape != (n, 2):
+            raise ValueError(f"positions must be [{n}, 2] (row, col of each object); got {list(positions.shape)}.")
+        if bool(((positions < 0) | (positions >= GRID)).any()):
+            raise ValueError(f"positions must lie on the {GRID}x{GRID} grid; got {positions.tolist()}.")
+        if len({tuple(p) for p in positions.tolist()}) < n:
+            raise ValueError(f"two objects share a cell: {positions.tolist()}.")
+        return positions.clone()
 
     def move(self, positions: torch.Tensor, action: int) -> torch.Tensor:
         """Positions after action index ``action`` (object ``action // 4``, direction ``action % 4``)."""
@@ -134,3 +151,51 @@ class Shapes2DEnv(EnvBase):
             },
             batch_size=[],
         )
+
+
+def move_cells(cells: tuple[tuple[int, int], ...], action: int) -> tuple[tuple[int, int], ...]:
+    """:meth:`Shapes2DEnv.move` on a tuple of ``(row, col)`` cells (for search: no tensors)."""
+    obj, direction = divmod(int(action), 4)
+    dr, dc = _DIRECTION_TUPLES[direction]
+    r, c = cells[obj][0] + dr, cells[obj][1] + dc
+    if not (0 <= r < GRID and 0 <= c < GRID) or (r, c) in cells:
+        return cells
+    return cells[:obj] + ((r, c),) + cells[obj + 1 :]
+
+
+_DIRECTION_TUPLES = tuple(tuple(d) for d in DIRECTIONS.tolist())
+
+
+def shortest_moves(start: torch.Tensor, goal: torch.Tensor, max_depth: int) -> list[int] | None:
+    """Breadth-first search on the true dynamics: the shortest action sequence (action indices,
+    as :meth:`Shapes2DEnv.move` reads them) from the scene ``start [n, 2]`` to ``goal [n, 2]``, or
+    None when it needs more than ``max_depth`` moves.
+
+    Examples:
+        >>> shortest_moves(torch.tensor([[0, 0], [4, 4]]), torch.tensor([[1, 1], [4, 4]]), 3)
+        [1, 2]
+    """
+    s = tuple(tuple(p) for p in torch.as_tensor(start).tolist())
+    g = tuple(tuple(p) for p in torch.as_tensor(goal).tolist())
+    if s == g:
+        return []
+    actions = range(4 * len(s))
+    parent: dict = {s: None}
+    frontier = [s]
+    for _ in range(int(max_depth)):
+        nxt = []
+        for state in frontier:
+            for a in actions:
+                new = move_cells(state, a)
+                if new in parent:
+                    continue
+                parent[new] = (state, a)
+                if new == g:
+                    path = []
+                    while parent[new] is not None:
+                        new, a_ = parent[new]
+                        path.append(a_)
+                    return path[::-1]
+                nxt.append(new)
+        frontier = nxt
+    return None

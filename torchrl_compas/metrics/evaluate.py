@@ -82,8 +82,9 @@ def evaluate(
 
     Returns:
         ``{"protocol": {...}, "model": {k: {...}}, "copy": {k: {...}}}`` with ``hits_at_1``,
-        ``mrr`` per horizon, ``mse`` (mean over the pool) and ``psnr`` (of that mean MSE) when
-        the model predicts frames
+        ``mrr`` per horizon, ``distance`` (the mean distance of each prediction to its own target:
+        how far it drifts from the re-encoded real frame), ``mse`` (mean over the pool) and
+        ``psnr`` (of that mean MSE) when the model predicts frames
         (``has_decoder`` and ``predicts_tokens``: COMPAS with token dynamics; not C-SWM or the
         slot-space head), and ``fg_ari`` (slot masks of the start frames against the label maps)
         when the dataset has ``labels`` (TriFinger) and the model has slot masks on its token
@@ -184,7 +185,8 @@ def evaluate(
                 d = slot_distance_matrix(target.float(), slots.float())
             else:
                 d = flat_distance_matrix(target.float(), slots.float())
-            result[name][h] = {"hits_at_1": hits_at_k(d, 1, ties), "mrr": mean_reciprocal_rank(d, ties)}
+            result[name][h] = {"hits_at_1": hits_at_k(d, 1, ties), "mrr": mean_reciprocal_rank(d, ties),
+                               "distance": float(d.diagonal().mean())}  # fmt: skip
             if decodes:
                 real = torch.cat(target_pixels[h])
                 result[name][h].update(mse=float(mse(frames, real).mean()), psnr=psnr_of_mean_mse(frames, real))

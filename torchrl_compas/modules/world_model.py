@@ -219,6 +219,13 @@ class COMPASWorldModel(WorldModelWrapper):
         """``tokens [*, N]`` -> frames ``[*, 3, H, W]`` in ``[0, 1]``."""
         return self.tokenizer.decode(tokens)
 
+    @torch.no_grad()
+    def render_slots(self, slots: torch.Tensor) -> torch.Tensor:
+        """``slots [*, K, D]`` -> the frame they describe, ``[*, 3, H, W]`` in ``[0, 1]``: the
+        decoder generates the current frame's tokens from them (the no-op branch of L_t) and the
+        dVAE decodes those. Shows what imagined slots hold, the slot-space head's included."""
+        return self.decode(self.transformer.generate(slots, None))
+
     # ------------------------------------------------------------------------------- rollout
     def step(self, slots: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
         """One transition: ``slots [*, K, D]`` and ``action [*, A]`` -> the ``("next", ...)``

@@ -1,22 +1,34 @@
-"""Planning with a COMPAS world model: MPPI from imagined rewards, and the actor that encodes a
-real env's pixels and plans in :class:`~torchrl_compas.envs.COMPASEnv`. CEM is TorchRL's
-``torchrl.modules.planners.CEMPlanner``, used as is."""
+"""Planning with a COMPAS world model: MPPI from imagined rewards, beam search to a goal image in
+slot space, and the actors that encode a real env's pixels (and a goal frame) and plan in
+:class:`~torchrl_compas.envs.COMPASEnv`. CEM is TorchRL's ``torchrl.modules.planners.CEMPlanner``,
+used as is."""
 
 from __future__ import annotations
 
 from torchrl.modules.planners import CEMPlanner
 
 from torchrl_compas.planning.control import TimedPolicy, control
+from torchrl_compas.planning.goal import GoalBeamPlanner, matched_distance
 from torchrl_compas.planning.mppi import ActionSequence, ReturnMPPIPlanner
-from torchrl_compas.planning.policy import ObservationEncoder, ToEnvAction, planning_policy
+from torchrl_compas.planning.policy import (
+    GoalEncoder,
+    ObservationEncoder,
+    ToEnvAction,
+    goal_planning_policy,
+    planning_policy,
+)
 
 __all__ = [
     "ActionSequence",
     "CEMPlanner",
+    "GoalBeamPlanner",
+    "GoalEncoder",
     "ReturnMPPIPlanner",
     "ObservationEncoder",
     "TimedPolicy",
     "ToEnvAction",
     "control",
+    "goal_planning_policy",
+    "matched_distance",
     "planning_policy",
 ]

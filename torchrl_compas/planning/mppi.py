@@ -86,6 +86,9 @@ class ReturnMPPIPlanner(MPCPlannerBase):
         self.generator = generator
         self.reward_key = reward_key
         self.planning_action_key = action_key
+        self.last_plan: dict[str, torch.Tensor] = {}
+        """After each call: ``actions [*, H, A]``, the refined mean action sequence (its first
+        action is the one returned)."""
 
     def planning(self, tensordict: TensorDictBase) -> torch.Tensor:
         batch = tensordict.batch_size
@@ -112,4 +115,5 @@ class ReturnMPPIPlanner(MPCPlannerBase):
             w = w.view(*batch, c, *([1] * (1 + len(a_shape))))
             mean = (w * actions).sum(cand_dim, keepdim=True)
             std = (w * (actions - mean).pow(2)).sum(cand_dim, keepdim=True).sqrt().clamp_min(self.min_std)
+        self.last_plan = {"actions": mean[..., 0, :, :]}  # [*batch, H, A]: the refined mean sequence
         return mean[..., 0, 0, :]

@@ -30,6 +30,23 @@ class ObservationEncoder(TensorDictModuleBase):
         return tensordict
 
 
+class GoalEncoder(TensorDictModuleBase):
+    """Writes the goal slots ``[*, K, D]`` at ``out_key`` from a goal frame at ``in_key``, with
+    :meth:`~torchrl_compas.envs.COMPASEnv.encode_goal` (comparable with imagined slots)."""
+
+    def __init__(self, env: COMPASEnv, in_key: NestedKey = "goal_pixels", out_key: NestedKey = "goal_slots") -> None:
+        super().__init__()
+        self.env = env
+        self.in_keys, self.out_keys = [in_key], [out_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        goal = tensordict.get(self.in_keys[0], None)
+        if goal is None:
+            raise ValueError(f"GoalEncoder reads the goal frame at {self.in_keys[0]!r}; the tensordict has none.")
+        tensordict.set(self.out_keys[0], self.env.encode_goal(goal))
+        return tensordict
+
+
 class ToEnvAction(TensorDictModuleBase):
     """Maps the planner's float action to the real env's: the one-hot of the argmax for a
     discrete world model, unchanged otherwise; with the real env's ``action_spec``, projected
@@ -66,3 +83,21 @@ def planning_policy(
     ``auto_register_policy_transforms=False`` (as :func:`~torchrl_compas.planning.control` does).
     """
     return TensorDictSequential(ObservationEncoder(env), planner, ToEnvAction(env, action_spec=action_spec))
+
+
+def goal_planning_policy(
+    env: COMPASEnv,
+    planner: TensorDictModuleBase,
+    action_spec: TensorSpec | None = None,
+    *,
+    goal_pixels_key: NestedKey = "goal_pixels",
+    goal_slots_key: NestedKey = "goal_slots",
+) -> TensorDictSequential:
+    """``(pixels, goal pixels) -> (slots, goal slots) -> planned action``, for a goal planner
+    such as :class:`~torchrl_compas.planning.GoalBeamPlanner` (which reads ``goal_slots_key``)."""
+    return TensorDictSequential(
+        ObservationEncoder(env),
+        GoalEncoder(env, goal_pixels_key, goal_slots_key),
+        planner,
+        ToEnvAction(env, action_spec=action_spec),
+    )

@@ -1,0 +1,73 @@
+"""A scripted TriFinger Push expert that reads the true cube pose: the upper reference of control.
+
+It is not a learned policy and sees what no world model sees (``object_poses``,
+``fingertip_positions``): fingertip 0 rises, moves above the point behind the cube on the line
+from the goal, descends, and pushes the cube along that line; the other two stay high. Stateless:
+each step's phase is read from the geometry.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+
+from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL, FINGER_RADIUS, FINGER_XY, FINGER_Z
+
+LOW, HIGH, PARKED = FINGER_RADIUS + 0.002, 0.11, 0.15
+"""Fingertip heights (m): pushing, travelling above the cube, and out of the way."""
+
+
+class PushExpert(TensorDictModuleBase):
+    """Scripted Push policy: ``object_poses [*, 1, 7]``, ``fingertip_positions [*, 3, 3]`` ->
+    ``action [*, 9]`` (absolute fingertip targets in ``[-1, 1]``, TriFinger's default action mode).
+
+    Args:
+        goal: the cube's goal ``(x, y)`` in metres (the env's).
+        lead: how far ahead of the cube the pushing fingertip aims (m).
+        action_key: where the action is written.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict({"object_poses": torch.tensor([[0.0, 0.0, 0.03, 1.0, 0.0, 0.0, 0.0]]),
+        ...                  "fingertip_positions": torch.tensor([[0.12, 0.0, 0.1], [-0.06, 0.1, 0.1],
+        ...                                                       [-0.06, -0.1, 0.1]])}, batch_size=[])
+        >>> PushExpert()(td)["action"].shape
+        torch.Size([9])
+    """
+
+    def __init__(self, goal: tuple[float, float] = DEFAULT_GOAL, lead: float = 0.08, action_key: NestedKey = "action"):
+        super().__init__()
+        self.goal = torch.tensor(goal, dtype=torch.float64)
+        self.lead = float(lead)
+        self.in_keys = ["object_poses", "fingertip_positions"]
+        self.out_keys = [action_key]
+        lo = torch.tensor([-FINGER_XY, -FINGER_XY, FINGER_Z[0]], dtype=torch.float64)
+        hi = torch.tensor([FINGER_XY, FINGER_XY, FINGER_Z[1]], dtype=torch.float64)
+        self.lo, self.hi = lo, hi
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        cube = tensordict.get("object_poses")[..., 0, :2].double()  # [*, 2]
+        fingers = tensordict.get("fingertip_positions").double()  # [*, 3, 3]
+        v = self.goal - cube
+        dist = v.norm(dim=-1, keepdim=True)
+        d = v / (dist + 1e-9)
+        behind = (cube - d * (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005)).clamp(-FINGER_XY, FINGER_XY)
+        f = fingers[..., 0, :]
+        rel = f[..., :2] - cube
+        along = (rel * d).sum(-1, keepdim=True)
+        side = (rel - along * d).norm(dim=-1, keepdim=True)
+        aligned = (along < -CUBE_HALF) & (side < 0.02)
+        low = f[..., 2:3] < 0.035
+        push = torch.cat([cube + d * dist.clamp(max=self.lead), torch.full_like(dist, LOW)], -1)
+        descend = torch.cat([behind, torch.full_like(dist, LOW)], -1)
+        travel = torch.cat([behind, torch.full_like(dist, HIGH)], -1)
+        above = (f[..., :2] - behind).norm(dim=-1, keepdim=True) < 0.01
+        target0 = torch.where(aligned & low, push, torch.where(aligned | above, descend, travel))
+        targets = fingers.clone()
+        targets[..., 0, :] = target0
+        targets[..., 1:, 2] = PARKED
+        action = (2 * (targets - self.lo) / (self.hi - self.lo) - 1).clamp(-1, 1)
+        tensordict.set(self.out_keys[0], action.flatten(-2).to(torch.float32))
+        return tensordict
