@@ -125,7 +125,33 @@ def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path
     return path
 
 
-def push_main(args, world_model, frames, size: int, source: str, out: Path) -> None:
+def drift(world_model, dataset, horizons, seed: int) -> tuple[list[str], dict]:
+    """How far each head's imagined slots drift from the re-encoded real frames (the
+    Hungarian-matched distance of each prediction to its own target, :func:`evaluate`'s
+    ``distance``), with HITS@1 on the full pool, pessimistic ties."""
+    from torchrl_compas.metrics import evaluate
+
+    heads = ["tokens"] + (["slots"] if world_model.slot_dynamics is not None else [])
+    res = {h: evaluate(world_model.with_dynamics(h), dataset, horizons=horizons, seed=seed, progress=True)
+           for h in heads}  # fmt: skip
+    pool = res["tokens"]["protocol"]["pool_size"]
+    lines = [
+        "| horizon | " + " | ".join(f"{h} head: distance / HITS@1" for h in heads) + " | copy: distance / HITS@1 |",
+        "|---|" + "---|" * (len(heads) + 1),
+    ]
+    for k in horizons:
+        cells = [f"{res[h]['model'][k]['distance']:.4f} / {res[h]['model'][k]['hits_at_1']:.2f}" for h in heads]
+        c = res["tokens"]["copy"][k]
+        lines.append(f"| {k} | " + " | ".join(cells) + f" | {c['distance']:.4f} / {c['hits_at_1']:.2f} |")
+    lines += ["", f"Drift: mean Hungarian-matched slot distance of the k-step prediction to the re-encoded real "
+                  f"frame k steps ahead; HITS@1 over the full pool of {pool} eval episodes, pessimistic ties, "
+                  f"seed {seed}.", ""]  # fmt: skip
+    return lines, {h: {str(k): v for k, v in r["model"].items()} for h, r in res.items()} | {
+        "copy": {str(k): v for k, v in res["tokens"]["copy"].items()}
+    }
+
+
+def push_main(args, world_model, frames, size: int, source: str, out: Path, dataset=None) -> None:
     heads = args.dynamics or (["slots"] if world_model.slot_dynamics is not None else ["tokens"])
     planners = args.planners or ["cem", "mppi", "random", "scripted"]
 
@@ -172,6 +198,9 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path) -> N
                f"states for every policy); model: {source}; horizon {args.horizon}, {args.candidates} candidates, "
                f"{args.optim_steps} refinements, CEM top-{args.top_k}. 95% CIs: Student t over episodes.")  # fmt: skip
     text = "\n".join(["### Planning: TriFinger Push", "", *lines, "", caption, ""])
+    if args.drift and dataset is not None:
+        drift_lines, results["drift"] = drift(world_model, dataset, [1, 3, 5], args.seed)
+        text += "\n".join(["", "### Drift of imagined slots", "", *drift_lines])
     gifs = []
     if args.gif:
         gifs = [str(push_gif(args, world_model, heads[0], frames, size, out))]
@@ -284,6 +313,7 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=None, help="Shapes: steps per goal episode (default 2n + 2)")
     parser.add_argument("--beam", type=int, default=16, help="Shapes: beam width")
     parser.add_argument("--gif", action="store_true", help="write one episode's GIF")
+    parser.add_argument("--drift", action="store_true", help="Push: also measure each head's drift at 1/3/5 steps")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--data-root", default=None)
@@ -293,7 +323,7 @@ def main() -> None:
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1; got {getattr(args, name)}.")
 
-    frames = None
+    frames = dataset = None
     if args.run is not None:
         world_model, dataset, cfg = load_run(args.run, args.device, args.data_root)
         env = cfg["env"]["name"]
@@ -322,7 +352,7 @@ def main() -> None:
     else:
         if args.planners and "beam" in args.planners:
             raise SystemExit("--planners beam is the Shapes goal planner; Push takes cem, mppi, random, scripted.")
-        push_main(args, world_model, frames, size, source, out)
+        push_main(args, world_model, frames, size, source, out, dataset)
 
 
 if __name__ == "__main__":

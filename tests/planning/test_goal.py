@@ -150,3 +150,41 @@ def test_a_goal_episode_with_a_compas_model_acts_in_the_real_envs_spec():
         assert r["steps"] >= task.optimum
         assert r["success"] == torch.equal(real.positions, task.goal)
     assert GOAL_PIXELS == "goal_pixels"
+
+
+def test_plan_recipe_reaches_shapes_goals_and_reports_the_optimum(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    cmd = [sys.executable, str(root / "recipes" / "plan.py"), "--env", "shapes", "--preset", "tiny", "--episodes", "2",
+           "--goal-steps", "1", "2", "--beam", "2", "--horizon", "1", "--gif", "--out", str(tmp_path)]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=300, env=dict(os.environ))
+    assert res.returncode == 0, res.stderr[-3000:]
+    saved = json.loads((tmp_path / "plan.json").read_text())
+    for n in ("1", "2"):
+        row = saved["results"][n]
+        assert set(row) == {"optimum (BFS)", "beam search (tokens dynamics)", "random"}
+        assert row["optimum (BFS)"]["success_rate"][0] == 1.0
+        assert row["optimum (BFS)"]["steps"][0] <= int(n)
+        assert len(row["random"]["successes"]) == 2
+    assert "| 2 | " in (tmp_path / "plan.md").read_text()
+    from PIL import Image
+
+    gif = Image.open(saved["gifs"][0])
+    assert gif.n_frames >= 2  # one frame per step, then the last scene
+
+
+def test_plan_recipe_refuses_planners_of_the_other_env(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    cmd = [sys.executable, str(root / "recipes" / "plan.py"), "--env", "shapes", "--planners", "cem", "--out",
+           str(tmp_path)]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=120)
+    assert res.returncode != 0 and "Shapes goals take beam and random" in res.stderr

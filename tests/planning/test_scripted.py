@@ -1,0 +1,43 @@
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL
+from torchrl_compas.planning import control
+from torchrl_compas.planning.scripted import LOW, PushExpert
+
+
+def _targets(action: torch.Tensor) -> torch.Tensor:
+    """Absolute fingertip targets [3, 3] of a PushExpert action (its inverse map)."""
+    expert = PushExpert()
+    return ((action.double().view(3, 3) + 1) / 2 * (expert.hi - expert.lo) + expert.lo).float()
+
+
+def test_the_expert_pushes_along_the_line_to_the_goal_once_behind_the_cube():
+    goal = torch.tensor(DEFAULT_GOAL)
+    cube = torch.tensor([-0.04, -0.03])
+    d = (goal - cube) / (goal - cube).norm()
+    behind = cube - d * (CUBE_HALF + 0.03)
+    fingers = torch.tensor([[*behind.tolist(), 0.022], [0.0, 0.1, 0.1], [0.0, -0.1, 0.1]])
+    td = TensorDict({"object_poses": torch.tensor([[*cube.tolist(), CUBE_HALF, 1, 0, 0, 0]]),
+                     "fingertip_positions": fingers}, batch_size=[])  # fmt: skip
+    t = _targets(PushExpert()(td)["action"])
+    ahead = t[0, :2] - cube
+    assert torch.allclose(ahead / ahead.norm(), d, atol=1e-4)  # towards the goal, through the cube
+    assert t[0, 2] == torch.tensor(LOW, dtype=torch.float32) and (t[1:, 2] > 0.1).all()  # the others parked
+    # a fingertip in front of the cube first travels high to the point behind it
+    td["fingertip_positions"][0, :2] = cube + d * 0.06
+    t = _targets(PushExpert()(td)["action"])
+    assert t[0, 2] > 0.1 and torch.allclose(t[0, :2], cube - d * (CUBE_HALF * 1.42 + 0.025), atol=1e-4)
+
+
+def test_the_expert_brings_the_cube_closer_to_the_goal_than_random_actions():
+    from torchrl_compas.envs import make_env
+
+    def make():
+        return make_env("trifinger_push", 32, max_episode_steps=30)
+
+    expert = control(make, PushExpert(), episodes=4, steps=30, seed=3)
+    random = control(make, None, episodes=4, steps=30, seed=3)
+    assert -expert["final_reward"][0] < -random["final_reward"][0] - 0.03
