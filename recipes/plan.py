@@ -12,8 +12,9 @@ every step encodes the camera frame, plans ``--horizon`` steps ahead with the re
 applies the first action. The default head is the slot-space one (``model.dynamics=slots`` at
 training): the token head decodes every imagined frame token by token and plans two orders of
 magnitude slower (``--dynamics tokens`` to measure it). Reported over ``--episodes`` seeded
-episodes (the same initial states for every policy), against the random policy and a scripted
-expert that reads the true cube pose: the final cube-to-goal distance (Push's reward is minus
+episodes (the same initial states for every policy), against the random policy, fingertips
+parked above the arena (the cube stays where it starts) and a scripted expert that reads the true
+cube pose: the final cube-to-goal distance (Push's reward is minus
 that distance) and the return, with 95% Student-t intervals, and the planning speed.
 
 **2D Shapes goal images.** For each ``n`` of ``--goal-steps``, ``--episodes`` tasks: a start scene
@@ -47,7 +48,7 @@ from torchrl_compas.planning import (
     goal_planning_policy,
     planning_policy,
 )
-from torchrl_compas.planning.scripted import PushExpert
+from torchrl_compas.planning.scripted import ParkedFingers, PushExpert
 from torchrl_compas.planning.shapes_goals import goal_reaching, make_goal_tasks, run_goal_episode
 from torchrl_compas.planning.stats import mean_ci, wilson_ci
 from torchrl_compas.training.runs import load_run
@@ -153,7 +154,7 @@ def drift(world_model, dataset, horizons, seed: int) -> tuple[list[str], dict]:
 
 def push_main(args, world_model, frames, size: int, source: str, out: Path, dataset=None) -> None:
     heads = args.dynamics or (["slots"] if world_model.slot_dynamics is not None else ["tokens"])
-    planners = args.planners or ["cem", "mppi", "random", "scripted"]
+    planners = args.planners or ["cem", "mppi", "random", "parked", "scripted"]
 
     def make_real_env():
         return make_env("trifinger_push", size, max_episode_steps=args.steps)
@@ -164,6 +165,8 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
         for head in heads if name in ("cem", "mppi") else [None]:
             if name == "random":
                 key, policy = "random", None
+            elif name == "parked":
+                key, policy = "fingers parked (the cube stays put)", ParkedFingers()
             elif name == "scripted":
                 key, policy = "scripted expert (true cube pose)", PushExpert()
             else:
@@ -299,8 +302,9 @@ def main() -> None:
     parser.add_argument("--env", choices=("trifinger_push", "shapes"), default=None,
                         help="without --run (default trifinger_push); with --run, the run's env")  # fmt: skip
     parser.add_argument("--preset", choices=("tiny", "paper"), default="tiny", help="untrained model when no --run")
-    parser.add_argument("--planners", nargs="+", choices=("cem", "mppi", "random", "scripted", "beam"), default=None,
-                        help="Push: cem mppi random scripted (default all); Shapes: beam random")  # fmt: skip
+    policies = ("cem", "mppi", "random", "parked", "scripted", "beam")
+    parser.add_argument("--planners", nargs="+", choices=policies, default=None,
+                        help="Push: cem mppi random parked scripted (default all); Shapes: beam random")  # fmt: skip
     parser.add_argument("--dynamics", nargs="+", choices=("tokens", "slots"), default=None,
                         help="heads to plan with (Push default: the slot head if trained; Shapes: tokens)")  # fmt: skip
     parser.add_argument("--episodes", type=int, default=20, help="Push episodes, or Shapes tasks per n")
@@ -351,7 +355,7 @@ def main() -> None:
         shapes_main(args, world_model, size, source, out)
     else:
         if args.planners and "beam" in args.planners:
-            raise SystemExit("--planners beam is the Shapes goal planner; Push takes cem, mppi, random, scripted.")
+            raise SystemExit("--planners beam is the Shapes goal planner; Push takes cem mppi random parked scripted.")
         push_main(args, world_model, frames, size, source, out, dataset)
 
 

@@ -71,3 +71,16 @@ class PushExpert(TensorDictModuleBase):
         action = (2 * (targets - self.lo) / (self.hi - self.lo) - 1).clamp(-1, 1)
         tensordict.set(self.out_keys[0], action.flatten(-2).to(torch.float32))
         return tensordict
+
+
+class ParkedFingers(PushExpert):
+    """Reference policy: every fingertip rises and stays above its spot, so the cube stays where
+    it started (the final distance of this policy is the initial one). A planner that beats
+    random actions only by not knocking the cube away does no better than this."""
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        targets = tensordict.get("fingertip_positions").double().clone()
+        targets[..., 2] = PARKED
+        action = (2 * (targets - self.lo) / (self.hi - self.lo) - 1).clamp(-1, 1)
+        tensordict.set(self.out_keys[0], action.flatten(-2).to(torch.float32))
+        return tensordict
