@@ -126,15 +126,19 @@ def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path
     return path
 
 
-def drift(world_model, dataset, horizons, seed: int) -> tuple[list[str], dict]:
+def drift(world_model, dataset, horizons, seed: int, out: Path) -> tuple[list[str], dict]:
     """How far each head's imagined slots drift from the re-encoded real frames (the
     Hungarian-matched distance of each prediction to its own target, :func:`evaluate`'s
-    ``distance``), with HITS@1 on the full pool, pessimistic ties."""
-    from torchrl_compas.metrics import evaluate
+    ``distance``), with HITS@1 on the full pool, pessimistic ties. Each head's evaluation (and,
+    for the token head, its decoded rollout figures) goes to OUT/eval-HEAD-head/."""
+    from torchrl_compas.metrics import evaluate, write_evaluation
 
     heads = ["tokens"] + (["slots"] if world_model.slot_dynamics is not None else [])
     res = {h: evaluate(world_model.with_dynamics(h), dataset, horizons=horizons, seed=seed, progress=True)
            for h in heads}  # fmt: skip
+    for h in heads:
+        write_evaluation(out / f"eval-{h}-head", res[h], world_model.with_dynamics(h), dataset,
+                         title=f"COMPAS ({h} head) on {dataset.env}")  # fmt: skip
     pool = res["tokens"]["protocol"]["pool_size"]
     lines = [
         "| horizon | " + " | ".join(f"{h} head: distance / HITS@1" for h in heads) + " | copy: distance / HITS@1 |",
@@ -202,7 +206,7 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
                f"{args.optim_steps} refinements, CEM top-{args.top_k}. 95% CIs: Student t over episodes.")  # fmt: skip
     text = "\n".join(["### Planning: TriFinger Push", "", *lines, "", caption, ""])
     if args.drift and dataset is not None:
-        drift_lines, results["drift"] = drift(world_model, dataset, [1, 3, 5], args.seed)
+        drift_lines, results["drift"] = drift(world_model, dataset, [1, 3, 5], args.seed, out)
         text += "\n".join(["", "### Drift of imagined slots", "", *drift_lines])
     gifs = []
     if args.gif:
