@@ -152,6 +152,7 @@ def test_a_goal_episode_with_a_compas_model_acts_in_the_real_envs_spec():
     assert GOAL_PIXELS == "goal_pixels"
 
 
+@pytest.mark.slow
 def test_plan_recipe_reaches_shapes_goals_and_reports_the_optimum(tmp_path):
     import json
     import os
