@@ -215,10 +215,16 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
 
 
 # ---------------------------------------------------------------------------- 2D Shapes goals
-def shapes_gif(args, policy, planner, world_model, task, budget: int, size: int, out: Path, head: str) -> Path:
-    """One goal episode: real frame | goal | the planner's imagined best sequence (padded)."""
+def shapes_gif(args, world_model, task, budget: int, size: int, out: Path, head: str, real_spec) -> Path:
+    """One goal episode: real frame | goal | the planner's imagined best sequence (padded). Its
+    own planning env decodes every imagined frame (token head), which the timed runs do not."""
     from torchrl_compas.envs.shapes import Shapes2DEnv
     from torchrl_compas.viz import frame_strip, save_gif
+
+    imagined = COMPASEnv(world_model.with_dynamics(head), seed=args.seed, device=args.device,
+                         decode_pixels=head == "tokens")  # fmt: skip
+    planner = GoalBeamPlanner(imagined, args.horizon, args.beam)
+    policy = goal_planning_policy(imagined, planner, action_spec=real_spec)
 
     env = Shapes2DEnv(image_size=size)
     goal = env.render_positions(task.goal)
@@ -263,8 +269,7 @@ def shapes_main(args, world_model, size: int, source: str, out: Path) -> None:
                     key, policy = "random", None
                 else:
                     stepping = world_model.with_dynamics(head)
-                    imagined = COMPASEnv(stepping, seed=args.seed, device=args.device,
-                                         decode_pixels=args.gif and head == "tokens")  # fmt: skip
+                    imagined = COMPASEnv(stepping, seed=args.seed, device=args.device)
                     planner = GoalBeamPlanner(imagined, args.horizon, args.beam)
                     policy = goal_planning_policy(imagined, planner, action_spec=real_spec)
                     key = f"beam search ({head} dynamics)"
@@ -275,7 +280,7 @@ def shapes_main(args, world_model, size: int, source: str, out: Path) -> None:
                 steps = "-" if r["steps"] is None else f"{r['steps'][0]:.2f}"
                 print(f"n={n} {key}: success {rate:.2f} [{lo:.2f}, {hi:.2f}], steps {steps}, {r['wall_s']:.0f} s")
                 if args.gif and name == "beam" and n == max(args.goal_steps) and not gifs:
-                    gifs.append(str(shapes_gif(args, policy, planner, world_model, tasks[0], budget, size, out, head)))
+                    gifs.append(str(shapes_gif(args, world_model, tasks[0], budget, size, out, head, real_spec)))
         results[str(n)] = row
         for key, r in row.items():
             rate, lo, hi = r["success_rate"]
