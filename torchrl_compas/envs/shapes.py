@@ -19,6 +19,8 @@ DIRECTIONS = torch.tensor([[-1, 0], [0, 1], [1, 0], [0, -1]])  # up, right, down
 COLORS = torch.tensor([[230, 25, 75], [60, 180, 75], [0, 130, 200], [255, 225, 25], [240, 50, 230]], dtype=torch.uint8)
 """Red, green, blue, yellow, magenta: one colour per object."""
 SHAPES = ("square", "circle", "triangle", "cross", "diamond")
+START_POSITIONS = "start_positions"
+"""The reset key of a chosen start scene, ``int64 [n, 2]``."""
 
 
 def _shape_masks(cell: int) -> torch.Tensor:
@@ -43,7 +45,8 @@ class Shapes2DEnv(EnvBase):
     object leaves the scene unchanged. Reward 0, never done (cap episodes with ``max_steps`` or a
     ``StepCounter``).
 
-    ``reset`` starts from random cells, or from the ``positions`` of the tensordict passed to it.
+    ``reset`` starts from random cells, or from the cells at :data:`START_POSITIONS`
+    (``"start_positions"``) of the tensordict passed to it.
 
     Args:
         image_size: frame side; a multiple of 4 and at least 20 (64 for the paper splits).
@@ -102,8 +105,10 @@ class Shapes2DEnv(EnvBase):
         return {K.PIXELS: self.render_positions(self.positions), "positions": self.positions.clone()}
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        start = None if tensordict is None else tensordict.get("positions", None)
-        if start is not None:  # a chosen scene, e.g. a goal-reaching task's start
+        # a chosen scene (a goal-reaching task's start) only under its own key: collectors pass
+        # the last observation, with its "positions", to the reset of the next episode
+        start = None if tensordict is None else tensordict.get(START_POSITIONS, None)
+        if start is not None:
             self.positions = self._checked_positions(start)
         else:
             cells = torch.randperm(GRID * GRID, generator=self._rng)[: self.num_objects]

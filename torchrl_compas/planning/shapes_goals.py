@@ -20,7 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import step_mdp
 
 from torchrl_compas import keys as K
-from torchrl_compas.envs.shapes import Shapes2DEnv, shortest_moves
+from torchrl_compas.envs.shapes import START_POSITIONS, Shapes2DEnv, shortest_moves
 from torchrl_compas.planning.stats import mean_ci, wilson_ci
 
 GOAL_PIXELS = "goal_pixels"
@@ -83,7 +83,7 @@ def run_goal_episode(
     ``steps`` the moves made (``budget`` on failure).
     """
     goal_frame = env.render_positions(task.goal)
-    td = env.reset(TensorDict({"positions": task.start}, batch_size=[]))
+    td = env.reset(TensorDict({START_POSITIONS: task.start}, batch_size=[]))
     frames, actions = [td.get(K.PIXELS)], []
     n_actions = env.action_spec.shape[-1]
     for _ in range(budget):
