@@ -217,7 +217,7 @@ def test_the_slot_space_head_is_evaluated_with_the_same_metrics(shapes):
     cfg.dynamics = DynamicsConfig(kind="slots", layers=1, heads=2, width=16)
     wm = make_compas_world_model(cfg, OneHot(20))
     slots = evaluate(wm, shapes, horizons=(1, 3), seed=0)
-    assert set(slots["model"][3]) == {"hits_at_1", "mrr"}  # no predicted frames, no pixel errors
+    assert set(slots["model"][3]) == {"hits_at_1", "mrr", "distance"}  # no predicted frames, no pixel errors
     tokens = evaluate(wm.with_dynamics("tokens"), shapes, horizons=(1, 3), seed=0)
     assert "mse" in tokens["model"][3]
     assert tokens["copy"][1]["mrr"] == slots["copy"][1]["mrr"]  # same encoder, same protocol
