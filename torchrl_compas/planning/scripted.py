@@ -68,9 +68,12 @@ class PushExpert(TensorDictModuleBase):
         targets = fingers.clone()
         targets[..., 0, :] = target0
         targets[..., 1:, 2] = PARKED
-        action = (2 * (targets - self.lo) / (self.hi - self.lo) - 1).clamp(-1, 1)
-        tensordict.set(self.out_keys[0], action.flatten(-2).to(torch.float32))
+        tensordict.set(self.out_keys[0], self.action_of(targets))
         return tensordict
+
+    def action_of(self, targets: torch.Tensor) -> torch.Tensor:
+        """Fingertip targets ``[*, 3, 3]`` (m) -> the absolute action ``[*, 9]`` in ``[-1, 1]``."""
+        return (2 * (targets - self.lo) / (self.hi - self.lo) - 1).clamp(-1, 1).flatten(-2).to(torch.float32)
 
 
 class ParkedFingers(PushExpert):
@@ -81,6 +84,5 @@ class ParkedFingers(PushExpert):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         targets = tensordict.get("fingertip_positions").double().clone()
         targets[..., 2] = PARKED
-        action = (2 * (targets - self.lo) / (self.hi - self.lo) - 1).clamp(-1, 1)
-        tensordict.set(self.out_keys[0], action.flatten(-2).to(torch.float32))
+        tensordict.set(self.out_keys[0], self.action_of(targets))
         return tensordict
