@@ -54,6 +54,7 @@ from torchrl_compas.training.helpers import (
     flat_hparams,
     make_logger,
     make_optimizer,
+    native_bf16,
     step_losses,
     step_seed,
     validate,
@@ -232,6 +233,9 @@ def main(cfg: DictConfig) -> None:
 
         bar = tqdm(total=total_steps, initial=step, desc=f"train {cfg.env.name}", dynamic_ncols=True)
     autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+    if cfg.precision == "bf16" and not native_bf16(device):
+        say(f"warning: this CPU ({torch.backends.cpu.get_cpu_capability()}) has no AVX512-BF16 or AMX, so bf16 "
+            "autocast is emulated and trains about 10x slower than fp32; precision=fp32 is faster here")  # fmt: skip
     last_saved = step if cfg.resume else None  # the step of checkpoint.pt
 
     def last_good(diverged_at: int) -> str:

@@ -1,4 +1,4 @@
-"""COMPAS learns dynamics: a small model trained for about a minute on 2D Shapes with two objects
+"""COMPAS learns dynamics: a small model trained for three minutes on 2D Shapes with two objects
 beats the copy baseline at 3 steps under pessimistic ties on every held-out episode, keeps each
 object in its own token, and has a decoder that depends on its slots (issue 11, point 5).
 
@@ -7,17 +7,21 @@ Two objects, because with five the copy baseline is too strong for a minute's tr
 0.92 / 0.73; the main job (11 minutes) beats copy at 5 and 10 steps with five (README,
 "Results"). Four slots: the two objects, the background and a spare one.
 
-This protocol at 2 threads (as CI runs it), 3-step HITS@1 against copy's:
+This protocol in fp32 at 2 threads (as CI runs it; 2-vCPU AMD EPYC, 160-177 s per seed),
+3-step HITS@1 against copy's, K = 4:
 
-| seed | K = 4 (this test) | K = 3 |
+| seed | fp32 (this test) | bf16 autocast, Xeon with AMX (earlier, about 90 s) |
 |---|---|---|
-| 0 | 0.28 vs 0.11 | 0.37 vs 0.17 |
-| 1 | 0.40 vs 0.18 | 0.15 vs 0.15 |
-| 2 | 0.16 vs 0.14 | 0.12 vs 0.15 |
+| 0 | 0.33 vs 0.17 | 0.28 vs 0.11 |
+| 1 | 0.08 vs 0.13 | 0.40 vs 0.18 |
+| 2 | 0.24 vs 0.13 | 0.16 vs 0.14 |
 
-A minute is enough for most seeds, not for all. The test pins seed 0; ``LEARNING_TEST_SEED`` picks
-another. With the paper's settings where we differ (position std 0.02, no memory norm, no codebook
-term, no dVAE warm start; K = 3) it gave 0.08 against 0.19."""
+bf16 is opt-in (``LEARNING_TEST_BF16=1``): on a CPU without AVX512-BF16 or AMX oneDNN emulates it
+and the training steps run 13x slower (``native_bf16``), which made one CI run take 46 minutes.
+Three minutes are enough for most seeds, not for all. The test pins seed 0; ``LEARNING_TEST_SEED``
+picks another (the seeds' numbers: ``results/learning-test/seeds-fp32.jsonl``). With the paper's
+settings where we differ (position std 0.02, no memory norm, no codebook term, no dVAE warm start;
+K = 3) it gave 0.08 against 0.19 (bf16, Xeon)."""
 
 from __future__ import annotations
 
@@ -36,7 +40,7 @@ from torchrl_compas.metrics.diagnostics import diagnose
 from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer, step_losses
 from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
-BF16 = torch.backends.mkldnn.is_available() and os.environ.get("LEARNING_TEST_BF16", "1") == "1"
+BF16 = os.environ.get("LEARNING_TEST_BF16", "0") == "1"  # fp32 unless asked: the same numbers on every CPU
 STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
 SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the module docstring
 

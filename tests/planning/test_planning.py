@@ -1,10 +1,13 @@
 from __future__ import annotations
 
+import warnings
+
 import pytest
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torchrl.collectors import Collector
 from torchrl.data import Bounded, OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
@@ -151,3 +154,9 @@ def test_planned_actions_fit_the_real_env_and_set_specs_from_env_works():
     model_env = COMPASEnv(wm, frames, seed=0)
     model_env.set_specs_from_env(real)
     assert model_env.rollout(2)["next", "slots"].shape == (2, 3, 16)
+    with warnings.catch_warnings():  # TorchRL 0.14.1 warns for a module policy in an env without is_init
+        warnings.simplefilter("error", FutureWarning)
+        collector = Collector(real, policy, frames_per_batch=3, total_frames=3)
+        batch = next(iter(collector))
+        collector.shutdown()
+    assert real.action_spec.is_in(batch["action"]) and batch["is_init"].reshape(-1).tolist() == [True, False, False]

@@ -11,7 +11,7 @@ from torchrl.data import OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.training import checkpoint as ckpt
-from torchrl_compas.training.helpers import make_optimizer
+from torchrl_compas.training.helpers import make_optimizer, native_bf16
 from torchrl_compas.training.schedules import cosine_tau, linear_warmup
 
 
@@ -124,3 +124,11 @@ def test_a_missing_logger_package_names_its_extra(monkeypatch):
     ):
         check_logger_backend("wandb")
     check_logger_backend("csv")  # needs nothing
+
+
+def test_bf16_is_native_on_gpus_and_only_on_cpus_with_bf16_units(monkeypatch):
+    assert native_bf16("cuda")  # no GPU needed: only the device type is read
+    for avx512_bf16, amx, native in ((False, False, False), (True, False, True), (False, True, True)):
+        monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda v=avx512_bf16: v)
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda v=amx: v)
+        assert native_bf16("cpu") is native and native_bf16(torch.device("cpu")) is native

@@ -251,7 +251,7 @@ def collect_dataset(
 
 def _clean(ep: TensorDictBase, episode: int, steps: int) -> TensorDictBase:
     """Keep what a dataset row stores; add ``episode`` and ``step`` ids."""
-    out = ep.exclude("collector", "done", "terminated", "truncated", "step_count", ("next", "step_count"))
+    out = ep.exclude("collector", "done", "terminated", "truncated", "is_init", "step_count", ("next", "step_count"))
     nxt = out.get("next")
     out.set("next", nxt.select("reward", "done", "terminated", "truncated", strict=False))
     out.set("episode", torch.full((steps,), episode, dtype=torch.long))

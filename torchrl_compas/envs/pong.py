@@ -10,6 +10,7 @@ from torchrl.data import Bounded
 from torchrl.envs import GymEnv
 
 from torchrl_compas import keys as K
+from torchrl_compas.envs.init_flag import InitFlag
 from torchrl_compas.envs.sizes import check_image_size
 from torchrl_compas.envs.transforms import crop_resize
 
@@ -18,8 +19,9 @@ PONG_ROWS = (35, 190)
 """Rows of the 210x160 frame kept by the paper protocol (the score and borders are cut)."""
 
 
-class PongEnv(GymEnv):
-    """``ALE/Pong-v5`` with ``pixels uint8 [3, S, S]``: rows 35:190, bicubic resize in torch.
+class PongEnv(InitFlag, GymEnv):
+    """``ALE/Pong-v5`` with ``pixels uint8 [3, S, S]``: rows 35:190, bicubic resize in torch;
+    ``is_init`` as an ``InitTracker`` would add it (:class:`~torchrl_compas.envs.init_flag.InitFlag`).
 
     The preprocessing runs inside the env's observation reader rather than as a
     ``TransformedEnv`` layer: the same frames (:func:`crop_resize`), a third less TorchRL

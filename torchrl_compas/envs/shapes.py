@@ -11,6 +11,7 @@ from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_compas import keys as K
+from torchrl_compas.envs.init_flag import IS_INIT, init_flag_spec
 from torchrl_compas.envs.sizes import check_image_size
 
 NUM_OBJECTS = 5
@@ -79,6 +80,7 @@ class Shapes2DEnv(EnvBase):
         self.observation_spec = Composite(
             pixels=Bounded(0, 255, shape=(3, image_size, image_size), dtype=torch.uint8),
             positions=Bounded(0, GRID - 1, shape=(num_objects, 2), dtype=torch.int64),
+            is_init=init_flag_spec((1,)),  # as an InitTracker would add it
         )
         self.action_spec = OneHot(num_objects * 4)
         self.reward_spec = Unbounded(shape=(1,))
@@ -116,7 +118,8 @@ class Shapes2DEnv(EnvBase):
         self.steps = 0
         false = torch.zeros(1, dtype=torch.bool)
         return TensorDict(
-            {**self._obs(), "done": false, "terminated": false, "truncated": false.clone()}, batch_size=[]
+            {**self._obs(), IS_INIT: ~false, "done": false, "terminated": false, "truncated": false.clone()},
+            batch_size=[],
         )
 
     def _checked_positions(self, positions: torch.Tensor) -> torch.Tensor:
@@ -149,6 +152,7 @@ class Shapes2DEnv(EnvBase):
         return TensorDict(
             {
                 **self._obs(),
+                IS_INIT: torch.zeros(1, dtype=torch.bool),
                 "reward": torch.zeros(1),
                 "done": truncated.clone(),
                 "terminated": torch.zeros(1, dtype=torch.bool),

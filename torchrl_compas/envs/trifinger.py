@@ -14,7 +14,9 @@ import os
 from typing import Any, Literal
 
 import numpy as np
+from torchrl.envs import GymEnv
 
+from torchrl_compas.envs.init_flag import InitFlag
 from torchrl_compas.envs.sizes import check_image_size
 
 try:  # noqa: SIM105
@@ -303,6 +305,11 @@ def register_envs() -> None:
             gym.register(id=env_id, entry_point=f"{__name__}:TriFingerEnv", kwargs={"task": task})
 
 
+class TriFingerGymEnv(InitFlag, GymEnv):
+    """A TriFinger gymnasium id as a TorchRL ``GymEnv``, with ``is_init`` as an ``InitTracker``
+    would add it (:class:`~torchrl_compas.envs.init_flag.InitFlag`)."""
+
+
 def make_trifinger_env(
     task: Literal["push", "stack"] = "push",
     image_size: int = 96,
@@ -312,7 +319,7 @@ def make_trifinger_env(
     **kwargs: Any,
 ):
     """TriFinger Push or Stack as a TorchRL ``GymEnv`` (``pixels uint8 [3, S, S]``, ``labels``,
-    ``object_poses``, ``fingertip_positions``; a 9-d ``Bounded(-1, 1)`` action).
+    ``object_poses``, ``fingertip_positions``, ``is_init``; a 9-d ``Bounded(-1, 1)`` action).
 
     Args:
         task: ``"push"`` or ``"stack"``.
@@ -325,9 +332,7 @@ def make_trifinger_env(
     if task not in TASKS:
         raise ValueError(f"Unknown TriFinger task {task!r}; expected one of {TASKS}.")
     register_envs()
-    from torchrl.envs import GymEnv
-
-    env = GymEnv(ENV_IDS[task], image_size=image_size, device=device, **kwargs)
+    env = TriFingerGymEnv(ENV_IDS[task], image_size=image_size, device=device, **kwargs)
     if seed is not None:
         env.set_seed(seed)
     return env

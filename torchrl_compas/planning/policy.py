@@ -78,9 +78,11 @@ def planning_policy(
     """``pixels -> slots (-> tokens) -> planned action``: a policy for a real env's collector.
 
     Pass the real env's ``action_spec`` to get actions in its dtype and bounds (a bool
-    ``OneHot`` for our discrete envs). TorchRL 0.14.1's ``Collector`` warns that any module policy
-    needs an ``InitTracker``; this one keeps no recurrent state, so build the collector with
-    ``auto_register_policy_transforms=False`` (as :func:`~torchrl_compas.planning.control` does).
+    ``OneHot`` for our discrete envs). TorchRL 0.14.1's ``Collector`` warns when a module policy
+    runs in an env without ``is_init``; our envs write it themselves
+    (:class:`~torchrl_compas.envs.init_flag.InitFlag`), so ``Collector(real_env, policy)`` builds
+    silently. For another env, pass ``auto_register_policy_transforms=False``: this policy keeps
+    no recurrent state.
     """
     return TensorDictSequential(ObservationEncoder(env), planner, ToEnvAction(env, action_spec=action_spec))
 

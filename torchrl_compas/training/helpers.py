@@ -111,6 +111,16 @@ def step_losses(loss_fn, batch, dvae_only: bool = False) -> tuple[Any, torch.Ten
     return out, sum(v for k, v in out.items() if k.startswith("loss_"))
 
 
+def native_bf16(device: torch.device | str = "cpu") -> bool:
+    """Whether bf16 autocast runs natively on ``device``: always on CUDA; on CPU only with
+    AVX512-BF16 or AMX. Elsewhere (e.g. an AVX2-only AMD EPYC) oneDNN emulates bf16, and a training
+    step of the learning test's model ran 13x slower than in fp32 (7.4 s against 101 s for 60 steps)."""
+    device = torch.device(device)
+    if device.type != "cpu":
+        return True
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
 def clip_grad_norm_per_group(optimizer: torch.optim.Optimizer, max_norm: float) -> None:
     """Clip the gradient norm of each parameter group on its own: one global norm would let the
     token losses' gradients shrink the dVAE's steps, which the paper trains from L_rec alone."""
