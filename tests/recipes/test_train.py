@@ -269,7 +269,7 @@ def test_every_yaml_composes():
         paper = compose("train", overrides=["experiment=paper", "env=trifinger_stack"])
         assert paper.optim.batch_size == 128 and paper.optim.epochs == 150 and paper.env.train_episodes == 1200
         quick = compose("train")  # the README's main job: COMPAS (small) on 2D Shapes at 20 px
-        assert (quick.env.name, quick.model.preset, quick.optim.max_steps) == ("shapes", "small", 3400)
+        assert (quick.env.name, quick.model.preset, quick.optim.max_steps) == ("shapes", "small", 2800)
         assert (
             quick.env.eval_episodes >= 200
             and quick.validation.pool_size is None
