@@ -3,6 +3,7 @@
 
     python recipes/fit_heads.py runs/trifinger_push-small-seed0      # writes runs/trifinger_push-small-seed0-heads
     python recipes/fit_heads.py RUN --steps 6000 --out runs/push-heads
+    python recipes/fit_heads.py RUN --extra-train data/push-expert --extra-eval data/push-expert-eval   # more contacts
 
 Both heads learn on detached slots during training, so this is the same objective run for longer
 on the trained representation (:mod:`torchrl_compas.training.heads`): every train transition is
@@ -26,6 +27,7 @@ import time
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
 
 from torchrl_compas.data import load_dataset
 from torchrl_compas.pretrained import from_checkpoint
@@ -43,6 +45,10 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--max-abs-reward", type=float, default=None,
                         help="drop transitions with a larger |reward| (default: 0.3 on Push)")  # fmt: skip
+    parser.add_argument("--extra-train", type=Path, nargs="+", default=[],
+                        help="dataset folders whose transitions join the train split (e.g. expert data)")  # fmt: skip
+    parser.add_argument("--extra-eval", type=Path, default=None,
+                        help="a dataset folder the heads are also measured on, before and after")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
@@ -65,18 +71,29 @@ def main() -> None:
         raise SystemExit("--out must differ from RUN: the trained run is kept as it is.")
 
     t0 = time.perf_counter()
-    train = encode_transitions(world_model, load_dataset(dataset_path(cfg, "train")), seed=args.seed, progress=True)
-    held = encode_transitions(world_model, load_dataset(dataset_path(cfg, "eval")), seed=args.seed, progress=True)
+
+    def encoded(path) -> TensorDict:
+        return encode_transitions(world_model, load_dataset(path), seed=args.seed, progress=True)
+
+    train = torch.cat([encoded(dataset_path(cfg, "train")), *(encoded(p) for p in args.extra_train)])
+    held = encoded(dataset_path(cfg, "eval"))
+    extra = encoded(args.extra_eval) if args.extra_eval is not None else None
     report: dict = {"run": str(args.run), "steps": args.steps, "batch_size": args.batch_size, "lr": args.lr,
-                    "max_abs_reward": limit, "train_transitions": train.shape[0]}  # fmt: skip
+                    "max_abs_reward": limit, "extra_train": [str(p) for p in args.extra_train],
+                    "train_transitions": train.shape[0]}  # fmt: skip
     if limit is not None:
         train = train[train["reward"].abs().view(-1) <= limit]
         held = held[held["reward"].abs().view(-1) <= limit]
+        extra = extra if extra is None else extra[extra["reward"].abs().view(-1) <= limit]
     report["fitted_transitions"] = train.shape[0]
     report["before"] = head_errors(world_model, held)
+    if extra is not None:
+        report["extra_eval"], report["extra_eval_before"] = str(args.extra_eval), head_errors(world_model, extra)
     report["last_losses"] = fit_heads(world_model, train, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                       seed=args.seed, progress=True)  # fmt: skip
     report["after"] = head_errors(world_model, held)
+    if extra is not None:
+        report["extra_eval_after"] = head_errors(world_model, extra)
     report["wall_s"] = time.perf_counter() - t0
 
     out.mkdir(parents=True, exist_ok=True)
@@ -87,12 +104,15 @@ def main() -> None:
     state["command"] = list(saved.get("command", [])) + [" ".join(["python", *sys.argv])]
     save_checkpoint(out / LATEST, state)
     (out / "heads.json").write_text(json.dumps(report, indent=2))
-    for when in ("before", "after"):
+    for when in ("before", "after", "extra_eval_before", "extra_eval_after"):
+        if when not in report:
+            continue
         e = report[when]
         line = f"{when}: reward R^2 {e['reward_r2']:.3f} (RMSE {e['reward_rmse']:.4f})"
         if "dynamics_vs_copy" in e:
             line += f", slot-space MSE {e['dynamics_mse']:.4f} = {e['dynamics_vs_copy']:.2f} x copying the slots"
-        print(line + f" (eval split, {held.shape[0]} transitions)")
+        split = f"{args.extra_eval}, {extra.shape[0]}" if when.startswith("extra") else f"eval split, {held.shape[0]}"
+        print(line + f" ({split} transitions)")
     print(f"wrote {out} (checkpoint.pt, heads.json) in {report['wall_s']:.0f} s")
 
 

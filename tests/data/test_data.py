@@ -28,6 +28,24 @@ def test_writes_exactly_episodes_times_steps(shapes_ds):
     meta = json.loads((shapes_ds / "metadata.json").read_text())
     assert meta["complete"] and meta["episodes"] == 6 and meta["steps"] == 12 and meta["env"] == "shapes"
     assert meta["seed"] == 0 and "torchrl" in meta["versions"] and meta["dropped_episodes"] == 0
+    assert meta["policy"] == "random" and "is_init" not in ds.data.keys()  # the env's flag is not stored
+
+
+class _AlwaysMoveObjectOneUp(torch.nn.Module):
+    def forward(self, positions: torch.Tensor) -> torch.Tensor:  # action 4: object 1, direction 0
+        return torch.nn.functional.one_hot(torch.full(positions.shape[:-2], 4), 20).bool()
+
+
+def test_a_given_policy_collects_the_data(tmp_path):
+    """A policy replaces the random actions: every stored action is its action, and the metadata names it."""
+    from tensordict.nn import TensorDictModule
+
+    policy = TensorDictModule(_AlwaysMoveObjectOneUp(), in_keys=["positions"], out_keys=["action"])
+    path = collect_dataset("shapes", tmp_path / "up", episodes=2, steps=5, seed=0, image_size=20, progress=False,
+                           policy=policy)  # fmt: skip
+    ds = load_dataset(path)
+    assert (ds.data["action"].float().argmax(-1) == 4).all()
+    assert json.loads((path / "metadata.json").read_text())["policy"] == "TensorDictModule"
 
 
 def test_rows_follow_the_env_dynamics(shapes_ds):

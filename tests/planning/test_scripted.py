@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -41,3 +42,22 @@ def test_the_expert_brings_the_cube_closer_to_the_goal_than_random_actions():
     expert = control(make, PushExpert(), episodes=4, steps=30, seed=3)
     random = control(make, None, episodes=4, steps=30, seed=3)
     assert -expert["final_reward"][0] < -random["final_reward"][0] - 0.03
+
+
+def test_epsilon_policy_keeps_the_experts_action_at_zero_and_draws_from_the_spec_otherwise():
+    from torchrl.data import Bounded
+
+    from torchrl_compas.planning.scripted import EpsilonPolicy
+
+    spec = Bounded(-1.0, 1.0, shape=(9,))
+    td = TensorDict({"object_poses": torch.tensor([[[0.0, 0.0, CUBE_HALF, 1, 0, 0, 0]]]).expand(400, 1, 7),
+                     "fingertip_positions": torch.full((400, 3, 3), 0.1)}, batch_size=[400])  # fmt: skip
+    expert = PushExpert()(td.clone())["action"]
+    assert torch.equal(EpsilonPolicy(PushExpert(), 0.0, spec)(td.clone())["action"], expert)
+    torch.manual_seed(0)
+    mixed = EpsilonPolicy(PushExpert(), 0.25, spec)(td.clone())["action"]
+    replaced = (mixed != expert).any(-1)
+    assert 0.18 < replaced.float().mean() < 0.32  # about a quarter of the rows, each a whole action
+    assert spec.is_in(mixed) and torch.equal(mixed[~replaced], expert[~replaced])
+    with pytest.raises(ValueError, match="epsilon must lie in"):
+        EpsilonPolicy(PushExpert(), 1.5, spec)

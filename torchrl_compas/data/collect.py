@@ -115,6 +115,7 @@ def collect_dataset(
     overwrite: bool = False,
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
+    policy: Callable[[TensorDictBase], TensorDictBase] | None = None,
 ) -> Path:
     """Collect ``episodes`` random-policy episodes of ``steps`` steps into a dataset folder.
 
@@ -131,6 +132,10 @@ def collect_dataset(
         overwrite: replace a folder that already holds data.
         progress: show a progress bar with frames/s.
         env_kwargs: extra arguments of the env constructor.
+        policy: the collector's policy instead of uniform random actions (the paper's datasets
+            are random), e.g. a scripted expert mixed with random actions
+            (:class:`~torchrl_compas.planning.scripted.EpsilonPolicy`); its class name goes to
+            the metadata. With ``workers > 1`` it must pickle.
 
     Returns:
         the dataset folder.
@@ -162,6 +167,7 @@ def collect_dataset(
         "preprocessing": {} if custom else PREPROCESSING[env],
         "env_kwargs": env_kwargs,
         "seed": seed,
+        "policy": "random" if policy is None else type(policy).__name__,
         "episodes": episodes,
         "steps": steps,
         "dropped_episodes": 0,
@@ -176,12 +182,12 @@ def collect_dataset(
             make = functools.partial(_make_custom_env, env, steps, workers > 1)
         else:
             make = functools.partial(_make_collection_env, env, size, steps, env_kwargs, workers > 1)
-        torch.manual_seed(seed)  # the random policy of a single-process collector
+        torch.manual_seed(seed)  # the random policy (or a policy's own draws) of a single-process collector
         # A batch holds up to 10 episodes per worker (fewer transfers between processes); episodes
         # cut short shift the later ones, which the trajectory bookkeeping below handles.
         per_worker = min(10, -(-episodes // workers))
         frames_per_batch = steps * workers * per_worker
-        common = {"policy": None, "frames_per_batch": frames_per_batch, "total_frames": -1}
+        common = {"policy": policy, "frames_per_batch": frames_per_batch, "total_frames": -1}
         if workers > 1:
             collector = MultiSyncCollector([make] * workers, cat_results="stack", **common)
         else:

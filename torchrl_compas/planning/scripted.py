@@ -86,3 +86,35 @@ class ParkedFingers(PushExpert):
         targets[..., 2] = PARKED
         tensordict.set(self.out_keys[0], self.action_of(targets))
         return tensordict
+
+
+class EpsilonPolicy(TensorDictModuleBase):
+    """``policy``'s action, replaced at each step with probability ``epsilon`` by a uniform draw
+    from ``action_spec``: data that holds a scripted expert's contacts and random actions around
+    them (``collect_dataset(..., policy=EpsilonPolicy(PushExpert(), 0.5, env.action_spec))``).
+
+    Draws use torch's global generator, which ``collect_dataset`` seeds.
+
+    Args:
+        policy: a module writing ``action_key``.
+        epsilon: probability in ``[0, 1]`` of a random action.
+        action_spec: the env's action spec (``rand()`` gives the random action).
+        action_key: where both write the action.
+    """
+
+    def __init__(self, policy: TensorDictModuleBase, epsilon: float, action_spec, action_key: NestedKey = "action"):
+        super().__init__()
+        if not 0.0 <= float(epsilon) <= 1.0:
+            raise ValueError(f"epsilon must lie in [0, 1]; got {epsilon!r}.")
+        self.policy, self.epsilon, self.action_spec = policy, float(epsilon), action_spec
+        self.in_keys, self.out_keys = list(policy.in_keys), [action_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = self.policy(tensordict)
+        action = tensordict.get(self.out_keys[0])
+        batch = action.shape[: action.ndim - len(self.action_spec.shape)]
+        random = self.action_spec.rand(batch).to(action.dtype)
+        pick = torch.rand(batch, device=action.device) < self.epsilon
+        pick = pick.reshape(*batch, *([1] * len(self.action_spec.shape)))
+        tensordict.set(self.out_keys[0], torch.where(pick, random, action))
+        return tensordict
