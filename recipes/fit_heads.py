@@ -82,9 +82,12 @@ def main() -> None:
                     "max_abs_reward": limit, "extra_train": [str(p) for p in args.extra_train],
                     "train_transitions": train.shape[0]}  # fmt: skip
     if limit is not None:
-        train = train[train["reward"].abs().view(-1) <= limit]
-        held = held[held["reward"].abs().view(-1) <= limit]
-        extra = extra if extra is None else extra[extra["reward"].abs().view(-1) <= limit]
+
+        def kept(td: TensorDict) -> TensorDict:
+            return td[td["reward"].abs().view(-1) <= limit]
+
+        train, held = kept(train), kept(held)
+        extra = None if extra is None else kept(extra)
     report["fitted_transitions"] = train.shape[0]
     report["before"] = head_errors(world_model, held)
     if extra is not None:
@@ -104,9 +107,7 @@ def main() -> None:
     state["command"] = list(saved.get("command", [])) + [" ".join(["python", *sys.argv])]
     save_checkpoint(out / LATEST, state)
     (out / "heads.json").write_text(json.dumps(report, indent=2))
-    for when in ("before", "after", "extra_eval_before", "extra_eval_after"):
-        if when not in report:
-            continue
+    for when in [w for w in ("before", "after", "extra_eval_before", "extra_eval_after") if w in report]:
         e = report[when]
         line = f"{when}: reward R^2 {e['reward_r2']:.3f} (RMSE {e['reward_rmse']:.4f})"
         if "dynamics_vs_copy" in e:
