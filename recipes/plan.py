@@ -51,6 +51,7 @@ from torchrl_compas.planning import (
 from torchrl_compas.planning.scripted import ParkedFingers, PushExpert
 from torchrl_compas.planning.shapes_goals import goal_reaching, make_goal_tasks, run_goal_episode
 from torchrl_compas.planning.stats import mean_ci, wilson_ci
+from torchrl_compas.training.config import collection_options
 from torchrl_compas.training.runs import load_run
 
 
@@ -78,6 +79,11 @@ def _untrained(args) -> tuple:
 
 
 # ------------------------------------------------------------------------------ TriFinger Push
+def _repeat(args) -> dict:
+    """The real env's ``action_repeat``: the one the run's data was collected with."""
+    return {"action_repeat": args.action_repeat} if args.action_repeat != 1 else {}
+
+
 def push_goal_frame(size: int) -> torch.Tensor:
     """A Push frame ``uint8 [3, S, S]`` with the cube at the goal (what the task asks for)."""
     from torchrl_compas.envs.trifinger import TriFingerEnv
@@ -102,7 +108,7 @@ def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path
     imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
     gen = torch.Generator(device=args.device).manual_seed(args.seed)
     planner = ReturnMPPIPlanner(imagined, args.horizon, args.optim_steps, args.candidates, generator=gen)
-    real = make_env("trifinger_push", size, max_episode_steps=args.steps)
+    real = make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args))
     policy = planning_policy(imagined, planner, action_spec=real.action_spec)
     real.set_seed(args.seed)
     td = real.reset()
@@ -161,7 +167,7 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
     planners = args.planners or ["cem", "mppi", "random", "parked", "scripted"]
 
     def make_real_env():
-        return make_env("trifinger_push", size, max_episode_steps=args.steps)
+        return make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args))
 
     real_spec = make_real_env().action_spec  # actions in the real env's dtype and bounds
     results: dict[str, dict] = {}
@@ -201,9 +207,11 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
         speed = f"{r['actions_per_s']:.2f}" if "actions_per_s" in r and key.startswith(("cem", "mppi")) else "-"
         lines.append(f"| {key} | {_ci(-f for f in r['final_rewards'])} | {_ci(r['returns'])} | {speed} | "
                      f"{r['wall_s']:.0f} |")  # fmt: skip
-    caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps (seed {args.seed}, the same initial "
-               f"states for every policy); model: {source}; horizon {args.horizon}, {args.candidates} candidates, "
-               f"{args.optim_steps} refinements, CEM top-{args.top_k}. 95% CIs: Student t over episodes.")  # fmt: skip
+    repeat = f" of {args.action_repeat} control periods" if args.action_repeat != 1 else ""
+    caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps{repeat} (seed {args.seed}, the same "
+               f"initial states for every policy); model: {source}; horizon {args.horizon}, "
+               f"{args.candidates} candidates, {args.optim_steps} refinements, CEM top-{args.top_k}. 95% CIs: "
+               f"Student t over episodes.")  # fmt: skip
     text = "\n".join(["### Planning: TriFinger Push", "", *lines, "", caption, ""])
     if args.drift and dataset is not None:
         drift_lines, results["drift"] = drift(world_model, dataset, [1, 3, 5], args.seed, out)
@@ -327,13 +335,16 @@ def main() -> None:
     parser.add_argument("--beam", type=int, default=16, help="Shapes: beam width")
     parser.add_argument("--gif", action="store_true", help="write one episode's GIF")
     parser.add_argument("--drift", action="store_true", help="Push: also measure each head's drift at 1/3/5 steps")
+    parser.add_argument("--action-repeat", type=int, default=None,
+                        help="Push: control periods per action of the real env (default: the run's env.action_repeat, "
+                             "else 1)")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--data-root", default=None)
     parser.add_argument("--out", type=Path, default=None, help="report folder (default: the run's, else runs/plan)")
     args = parser.parse_args()
-    for name in ("episodes", "steps", "horizon", "candidates", "optim_steps", "top_k", "beam"):
-        if getattr(args, name) < 1:
+    for name in ("episodes", "steps", "horizon", "candidates", "optim_steps", "top_k", "beam", "action_repeat"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1; got {getattr(args, name)}.")
 
     frames = dataset = None
@@ -345,13 +356,25 @@ def main() -> None:
         if args.env is not None and args.env != env:
             raise SystemExit(f"--env {args.env} but {args.run} trained on {env}.")
         args.env = env
+        trained_repeat = collection_options(cfg)["action_repeat"]
+        if args.action_repeat is not None and args.action_repeat != trained_repeat:
+            raise SystemExit(
+                f"--action-repeat {args.action_repeat} but {args.run} trained on data with env.action_repeat="
+                f"{trained_repeat}: its model predicts one action's effect over {trained_repeat} periods."
+            )
+        args.action_repeat = trained_repeat
         frames = dataset.data["pixels"][: min(256, dataset.data.shape[0])]
         size = world_model.config.tokenizer.image_size
         source = str(args.run)
     else:
         args.env = args.env or "trifinger_push"
+        args.action_repeat = 1 if args.action_repeat is None else args.action_repeat
         world_model, size = _untrained(args)
         source = f"untrained {args.preset} model"
+    if args.env == "shapes" and args.action_repeat != 1:
+        raise SystemExit(
+            f"--action-repeat is TriFinger's; shapes moves one cell per action (got {args.action_repeat})."
+        )
     if args.env == "shapes" and any(n < 1 for n in args.goal_steps):
         raise SystemExit(f"--goal-steps must be >= 1; got {args.goal_steps}.")
     if args.dynamics and "slots" in args.dynamics and world_model.slot_dynamics is None:

@@ -111,6 +111,42 @@ def test_trifinger_rows_carry_labels_and_poses(tmp_path):
     assert ep["fingertip_positions"].shape == (5, 3, 3) and ep["action"].shape == (5, 9)
 
 
+def test_an_expert_split_at_four_periods_per_action_is_named_by_both_and_holds_them(tmp_path):
+    """``recipes/collect.py --action-repeat 4 --policy expert:0`` writes the folder train.py's
+    config with ``env.action_repeat=4 env.policy=expert:0`` reads (named by both), records both,
+    stores the expert's own actions (epsilon 0), and each step closes most of a free fingertip's
+    gap to its target (about 83% in four periods; 36% in one)."""
+    from omegaconf import OmegaConf
+
+    from torchrl_compas.data.collect import main
+    from torchrl_compas.envs.trifinger import TriFingerEnv
+    from torchrl_compas.planning.scripted import PushExpert
+    from torchrl_compas.training.config import collect_hint, dataset_path
+
+    env = {"name": "trifinger_push", "data_root": str(tmp_path), "train_episodes": 2, "eval_episodes": 2,
+           "steps": 6, "data_seed": 0, "action_repeat": 4, "policy": "expert:0"}  # fmt: skip
+    cfg = OmegaConf.create({"env": env, "model": {"image_size": 32, "preset": "small"}})
+    argv = collect_hint(cfg, "eval").split()[2:]
+    assert "--action-repeat 4 --policy expert:0" in collect_hint(cfg, "eval")
+    main([*argv, "--workers", "2"])
+    path = dataset_path(cfg, "eval")
+    assert path.name == "eval-2x6-seed1-repeat4-expert0"
+    meta = json.loads((path / "metadata.json").read_text())
+    assert meta["env_kwargs"] == {"action_repeat": 4} and meta["policy"] == "expert:0" and meta["workers"] == 1
+    data = load_dataset(path).data
+    assert torch.equal(PushExpert()(data.select(*PushExpert().in_keys).clone())["action"], data["action"])
+    probe = TriFingerEnv("push", image_size=32, labels=False)
+    for e in range(2):
+        rows = data[data["episode"] == e]
+        targets = torch.stack([torch.from_numpy(probe._targets_from_action(a.numpy())) for a in rows["action"]])
+        targets = targets.reshape(-1, 3, 3)[:-1].float()
+        # fingertips 1 and 2 rise out of the way unhindered (0 may be pushing the cube)
+        before = (rows["fingertip_positions"][:-1, 1:] - targets[:, 1:]).norm(dim=-1)
+        after = (rows["fingertip_positions"][1:, 1:] - targets[:, 1:]).norm(dim=-1)
+        moving = before > 0.02
+        assert moving.any() and (after[moving] < 0.35 * before[moving]).all(), (before, after)
+
+
 def test_two_workers(tmp_path):
     path = collect_dataset(
         "shapes", tmp_path / "mw", episodes=4, steps=10, seed=0, image_size=32, workers=2, progress=False

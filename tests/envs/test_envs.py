@@ -197,6 +197,54 @@ def test_trifinger_fixed_reset_and_delta_mode():
     assert np.allclose(env.data.ctrl, np.minimum(before + 0.01, env._ctrl_hi))
 
 
+def test_trifinger_action_repeat_holds_the_targets_for_that_many_control_periods():
+    """One step at ``action_repeat=4`` is four steps of the same action at 1 (bitwise), and a
+    fingertip closes most of its gap to the target in it (about 36% per period)."""
+    from torchrl_compas.envs.trifinger import TriFingerEnv
+
+    one, four = TriFingerEnv("push", image_size=32), TriFingerEnv("push", image_size=32, action_repeat=4)
+    start, _ = one.reset(seed=3)
+    four.reset(seed=3)
+    action = np.random.default_rng(0).uniform(-1, 1, 9).astype(np.float32)
+    for _ in range(4):
+        obs_one, reward_one, *_ = one.step(action)
+    obs_four, reward_four, *_ = four.step(action)
+    assert np.array_equal(one.data.qpos, four.data.qpos) and reward_one == reward_four
+    assert np.array_equal(obs_one["pixels"], obs_four["pixels"])
+    target = four._targets_from_action(action).reshape(3, 3)
+    gap0 = np.linalg.norm(start["fingertip_positions"] - target, axis=-1)
+    gap4 = np.linalg.norm(obs_four["fingertip_positions"] - target, axis=-1)
+    assert (gap4 < 0.3 * gap0).all(), (gap0, gap4)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="action_repeat must be an int >= 1"):
+            TriFingerEnv("push", action_repeat=bad)
+
+
+def test_trifinger_cube_pressed_by_an_expert_mix_stays_on_the_floor_and_inside_the_walls():
+    """The scripted expert with half its actions random, at 4 periods per action: with the
+    old 1 cm floor this episode (env seed 29, action seed 29) pressed the cube into the floor by
+    step 40 (centre 1.8 cm above it instead of 3.25); the 10 cm slab holds it."""
+    from tensordict import TensorDict
+
+    from torchrl_compas.envs.trifinger import ARENA_RADIUS, CUBE_HALF, TriFingerEnv
+    from torchrl_compas.planning.scripted import PushExpert
+
+    expert, rng = PushExpert(), np.random.default_rng(29)
+    env = TriFingerEnv("push", image_size=32, labels=False, action_repeat=4)
+    obs, _ = env.reset(seed=29)
+    lowest, widest = np.inf, 0.0
+    for _ in range(50):
+        if rng.random() < 0.5:
+            action = rng.uniform(-1, 1, 9)
+        else:
+            state = TensorDict({k: torch.from_numpy(np.asarray(obs[k])) for k in expert.in_keys})
+            action = expert(state)["action"].numpy()
+        obs, *_ = env.step(action)
+        pose = obs["object_poses"][0, :3]
+        lowest, widest = min(lowest, pose[2]), max(widest, np.linalg.norm(pose[:2]))
+    assert lowest > CUBE_HALF - 0.005 and widest < ARENA_RADIUS, (lowest, widest)
+
+
 def test_shapes_with_fewer_objects():
     env = Shapes2DEnv(20, num_objects=3, seed=0)
     td = env.reset()

@@ -332,6 +332,11 @@ def test_cswm_model_files_carry_their_own_optimisation():
         ("optim.tau_end=0", r"temperature schedule needs optim.tau_start > 0, optim.tau_end > 0"),
         ("model.slot_init=uniform", r"model.slot_init='uniform' is not one of \('gaussian', 'learned'\)"),
         ("model.position_std=-1", r"SlotEncoderConfig.position_std must be >= 0"),  # replace() re-checks
+        ("env.action_repeat=4", r"env.action_repeat=4 is TriFinger's"),
+        ("env.name=trifinger_push env.action_repeat=0", r"env.action_repeat must be >= 1; got 0"),
+        ("env.policy=expert:0.5", r"Collection policy 'expert:0.5' is the TriFinger Push expert"),
+        ("env.name=trifinger_push env.policy=greedy", r"Unknown collection policy 'greedy'"),
+        ("env.name=trifinger_push env.policy=expert:2", r"Unknown collection policy 'expert:2'"),
     ],
 )
 def test_config_errors_come_before_any_work(tmp_path, override, message):

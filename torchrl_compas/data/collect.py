@@ -134,8 +134,8 @@ def collect_dataset(
         env_kwargs: extra arguments of the env constructor.
         policy: the collector's policy instead of uniform random actions (the paper's datasets
             are random), e.g. a scripted expert mixed with random actions
-            (:class:`~torchrl_compas.planning.scripted.EpsilonPolicy`); its class name goes to
-            the metadata. With ``workers > 1`` it must pickle.
+            (:func:`~torchrl_compas.planning.scripted.collection_policy`); its ``name`` (else
+            its class name) goes to the metadata. With ``workers > 1`` it must pickle.
 
     Returns:
         the dataset folder.
@@ -167,7 +167,7 @@ def collect_dataset(
         "preprocessing": {} if custom else PREPROCESSING[env],
         "env_kwargs": env_kwargs,
         "seed": seed,
-        "policy": "random" if policy is None else type(policy).__name__,
+        "policy": "random" if policy is None else str(getattr(policy, "name", type(policy).__name__)),
         "episodes": episodes,
         "steps": steps,
         "dropped_episodes": 0,
@@ -283,24 +283,46 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--data-seed", type=int, default=0, help="train seed 2*S, eval seed 2*S+1 (train.py's env.data_seed)"
     )
+    parser.add_argument("--action-repeat", type=int, default=1,
+                        help="TriFinger: 0.04 s control periods per action (train.py's env.action_repeat)")  # fmt: skip
+    parser.add_argument("--policy", default="random",
+                        help="random, or expert:EPS on TriFinger Push (train.py's env.policy)")  # fmt: skip
     parser.add_argument("--overwrite", action="store_true", help="replace a folder that already holds data")
     parser.add_argument("--verify", action="store_true",
                         help="collect nothing: check the split(s) against their sizes and checksums")  # fmt: skip
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     size = args.image_size or DEFAULT_IMAGE_SIZE[args.env]
+    if args.action_repeat != 1 and not args.env.startswith("trifinger"):
+        parser.error(f"--action-repeat is TriFinger's; {args.env} sets its frame skip itself.")
+    kwargs = {"action_repeat": args.action_repeat} if args.action_repeat != 1 else {}
+    options = {"action_repeat": args.action_repeat, "policy": args.policy}
+    policy, workers = None, args.workers
+    if args.policy != "random":
+        from torchrl_compas.planning.scripted import collection_policy
+
+        probe = make_env(args.env, size, **kwargs)
+        try:
+            policy = collection_policy(args.policy, args.env, probe.action_spec)
+        except ValueError as err:
+            parser.error(str(err))
+        finally:
+            probe.close()
+        workers = 1  # the policy's random draws come from this process's seeded generator
     for split in ("train", "eval") if args.split == "both" else (args.split,):
         spec = SPLITS[args.env][split]
         episodes, steps = args.episodes or spec["episodes"], args.steps or spec["steps"]
         seed = split_seed(split, args.data_seed)
-        path = split_path(args.root, args.env, split, image_size=size, episodes=episodes, steps=steps, seed=seed)
+        path = split_path(
+            args.root, args.env, split, image_size=size, episodes=episodes, steps=steps, seed=seed, **options
+        )
         if args.verify:
             load_dataset(path, env=args.env, verify=True)
             logger.info("%s: sizes and checksums match", path)
             continue
         collect_dataset(
             args.env, path, episodes=episodes, steps=steps, seed=seed, image_size=size,
-            workers=args.workers, overwrite=args.overwrite,
+            workers=workers, overwrite=args.overwrite, env_kwargs=kwargs, policy=policy,
         )  # fmt: skip
 
 

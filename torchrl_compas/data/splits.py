@@ -1,9 +1,11 @@
 """Where a dataset split lives: the one naming rule that collection, training and evaluation share.
 
 A split is named by everything that makes its content: the env, the frame size, the split
-(train or eval), its episode count and length, and the seed it was collected with::
+(train or eval), its episode count and length, the seed it was collected with, and, when they
+are not the defaults, the env's action repeat and the collection policy (:func:`variant`)::
 
-    ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED      e.g. data/shapes-20px/train-1000x100-seed0
+    ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED[-VARIANT]
+    e.g. data/shapes-20px/train-1000x100-seed0, data/trifinger_push-32px/train-1000x100-seed0-repeat4-expert0.5
 
 so two configs share a folder only when they would collect the same data.
 """
@@ -38,8 +40,30 @@ def split_seed(split: str, data_seed: int = 0) -> int:
     return 2 * data_seed + (split == "eval")
 
 
+def variant(action_repeat: int = 1, policy: str = "random") -> str:
+    """The folder-name tag of a split collected with a non-default action repeat or policy
+    (``""`` for the paper's: one action per control period, random actions).
+
+    Examples:
+        >>> variant(), variant(4), variant(4, "expert:0.5")
+        ('', 'repeat4', 'repeat4-expert0.5')
+    """
+    tags = [f"repeat{int(action_repeat)}"] if int(action_repeat) != 1 else []
+    tags += [] if policy == "random" else [policy.replace(":", "")]
+    return "-".join(tags)
+
+
 def split_path(
-    root: str | Path, env: str, split: str, *, image_size: int, episodes: int, steps: int, seed: int
+    root: str | Path,
+    env: str,
+    split: str,
+    *,
+    image_size: int,
+    episodes: int,
+    steps: int,
+    seed: int,
+    action_repeat: int = 1,
+    policy: str = "random",
 ) -> Path:
     """The folder of a split (see the module docstring).
 
@@ -49,14 +73,27 @@ def split_path(
     """
     if split not in SPLIT_NAMES:
         raise ValueError(f"split must be one of {SPLIT_NAMES}; got {split!r}.")
-    return Path(root) / f"{env}-{int(image_size)}px" / f"{split}-{int(episodes)}x{int(steps)}-seed{int(seed)}"
+    tag = variant(action_repeat, policy)
+    name = f"{split}-{int(episodes)}x{int(steps)}-seed{int(seed)}" + (f"-{tag}" if tag else "")
+    return Path(root) / f"{env}-{int(image_size)}px" / name
 
 
 def collect_command(
-    root: str | Path, env: str, split: str, *, image_size: int, episodes: int, steps: int, data_seed: int
+    root: str | Path,
+    env: str,
+    split: str,
+    *,
+    image_size: int,
+    episodes: int,
+    steps: int,
+    data_seed: int,
+    action_repeat: int = 1,
+    policy: str = "random",
 ) -> str:
     """The ``recipes/collect.py`` command that writes exactly :func:`split_path`'s folder."""
+    extra = f" --action-repeat {action_repeat}" if int(action_repeat) != 1 else ""
+    extra += f" --policy {policy}" if policy != "random" else ""
     return (
         f"python recipes/collect.py --env {env} --split {split} --root {root} --image-size {image_size} "
-        f"--episodes {episodes} --steps {steps} --data-seed {data_seed}"
+        f"--episodes {episodes} --steps {steps} --data-seed {data_seed}{extra}"
     )

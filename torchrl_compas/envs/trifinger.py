@@ -26,6 +26,7 @@ except ImportError:  # pragma: no cover - the mujoco extra brings gymnasium
 
 TASKS = ("push", "stack")
 ARENA_RADIUS = 0.19
+WALL_HALF = 0.05
 CUBE_HALF = 0.0325
 FINGER_RADIUS = 0.02
 FINGER_XY = 0.14
@@ -38,15 +39,22 @@ DEFAULT_GOAL = (0.08, 0.06)
 
 
 def _scene_xml(n_cubes: int, wall_segments: int = 24) -> str:
-    """MJCF of the arena, ``n_cubes`` free cubes and three slide-jointed fingertips."""
+    """MJCF of the arena, ``n_cubes`` free cubes and three slide-jointed fingertips.
+
+    The invisible walls and the slab under the (visible, thin) floor are 10 cm thick, their inner
+    faces where the arena's are: a cube that a fingertip presses or hits hard cannot be squeezed
+    through them, as it was through a 1 cm floor in about 1% of random-policy episodes (and far
+    more often under a pushing policy)."""
     walls, rim = [], []
     for i in range(wall_segments):
         a = 2 * np.pi * i / wall_segments
+        wx, wy = (ARENA_RADIUS + WALL_HALF) * np.cos(a), (ARENA_RADIUS + WALL_HALF) * np.sin(a)
+        wall_len = (ARENA_RADIUS + 2 * WALL_HALF) * np.tan(np.pi / wall_segments) + 0.002
         x, y = (ARENA_RADIUS + 0.01) * np.cos(a), (ARENA_RADIUS + 0.01) * np.sin(a)
         half_len = (ARENA_RADIUS + 0.01) * np.tan(np.pi / wall_segments) + 0.002
         deg = np.degrees(a)
         walls.append(
-            f'<geom name="wall{i}" type="box" size="0.01 {half_len:.4f} 0.2" pos="{x:.4f} {y:.4f} 0.2" '
+            f'<geom name="wall{i}" type="box" size="{WALL_HALF} {wall_len:.4f} 0.2" pos="{wx:.4f} {wy:.4f} 0.2" '
             f'euler="0 0 {deg:.2f}" rgba="0 0 0 0" group="3"/>'
         )
         rim.append(
@@ -88,7 +96,9 @@ def _scene_xml(n_cubes: int, wall_segments: int = 24) -> str:
   </visual>
   <worldbody>
     <camera name="main" pos="0 -0.36 0.55" xyaxes="1 0 0 0 0.8 0.6" fovy="48"/>
-    <geom name="floor" type="cylinder" size="{ARENA_RADIUS + 0.02} 0.005" pos="0 0 -0.005" rgba="0.3 0.3 0.32 1"/>
+    <geom name="floor" type="cylinder" size="{ARENA_RADIUS + 0.02} 0.005" pos="0 0 -0.005" rgba="0.3 0.3 0.32 1"
+          contype="0" conaffinity="0"/>
+    <geom name="slab" type="box" size="0.35 0.35 {WALL_HALF}" pos="0 0 {-WALL_HALF}" rgba="0 0 0 0" group="3"/>
     <geom name="ceiling" type="box" size="0.3 0.3 0.01" pos="0 0 0.4" rgba="0 0 0 0" group="3"/>
     {"".join(walls)}
     {"".join(rim)}
@@ -112,7 +122,8 @@ class TriFingerEnv(_GymBase):
     1-3 fingertips, 4.. cubes), ``object_poses float32 [C, 7]`` (position, quaternion wxyz),
     ``fingertip_positions float32 [3, 3]``. Action: 9-d in ``[-1, 1]``, the three fingertips'
     absolute (x, y, z) targets (``action_mode="delta"``: offsets of at most ``delta_scale``
-    metres from the current targets). One step is 0.04 s. Reward: Push, minus the cube-to-goal
+    metres from the current targets). One step holds the targets for ``action_repeat`` control
+    periods of 0.04 s (default 1, CausalWorld's 0.04 s). Reward: Push, minus the cube-to-goal
     distance in the plane; Stack, the height of the highest cube's centre above resting height.
     Episodes never terminate; cap them with ``max_episode_steps`` or TorchRL's ``StepCounter``.
 
@@ -125,6 +136,9 @@ class TriFingerEnv(_GymBase):
         stack_probability: Stack only, chance that the second cube starts on the first.
         goal: Push only, the cube's goal ``(x, y)``.
         labels: render the label map (a second render pass).
+        action_repeat: control periods of 0.04 s per step (a frame skip). A fingertip closes about
+            36% of the way to its target in one period and about 83% in four, so at 4 one step's
+            push moves the cube a few centimetres (a pixel or more at 32 px) instead of about one.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(1 / CONTROL_DT)}
@@ -140,12 +154,15 @@ class TriFingerEnv(_GymBase):
         goal: tuple[float, float] = DEFAULT_GOAL,
         labels: bool = True,
         render_mode: str | None = "rgb_array",
+        action_repeat: int = 1,
     ) -> None:
         if task not in TASKS:
             raise ValueError(f"Unknown TriFinger task {task!r}; expected one of {TASKS}.")
         if action_mode not in ("absolute", "delta"):
             raise ValueError(f"action_mode must be 'absolute' or 'delta'; got {action_mode!r}.")
         check_image_size(f"trifinger_{task}", image_size)
+        if not isinstance(action_repeat, (int, np.integer)) or isinstance(action_repeat, bool) or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an int >= 1 (control periods per step); got {action_repeat!r}.")
         import mujoco
 
         self._mujoco = mujoco
@@ -157,6 +174,7 @@ class TriFingerEnv(_GymBase):
         self.stack_probability = stack_probability
         self.goal = np.asarray(goal, dtype=np.float64)
         self.with_labels = labels
+        self.action_repeat = int(action_repeat)
         self.render_mode = render_mode
         self.n_cubes = 1 if task == "push" else 2
         self.model = mujoco.MjModel.from_xml_string(_scene_xml(self.n_cubes))
@@ -281,7 +299,7 @@ class TriFingerEnv(_GymBase):
 
     def step(self, action):
         self.data.ctrl[:] = self._targets_from_action(action)
-        self._mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
+        self._mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS * self.action_repeat)
         return self._obs(), self._reward(), False, False, {}
 
     def render(self):

@@ -118,3 +118,40 @@ class EpsilonPolicy(TensorDictModuleBase):
         pick = pick.reshape(*batch, *([1] * len(self.action_spec.shape)))
         tensordict.set(self.out_keys[0], torch.where(pick, random, action))
         return tensordict
+
+
+POLICIES = ("random", "expert:EPS")
+"""Collection policies by name: uniform random actions (the paper's datasets), or, on TriFinger
+Push only, :class:`PushExpert` with a random action at each step with probability ``EPS``."""
+
+
+def parse_policy(policy: str, env: str) -> float | None:
+    """The epsilon of a collection-policy name (``None`` for ``"random"``), checked against ``env``.
+
+    Examples:
+        >>> parse_policy("random", "shapes"), parse_policy("expert:0.5", "trifinger_push")
+        (None, 0.5)
+    """
+    if policy == "random":
+        return None
+    head, _, eps = str(policy).partition(":")
+    try:
+        epsilon = float(eps)
+    except ValueError:
+        epsilon = -1.0
+    if head != "expert" or not 0.0 <= epsilon <= 1.0:
+        raise ValueError(f"Unknown collection policy {policy!r}; expected one of {POLICIES} with EPS in [0, 1].")
+    if env != "trifinger_push":
+        raise ValueError(f"Collection policy {policy!r} is the TriFinger Push expert; env {env!r} collects 'random'.")
+    return epsilon
+
+
+def collection_policy(policy: str, env: str, action_spec) -> TensorDictModuleBase | None:
+    """The policy :func:`~torchrl_compas.data.collect_dataset` collects with, from its name
+    (:func:`parse_policy`): ``None`` (random actions) or ``EpsilonPolicy(PushExpert(), EPS, action_spec)``."""
+    epsilon = parse_policy(policy, env)
+    if epsilon is None:
+        return None
+    module = EpsilonPolicy(PushExpert(), epsilon, action_spec)
+    module.name = policy  # what collect_dataset's metadata records
+    return module

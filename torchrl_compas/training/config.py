@@ -21,6 +21,8 @@ class EnvConfig:
         0  # collection seeds: train 2*data_seed, eval 2*data_seed+1 (the paper's 0 / 1); not the model seed
     )
     overwrite: bool = False  # collect the splits again even when present (replaces an incomplete or corrupt one)
+    action_repeat: int = 1  # TriFinger only: control periods of 0.04 s per action (a frame skip; 1: the paper's)
+    policy: str = "random"  # collection policy: random (the paper's) | expert:EPS (Push: scripted expert, EPS random)
 
 
 @dataclass
@@ -193,10 +195,19 @@ def check_config(cfg: Any) -> None:
         ("env.eval_episodes", cfg.env.eval_episodes, 1),
         ("env.workers", cfg.env.workers, 1),
         ("env.data_seed", cfg.env.data_seed, 0),
+        ("env.action_repeat", cfg.env.action_repeat, 1),
     )
     for dotted, value, low in lower_bounds:
         if value < low:
             raise ValueError(f"{dotted} must be >= {low}; got {value}.")
+    if cfg.env.action_repeat != 1 and not cfg.env.name.startswith("trifinger"):
+        raise ValueError(
+            f"env.action_repeat={cfg.env.action_repeat} is TriFinger's (control periods per action); "
+            f"{cfg.env.name!r} sets its frame skip itself: leave env.action_repeat=1."
+        )
+    from torchrl_compas.planning.scripted import parse_policy
+
+    parse_policy(cfg.env.policy, cfg.env.name)
     if cfg.optim.max_steps is not None and cfg.optim.max_steps < 1:
         raise ValueError(f"optim.max_steps must be >= 1 (or null: optim.epochs decides); got {cfg.optim.max_steps}.")
     if cfg.model.num_slots is not None and cfg.model.num_slots < 1:
@@ -263,7 +274,7 @@ def dataset_path(cfg: Any, split: str):
     episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
     seed = split_seed(split, int(env.get("data_seed", 0)))
     return split_path(env["data_root"], env["name"], split, image_size=image_size(cfg), episodes=episodes,
-                      steps=env["steps"], seed=seed)  # fmt: skip
+                      steps=env["steps"], seed=seed, **collection_options(cfg))  # fmt: skip
 
 
 def collect_hint(cfg: Any, split: str) -> str:
@@ -273,7 +284,21 @@ def collect_hint(cfg: Any, split: str) -> str:
     env = cfg["env"]
     episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
     return collect_command(env["data_root"], env["name"], split, image_size=image_size(cfg), episodes=episodes,
-                           steps=env["steps"], data_seed=int(env.get("data_seed", 0)))  # fmt: skip
+                           steps=env["steps"], data_seed=int(env.get("data_seed", 0)),
+                           **collection_options(cfg))  # fmt: skip
+
+
+def collection_options(cfg: Any) -> dict[str, Any]:
+    """``action_repeat`` and ``policy`` of a config's env (defaults for configs from before them)."""
+    env = cfg["env"]
+    return {"action_repeat": int(env.get("action_repeat", 1)), "policy": str(env.get("policy", "random"))}
+
+
+def env_kwargs(cfg: Any) -> dict[str, Any]:
+    """The env-constructor arguments a config's data was collected with (and its real env needs):
+    ``{"action_repeat": N}`` when N is not 1, else none."""
+    repeat = collection_options(cfg)["action_repeat"]
+    return {"action_repeat": repeat} if repeat != 1 else {}
 
 
 def cswm_config(cfg: Any):
