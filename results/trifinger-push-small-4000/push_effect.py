@@ -8,7 +8,8 @@ where the cube moved > 1 cm in those k steps).
 
     python results/trifinger-push-small-4000/push_effect.py RUN > results/trifinger-push-small-4000/push-effect.json
 
-RUN: the run folder of `recipes/train.py experiment=push_cpu` with refitted heads (`recipes/fit_heads.py`).
+RUN: the run folder of `recipes/train.py experiment=push_cpu` with refitted heads (`recipes/fit_heads.py`),
+or of `experiment=push_contact` (its real env then steps at the run's action repeat).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from tensordict import TensorDict
 
 from torchrl_compas.envs import COMPASEnv, make_env
 from torchrl_compas.planning.scripted import ParkedFingers, PushExpert
+from torchrl_compas.training.config import env_kwargs
 from torchrl_compas.training.runs import load_run
 
 
@@ -31,8 +33,8 @@ def corr(a: torch.Tensor, b: torch.Tensor) -> float:
 
 def main(run: str) -> dict:
     torch.manual_seed(0)
-    wm, _, _ = load_run(run, "cpu", None)
-    env = make_env("trifinger_push", wm.config.tokenizer.image_size, max_episode_steps=30)
+    wm, _, cfg = load_run(run, "cpu", None)  # the real env steps at the run's env.action_repeat
+    env = make_env("trifinger_push", wm.config.tokenizer.image_size, max_episode_steps=30, **env_kwargs(cfg))
     env.set_seed(0)
     expert, parked = PushExpert(), ParkedFingers()
     pixels, a_expert, a_parked, d0, d1 = [], [], [], [], []

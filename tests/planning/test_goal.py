@@ -189,3 +189,6 @@ def test_plan_recipe_refuses_planners_of_the_other_env(tmp_path):
            str(tmp_path)]  # fmt: skip
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=120)
     assert res.returncode != 0 and "Shapes goals take beam and random" in res.stderr
+    res = subprocess.run([*cmd[:4], "--action-repeat", "4", *cmd[6:]], capture_output=True, text=True, cwd=root,
+                         timeout=120)  # fmt: skip
+    assert res.returncode != 0 and "--action-repeat is TriFinger's" in res.stderr

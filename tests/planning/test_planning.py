@@ -108,7 +108,7 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
     root = Path(__file__).resolve().parents[2]
     cmd = [sys.executable, str(root / "recipes" / "plan.py"), "--preset", "tiny", "--episodes", "2", "--steps", "3",
            "--planners", "mppi", "cem", "random", "scripted", "--dynamics", "tokens", "slots", "--candidates", "8",
-           "--out", str(tmp_path)]  # fmt: skip
+           "--action-repeat", "2", "--out", str(tmp_path)]  # fmt: skip
     res = subprocess.run(
         cmd, capture_output=True, text=True, cwd=root, timeout=300, env={**__import__("os").environ, "MUJOCO_GL": "egl"}
     )
@@ -116,6 +116,8 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
     table = (tmp_path / "plan.md").read_text()
     for row in ("| mppi (tokens dynamics) |", "| cem (slots dynamics) |", "| random |", "| scripted expert"):
         assert row in table, row
+    assert "2 episodes x 3 steps of 2 control periods" in table  # the real env held each action twice
+    assert json.loads((tmp_path / "plan.json").read_text())["config"]["action_repeat"] == 2
     saved = json.loads((tmp_path / "plan.json").read_text())["results"]
     random, mppi = saved["random"], saved["mppi (slots dynamics)"]
     assert len(random["returns"]) == 2 and "actions_per_s" not in random and mppi["actions_per_s"] > 0
