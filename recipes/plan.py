@@ -107,7 +107,8 @@ def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path
     stepping = world_model.with_dynamics(head)
     imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
     gen = torch.Generator(device=args.device).manual_seed(args.seed)
-    planner = ReturnMPPIPlanner(imagined, args.horizon, args.optim_steps, args.candidates, generator=gen)
+    planner = ReturnMPPIPlanner(imagined, args.horizon, args.optim_steps, args.candidates, generator=gen,
+                                init_std=args.init_std, warm_start=args.warm_start)  # fmt: skip
     real = make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args))
     policy = planning_policy(imagined, planner, action_spec=real.action_spec)
     real.set_seed(args.seed)
@@ -187,8 +188,9 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
                 else:
                     gen = torch.Generator(device=args.device).manual_seed(args.seed)
                     planner = ReturnMPPIPlanner(
-                        imagined, args.horizon, args.optim_steps, args.candidates, generator=gen
-                    )
+                        imagined, args.horizon, args.optim_steps, args.candidates, generator=gen,
+                        init_std=args.init_std, warm_start=args.warm_start,
+                    )  # fmt: skip
                 key, policy = f"{name} ({head} dynamics)", planning_policy(imagined, planner, action_spec=real_spec)
             r = control(make_real_env, policy, episodes=args.episodes, steps=args.steps, seed=args.seed, progress=True)
             r["final_distance"] = (-r["final_reward"][0], r["final_reward"][1])
@@ -208,9 +210,10 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
         lines.append(f"| {key} | {_ci(-f for f in r['final_rewards'])} | {_ci(r['returns'])} | {speed} | "
                      f"{r['wall_s']:.0f} |")  # fmt: skip
     repeat = f" of {args.action_repeat} control periods" if args.action_repeat != 1 else ""
+    mppi = f", MPPI initial std {args.init_std:g}" + (", warm-started" if args.warm_start else "")
     caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps{repeat} (seed {args.seed}, the same "
                f"initial states for every policy); model: {source}; horizon {args.horizon}, "
-               f"{args.candidates} candidates, {args.optim_steps} refinements, CEM top-{args.top_k}. 95% CIs: "
+               f"{args.candidates} candidates, {args.optim_steps} refinements, CEM top-{args.top_k}{mppi}. 95% CIs: "
                f"Student t over episodes.")  # fmt: skip
     text = "\n".join(["### Planning: TriFinger Push", "", *lines, "", caption, ""])
     if args.drift and dataset is not None:
@@ -330,6 +333,9 @@ def main() -> None:
     parser.add_argument("--candidates", type=int, default=64, help="Push: CEM / MPPI candidates")
     parser.add_argument("--optim-steps", type=int, default=3, help="Push: CEM / MPPI refinements")
     parser.add_argument("--top-k", type=int, default=8, help="CEM elites")
+    parser.add_argument("--init-std", type=float, default=1.0, help="Push: MPPI's initial action std")
+    parser.add_argument("--warm-start", action="store_true",
+                        help="Push: MPPI starts each step at its previous plan shifted by one step")  # fmt: skip
     parser.add_argument("--goal-steps", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6], help="Shapes: n")
     parser.add_argument("--budget", type=int, default=None, help="Shapes: steps per goal episode (default 2n + 2)")
     parser.add_argument("--beam", type=int, default=16, help="Shapes: beam width")
@@ -371,6 +377,8 @@ def main() -> None:
         args.action_repeat = 1 if args.action_repeat is None else args.action_repeat
         world_model, size = _untrained(args)
         source = f"untrained {args.preset} model"
+    if not args.init_std > 0:
+        raise SystemExit(f"--init-std must be > 0; got {args.init_std}.")
     if args.env == "shapes" and args.action_repeat != 1:
         raise SystemExit(
             f"--action-repeat is TriFinger's; shapes moves one cell per action (got {args.action_repeat})."

@@ -67,6 +67,27 @@ def test_planner_finds_the_rewarding_continuous_action(make):
     assert (action - TARGET).abs().max() < 0.15, action
 
 
+def test_mppi_warm_start_begins_at_the_shifted_previous_plan_and_restarts_at_is_init():
+    """Two identical candidates (no spread) make a call return its initial mean's first action: the
+    previous plan's second action with ``warm_start`` (near TARGET after a planning call), 0
+    without it, and 0 again on an episode's first step (``is_init``)."""
+    env = _toy_env(discrete=False)
+    gen = torch.Generator().manual_seed(0)
+    planner = ReturnMPPIPlanner(env, planning_horizon=2, optim_steps=6, num_candidates=200, generator=gen,
+                                warm_start=True)  # fmt: skip
+    start = env.reset()
+    planner(start.clone())
+    plan = planner.last_plan["actions"].clone()  # [H, A]
+    assert (plan[1] - TARGET).abs().max() < 0.2, plan
+    planner.num_candidates, planner.optim_steps, planner.init_std, planner.min_std = 2, 1, 0.0, 0.0
+    assert torch.allclose(planner(start.clone())["action"], plan[1])
+    assert torch.allclose(planner(start.clone().set("is_init", torch.ones(1, dtype=torch.bool)))["action"],
+                          torch.zeros(3))  # fmt: skip
+    planner.warm_start = False
+    planner.last_plan = {"actions": plan}
+    assert torch.allclose(planner(start.clone())["action"], torch.zeros(3))
+
+
 @pytest.mark.parametrize("make", ["cem", "mppi"])
 def test_planner_picks_the_rewarding_discrete_action_and_stays_in_the_spec(make):
     env = _toy_env(discrete=True)

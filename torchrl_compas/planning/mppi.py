@@ -47,8 +47,12 @@ class ReturnMPPIPlanner(MPCPlannerBase):
         optim_steps: refinement iterations.
         num_candidates: sequences per iteration.
         temperature: softmax temperature on the standardised returns.
-        init_std: initial standard deviation of the Gaussian (mean 0).
+        init_std: initial standard deviation of the Gaussian.
         min_std: floor of the refined standard deviation.
+        warm_start: start each call's Gaussian at the previous call's refined sequence shifted by
+            one step (its last action repeated), as MPC does, instead of at 0; rows whose
+            ``is_init`` is True (an episode's first step; our envs write it) start at 0 again.
+            Candidates then explore around the plan being carried out, not the whole action box.
         generator: seeds the candidate noise (default: the global generator).
         reward_key, action_key: keys.
     """
@@ -63,6 +67,7 @@ class ReturnMPPIPlanner(MPCPlannerBase):
         temperature: float = 0.5,
         init_std: float = 1.0,
         min_std: float = 0.05,
+        warm_start: bool = False,
         generator: torch.Generator | None = None,
         reward_key: NestedKey = ("next", "reward"),
         action_key: NestedKey = "action",
@@ -83,6 +88,7 @@ class ReturnMPPIPlanner(MPCPlannerBase):
         self.temperature = float(temperature)
         self.init_std = float(init_std)
         self.min_std = float(min_std)
+        self.warm_start = bool(warm_start)
         self.generator = generator
         self.reward_key = reward_key
         self.planning_action_key = action_key
@@ -96,6 +102,14 @@ class ReturnMPPIPlanner(MPCPlannerBase):
         h, c = self.planning_horizon, self.num_candidates
         dev = tensordict.device or self.action_spec.device
         mean = torch.zeros(*batch, 1, h, *a_shape, device=dev)
+        previous = self.last_plan.get("actions")
+        if self.warm_start and previous is not None and previous.shape == (*batch, h, *a_shape):
+            shifted = torch.cat([previous[..., 1:, :], previous[..., -1:, :]], dim=-2).to(dev)  # [*batch, H, A]
+            first = tensordict.get("is_init", None)
+            if first is not None:
+                first = first.reshape(*batch, *([1] * (1 + len(a_shape)))).to(dev)
+                shifted = torch.where(first, torch.zeros_like(shifted), shifted)
+            mean = shifted.unsqueeze(len(batch))
         std = torch.full_like(mean, self.init_std)
         start = tensordict.unsqueeze(-1).expand(*batch, c).to_tensordict()
         cand_dim = len(batch)
