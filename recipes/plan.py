@@ -39,6 +39,7 @@ import torch
 from torchrl.data import Bounded
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
+from torchrl_compas.data.collect import repeat_kwargs
 from torchrl_compas.envs import COMPASEnv, make_env
 from torchrl_compas.planning import (
     CEMPlanner,
@@ -81,7 +82,7 @@ def _untrained(args) -> tuple:
 # ------------------------------------------------------------------------------ TriFinger Push
 def _repeat(args) -> dict:
     """The real env's ``action_repeat``: the one the run's data was collected with."""
-    return {"action_repeat": args.action_repeat} if args.action_repeat != 1 else {}
+    return repeat_kwargs(args.action_repeat)
 
 
 def push_goal_frame(size: int) -> torch.Tensor:

@@ -26,10 +26,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_compas import figures
 from torchrl_compas.data import collect_dataset, load_dataset, split_seed
-from torchrl_compas.envs import make_env
+from torchrl_compas.data.collect import collection_setup
 from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
-from torchrl_compas.planning.scripted import collection_policy
 from torchrl_compas.pretrained import describe
 from torchrl_compas.training import checkpoint as ckpt
 from torchrl_compas.training.config import (
@@ -37,9 +36,9 @@ from torchrl_compas.training.config import (
     TrainConfig,
     check_config,
     collect_hint,
+    collection_options,
     collection_workers,
     dataset_path,
-    env_kwargs,
     image_size,
     is_cswm,
 )
@@ -85,17 +84,10 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
             )
         episodes = cfg.env.train_episodes if split == "train" else cfg.env.eval_episodes
         workers = collection_workers(cfg.env.workers, episodes * cfg.env.steps)
-        policy = None
-        if cfg.env.policy != "random":
-            # one process: the policy's random draws come from this process's seeded generator
-            workers = 1
-            probe = make_env(cfg.env.name, image_size(cfg), **env_kwargs(cfg))
-            policy = collection_policy(cfg.env.policy, cfg.env.name, probe.action_spec)
-            probe.close()
+        setup = collection_setup(cfg.env.name, image_size(cfg), workers=workers, **collection_options(cfg))
         collect_dataset(
             cfg.env.name, path, episodes=episodes, steps=cfg.env.steps, seed=split_seed(split, cfg.env.data_seed),
-            image_size=image_size(cfg), workers=workers, progress=cfg.progress, overwrite=cfg.env.overwrite,
-            env_kwargs=env_kwargs(cfg), policy=policy,
+            image_size=image_size(cfg), progress=cfg.progress, overwrite=cfg.env.overwrite, **setup,
         )  # fmt: skip
     if ctx.distributed:
         torch.distributed.barrier()

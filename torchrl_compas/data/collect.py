@@ -103,6 +103,35 @@ def _episode_rows(batch: TensorDictBase, steps: int) -> list[TensorDictBase]:
     return pieces
 
 
+def repeat_kwargs(action_repeat: int) -> dict[str, Any]:
+    """The env-constructor arguments of an action repeat: ``{"action_repeat": N}`` when N is not
+    1, else none (every env takes the default; only TriFinger takes another)."""
+    return {"action_repeat": int(action_repeat)} if int(action_repeat) != 1 else {}
+
+
+def collection_setup(
+    env: str, image_size: int, *, action_repeat: int = 1, policy: str = "random", workers: int = 1
+) -> dict[str, Any]:
+    """:func:`collect_dataset`'s ``env_kwargs``, ``policy`` and ``workers`` from the names that
+    configs (``env.action_repeat``, ``env.policy``) and ``recipes/collect.py`` use.
+
+    A policy other than ``"random"`` is built by
+    :func:`~torchrl_compas.planning.scripted.collection_policy` on the env's action spec and
+    collects in one process, where its random draws come from the seeded generator.
+    """
+    kwargs = repeat_kwargs(action_repeat)
+    if policy == "random":
+        return {"env_kwargs": kwargs, "policy": None, "workers": workers}
+    from torchrl_compas.planning.scripted import collection_policy
+
+    probe = make_env(env, image_size, **kwargs)
+    try:
+        module = collection_policy(policy, env, probe.action_spec)
+    finally:
+        probe.close()
+    return {"env_kwargs": kwargs, "policy": module, "workers": 1}
+
+
 def collect_dataset(
     env: str | Callable[[], EnvBase],
     path: str | Path,
@@ -295,20 +324,11 @@ def main(argv: list[str] | None = None) -> None:
     size = args.image_size or DEFAULT_IMAGE_SIZE[args.env]
     if args.action_repeat != 1 and not args.env.startswith("trifinger"):
         parser.error(f"--action-repeat is TriFinger's; {args.env} sets its frame skip itself.")
-    kwargs = {"action_repeat": args.action_repeat} if args.action_repeat != 1 else {}
     options = {"action_repeat": args.action_repeat, "policy": args.policy}
-    policy, workers = None, args.workers
-    if args.policy != "random":
-        from torchrl_compas.planning.scripted import collection_policy
-
-        probe = make_env(args.env, size, **kwargs)
-        try:
-            policy = collection_policy(args.policy, args.env, probe.action_spec)
-        except ValueError as err:
-            parser.error(str(err))
-        finally:
-            probe.close()
-        workers = 1  # the policy's random draws come from this process's seeded generator
+    try:
+        setup = collection_setup(args.env, size, workers=args.workers, **options)
+    except ValueError as err:
+        parser.error(str(err))
     for split in ("train", "eval") if args.split == "both" else (args.split,):
         spec = SPLITS[args.env][split]
         episodes, steps = args.episodes or spec["episodes"], args.steps or spec["steps"]
@@ -322,7 +342,7 @@ def main(argv: list[str] | None = None) -> None:
             continue
         collect_dataset(
             args.env, path, episodes=episodes, steps=steps, seed=seed, image_size=size,
-            workers=workers, overwrite=args.overwrite, env_kwargs=kwargs, policy=policy,
+            overwrite=args.overwrite, **setup,
         )  # fmt: skip
 
 

@@ -297,8 +297,9 @@ def collection_options(cfg: Any) -> dict[str, Any]:
 def env_kwargs(cfg: Any) -> dict[str, Any]:
     """The env-constructor arguments a config's data was collected with (and its real env needs):
     ``{"action_repeat": N}`` when N is not 1, else none."""
-    repeat = collection_options(cfg)["action_repeat"]
-    return {"action_repeat": repeat} if repeat != 1 else {}
+    from torchrl_compas.data.collect import repeat_kwargs
+
+    return repeat_kwargs(collection_options(cfg)["action_repeat"])
 
 
 def cswm_config(cfg: Any):
