@@ -4,13 +4,21 @@
     python recipes/fit_heads.py runs/trifinger_push-small-seed0      # writes runs/trifinger_push-small-seed0-heads
     python recipes/fit_heads.py RUN --steps 6000 --out runs/push-heads
     python recipes/fit_heads.py RUN --extra-train data/push-expert --extra-eval data/push-expert-eval   # more contacts
+    python recipes/fit_heads.py RUN --horizon 5       # fitted on 5-step rollouts, as a planner uses them
+    python recipes/fit_heads.py RUN --horizon 3 --new-slot-head 3 128   # a fresh, larger slot-space head
 
 Both heads learn on detached slots during training, so this is the same objective run for longer
-on the trained representation (:mod:`torchrl_compas.training.heads`): every train transition is
-encoded once, transitions whose reward magnitude exceeds ``--max-abs-reward`` are left out
-(TriFinger Push: a cube thrown out of the arena, up to metres from the goal, which the squared
-error would otherwise fit first), and the heads are fitted with Adam. The eval split measures
-them before and after (reward R^2, slot-space MSE against copying the slots).
+on the trained representation (:mod:`torchrl_compas.training.heads`): every train episode is
+encoded once (each frame's slot attention started at the previous frame's slots), episodes with
+a reward magnitude above ``--max-abs-reward`` are left out (TriFinger Push: a cube thrown out of
+the arena, up to metres from the goal, which the squared error would otherwise fit first), and
+the heads are fitted with Adam. ``--horizon 1`` fits one-step transitions (what training does);
+``--horizon H`` rolls the slot-space head out H steps from each window's first frame and fits the
+imagined slots and the reward read on them (:func:`~torchrl_compas.training.heads.fit_heads_rollout`):
+a planner scores H-step rollouts, and one-step fitting leaves their later steps unfitted. The eval
+split measures the heads before and after: one step (reward R^2, slot-space MSE against copying
+the slots) and rollouts of 1, 3 and 5 steps (imagined slots against the encoded frames, reward R^2
+on imagined slots).
 
 Writes OUT (a run folder that recipes/plan.py and recipes/evaluate.py read): config.yaml,
 checkpoint.pt with the new head weights (no optimiser state: it is not a run to resume), and
@@ -20,6 +28,7 @@ heads.json with the measurements.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import shutil
 import sys
@@ -30,10 +39,43 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import load_dataset
-from torchrl_compas.pretrained import from_checkpoint
+from torchrl_compas.pretrained import build, from_checkpoint
 from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
 from torchrl_compas.training.config import dataset_path
-from torchrl_compas.training.heads import encode_transitions, fit_heads, head_errors
+from torchrl_compas.training.heads import (
+    encode_episodes,
+    episode_transitions,
+    fit_heads,
+    fit_heads_rollout,
+    head_errors,
+    rollout_errors,
+)
+
+
+def fresh_slot_head(description: dict, world_model, layers: int, width: int) -> tuple[dict, torch.nn.Module]:
+    """The model ``description`` with a slot-space head of ``layers`` x ``width``, and that model
+    with ``world_model``'s weights everywhere but in the new head (which starts as the copy)."""
+    dynamics = description.get("model_config", {}).get("dynamics", {})
+    if world_model.slot_dynamics is None or dynamics.get("kind") != "slots":
+        raise SystemExit("--new-slot-head replaces the slot-space head, which this run has not (model.dynamics=slots).")
+    description = copy.deepcopy(description)
+    new = description["model_config"]["dynamics"]
+    new["layers"], new["width"] = layers, width
+    try:
+        fresh = build(description)
+    except ValueError as err:
+        raise SystemExit(f"--new-slot-head {layers} {width}: {err}") from err
+    head = {id(t) for t in [*world_model.slot_dynamics.parameters(), *world_model.slot_dynamics.buffers()]}
+    tensors = dict(world_model.named_parameters()) | dict(world_model.named_buffers())
+    old_head = {n for n, t in tensors.items() if id(t) in head}
+    kept = {k: v for k, v in world_model.state_dict().items() if k not in old_head}
+    result = fresh.load_state_dict(kept, strict=False)
+    new_head = {id(t) for t in [*fresh.slot_dynamics.parameters(), *fresh.slot_dynamics.buffers()]}
+    fresh_tensors = dict(fresh.named_parameters()) | dict(fresh.named_buffers())
+    left = [k for k in result.missing_keys if id(fresh_tensors.get(k)) not in new_head]
+    if left or result.unexpected_keys:
+        raise RuntimeError(f"--new-slot-head: weights not carried over: {left + list(result.unexpected_keys)}")
+    return description, fresh.eval()
 
 
 def main() -> None:
@@ -41,27 +83,39 @@ def main() -> None:
     parser.add_argument("run", type=Path, help="a run folder of recipes/train.py")
     parser.add_argument("--out", type=Path, default=None, help="the run folder to write (default: RUN-heads)")
     parser.add_argument("--steps", type=int, default=6000)
+    parser.add_argument("--horizon", type=int, default=1,
+                        help="fit on rollouts of this many steps (1: transitions, as training does)")  # fmt: skip
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--max-abs-reward", type=float, default=None,
-                        help="drop transitions with a larger |reward| (default: 0.3 on Push)")  # fmt: skip
+                        help="drop episodes with a larger |reward| (default: 0.3 on Push)")  # fmt: skip
     parser.add_argument("--extra-train", type=Path, nargs="+", default=[],
-                        help="dataset folders whose transitions join the train split (e.g. expert data)")  # fmt: skip
+                        help="dataset folders whose episodes join the train split (e.g. expert data)")  # fmt: skip
     parser.add_argument("--extra-eval", type=Path, default=None,
                         help="a dataset folder the heads are also measured on, before and after")  # fmt: skip
+    parser.add_argument(
+        "--new-slot-head",
+        type=int,
+        nargs=2,
+        metavar=("LAYERS", "WIDTH"),
+        default=None,
+        help="a fresh slot-space head of this size replaces the run's (it starts as the copy)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    if args.steps < 1 or args.batch_size < 1 or not args.lr > 0:
-        raise SystemExit(f"--steps and --batch-size must be >= 1 and --lr > 0; got {args.steps}, "
-                         f"{args.batch_size}, {args.lr}.")  # fmt: skip
+    if args.steps < 1 or args.batch_size < 1 or args.horizon < 1 or not args.lr > 0:
+        raise SystemExit(f"--steps, --batch-size and --horizon must be >= 1 and --lr > 0; got {args.steps}, "
+                         f"{args.batch_size}, {args.horizon}, {args.lr}.")  # fmt: skip
     checkpoint = args.run / LATEST
     if not checkpoint.is_file():
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
     saved = load_checkpoint(checkpoint)
     world_model = from_checkpoint(saved, source=str(checkpoint)).eval()
+    if args.new_slot_head is not None:
+        saved["world_model"], world_model = fresh_slot_head(saved["world_model"], world_model, *args.new_slot_head)
     cfg = saved["config"]
     limit = args.max_abs_reward
     if limit is None and cfg["env"]["name"] == "trifinger_push":
@@ -73,30 +127,48 @@ def main() -> None:
     t0 = time.perf_counter()
 
     def encoded(path) -> TensorDict:
-        return encode_transitions(world_model, load_dataset(path), seed=args.seed, progress=True)
+        return encode_episodes(world_model, load_dataset(path), seed=args.seed, progress=True)
 
-    train = torch.cat([encoded(dataset_path(cfg, "train")), *(encoded(p) for p in args.extra_train)])
+    parts = [encoded(dataset_path(cfg, "train")), *(encoded(p) for p in args.extra_train)]
+    if len({p["action"].shape[1] for p in parts}) > 1:
+        lengths = [p["action"].shape[1] + 1 for p in parts]
+        raise SystemExit(f"--extra-train datasets must have the train split's episode length; got {lengths} steps.")
+    train = torch.cat(parts)
     held = encoded(dataset_path(cfg, "eval"))
     extra = encoded(args.extra_eval) if args.extra_eval is not None else None
-    report: dict = {"run": str(args.run), "steps": args.steps, "batch_size": args.batch_size, "lr": args.lr,
-                    "max_abs_reward": limit, "extra_train": [str(p) for p in args.extra_train],
-                    "train_transitions": train.shape[0]}  # fmt: skip
+    report: dict = {"run": str(args.run), "steps": args.steps, "horizon": args.horizon, "batch_size": args.batch_size,
+                    "lr": args.lr, "max_abs_reward": limit, "extra_train": [str(p) for p in args.extra_train],
+                    "train_episodes": train.shape[0]}  # fmt: skip
     if limit is not None:
 
-        def kept(td: TensorDict) -> TensorDict:
-            return td[td["reward"].abs().view(-1) <= limit]
+        def kept(td: TensorDict) -> TensorDict:  # episodes whose every |reward| is within the limit
+            return td[(td["reward"].abs() <= limit).flatten(1).all(1)]
 
         train, held = kept(train), kept(held)
         extra = None if extra is None else kept(extra)
-    report["fitted_transitions"] = train.shape[0]
-    report["before"] = head_errors(world_model, held)
+    report["fitted_episodes"] = train.shape[0]
+    horizons = [h for h in (1, 3, 5) if h <= held["action"].shape[1]]
+
+    def measure(episodes: TensorDict) -> dict:
+        out = head_errors(world_model, episode_transitions(episodes))
+        if world_model.slot_dynamics is not None:
+            out["rollouts"] = rollout_errors(world_model, episodes, horizons)
+        return out
+
+    report["before"] = measure(held)
     if extra is not None:
-        report["extra_eval"], report["extra_eval_before"] = str(args.extra_eval), head_errors(world_model, extra)
-    report["last_losses"] = fit_heads(world_model, train, steps=args.steps, batch_size=args.batch_size, lr=args.lr,
-                                      seed=args.seed, progress=True)  # fmt: skip
-    report["after"] = head_errors(world_model, held)
+        report["extra_eval"], report["extra_eval_before"] = str(args.extra_eval), measure(extra)
+    fit = dict(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, progress=True)
+    if args.horizon == 1:
+        report["last_losses"] = fit_heads(world_model, episode_transitions(train), **fit)
+    elif world_model.slot_dynamics is None:
+        raise SystemExit(f"--horizon {args.horizon} rolls out the slot-space head, which {args.run} has not "
+                         "(model.dynamics=slots); use --horizon 1.")  # fmt: skip
+    else:
+        report["last_losses"] = fit_heads_rollout(world_model, train, horizon=args.horizon, **fit)
+    report["after"] = measure(held)
     if extra is not None:
-        report["extra_eval_after"] = head_errors(world_model, extra)
+        report["extra_eval_after"] = measure(extra)
     report["wall_s"] = time.perf_counter() - t0
 
     out.mkdir(parents=True, exist_ok=True)
@@ -112,8 +184,10 @@ def main() -> None:
         line = f"{when}: reward R^2 {e['reward_r2']:.3f} (RMSE {e['reward_rmse']:.4f})"
         if "dynamics_vs_copy" in e:
             line += f", slot-space MSE {e['dynamics_mse']:.4f} = {e['dynamics_vs_copy']:.2f} x copying the slots"
+        for h, r in e.get("rollouts", {}).items():
+            line += f"; {h} steps: slots {r['slots_vs_copy']:.2f} x copying, reward R^2 {r['reward_r2']:.3f}"
         split = f"{args.extra_eval}, {extra.shape[0]}" if when.startswith("extra") else f"eval split, {held.shape[0]}"
-        print(line + f" ({split} transitions)")
+        print(line + f" ({split} episodes)")
     print(f"wrote {out} (checkpoint.pt, heads.json) in {report['wall_s']:.0f} s")
 
 

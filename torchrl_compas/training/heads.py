@@ -140,3 +140,184 @@ def fit_heads(
         bar.close()
     world_model.eval()
     return losses
+
+
+# ------------------------------------------------------------------------ multi-step (rollout) fit
+@torch.no_grad()
+def encode_episodes(
+    world_model, dataset: COMPASDataset, *, episodes_per_batch: int = 50, seed: int = 0, progress: bool = False
+) -> TensorDict:
+    """Every episode of ``dataset`` through the frozen encoder, each frame's slot attention started
+    at the previous frame's slots (slot k follows one object through the episode): a tensordict
+    ``[E]`` with ``slots [E, T, K, D]``, ``action [E, T-1, A]`` and ``reward [E, T-1, 1]``
+    (``reward[:, t]`` follows ``action[:, t]``, observed in ``slots[:, t + 1]``)."""
+    was_training = world_model.training
+    world_model.eval()
+    encoder = world_model.slot_encoder
+    eps = dataset.episodes()
+    if eps.shape[1] < 2:
+        raise ValueError(f"encode_episodes needs episodes of >= 2 steps; the dataset's have {eps.shape[1]}.")
+    gen = torch.Generator().manual_seed(seed)
+    out = []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=eps.shape[0], desc="encode episodes", unit="ep", dynamic_ncols=True)
+    try:
+        for a in range(0, eps.shape[0], episodes_per_batch):
+            ep = eps[a : a + episodes_per_batch]
+            pixels = ep.get("pixels")
+            e, t = pixels.shape[:2]
+            tokens = world_model.tokenizer.encode(pixels.reshape(e * t, *pixels.shape[2:])).reshape(e, t, -1)
+            slots = [encoder.encode(tokens[:, 0], generator=gen)[0]]
+            for i in range(1, t):
+                slots.append(encoder.encode(tokens[:, i], slots=slots[-1])[0])
+            fields = {"slots": torch.stack(slots, 1), "action": ep.get("action")[:, :-1].float(),
+                      "reward": ep.get(("next", "reward"))[:, :-1].float()}  # fmt: skip
+            out.append(TensorDict(fields, batch_size=[e]))
+            if bar is not None:
+                bar.update(e)
+    finally:
+        world_model.train(was_training)
+        if bar is not None:
+            bar.close()
+    return torch.cat(out)
+
+
+def episode_transitions(episodes: TensorDict) -> TensorDict:
+    """Episodes from :func:`encode_episodes` as one-step transitions ``[E * (T-1)]`` with
+    ``slots``, ``next_slots``, ``action`` and ``reward`` (what :func:`fit_heads` and
+    :func:`head_errors` take)."""
+    s = episodes["slots"]
+    fields = {"slots": s[:, :-1], "next_slots": s[:, 1:], "action": episodes["action"], "reward": episodes["reward"]}
+    return TensorDict(fields, batch_size=[s.shape[0], s.shape[1] - 1]).reshape(-1)
+
+
+def _windows(episodes: TensorDict, n: int, horizon: int, generator: torch.Generator) -> tuple[torch.Tensor, ...]:
+    """``n`` random windows: ``slots [n, H+1, K, D]``, ``action [n, H, A]``, ``reward [n, H, 1]``."""
+    e = torch.randint(0, episodes.shape[0], (n, 1), generator=generator)
+    t = torch.randint(0, episodes["action"].shape[1] - horizon + 1, (n, 1), generator=generator)
+    steps = t + torch.arange(horizon + 1)
+    return episodes["slots"][e, steps], episodes["action"][e, steps[:, :-1]], episodes["reward"][e, steps[:, :-1]]
+
+
+def _imagine(world_model, slots: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """The slot-space head rolled out from ``slots [n, K, D]`` over ``actions [n, H, A]``:
+    ``[n, H, K, D]``."""
+    sd = world_model.slot_dynamics
+    out = []
+    for k in range(actions.shape[1]):
+        slots = sd.step(slots, actions[:, k])
+        out.append(slots)
+    return torch.stack(out, 1)
+
+
+def _check_horizon(episodes: TensorDict, horizon: int) -> None:
+    if not isinstance(horizon, int) or horizon < 1:
+        raise ValueError(f"horizon must be an int >= 1; got {horizon!r}.")
+    if horizon > episodes["action"].shape[1]:
+        raise ValueError(
+            f"horizon {horizon} is longer than the episodes' {episodes['action'].shape[1]} transitions; "
+            "use a shorter horizon."
+        )
+
+
+def _r2(prediction: torch.Tensor, target: torch.Tensor) -> float:
+    var = float(target.var())
+    return 1.0 - float(F.mse_loss(prediction, target)) / var if var > 0 else float("nan")
+
+
+@torch.no_grad()
+def rollout_errors(
+    world_model, episodes: TensorDict, horizons=(1, 3, 5), *, windows: int = 4096, seed: int = 1
+) -> dict[str, dict[str, float]]:
+    """How the slot-space head's imagined slots and the reward head read on them hold up over
+    several steps, on ``windows`` random windows of ``episodes`` (from :func:`encode_episodes`).
+    Per horizon ``h``:
+
+    - ``slots_mse``: imagined slots h steps ahead against the encoded frame's, beside ``copy_mse``
+      (the start slots as the prediction) and their ratio ``slots_vs_copy``.
+    - ``reward_r2``: the reward head on the imagined slots against the reward of step h;
+      ``reward_r2_encoded`` is the same head on the encoded frame (what a perfect head would give).
+    """
+    if world_model.slot_dynamics is None:
+        raise ValueError("rollout_errors needs the slot-space head (COMPASConfig.dynamics.kind='slots').")
+    head = _reward_head(world_model)
+    out = {}
+    for h in horizons:
+        _check_horizon(episodes, h)
+        slots, actions, reward = _windows(episodes, windows, h, torch.Generator().manual_seed(seed))
+        imagined = _imagine(world_model, slots[:, 0], actions)[:, -1]
+        target, r = slots[:, -1], reward[:, -1]
+        mse, copy = float(F.mse_loss(imagined, target)), float(F.mse_loss(slots[:, 0], target))
+        out[str(h)] = {"slots_mse": mse, "copy_mse": copy, "slots_vs_copy": mse / copy if copy > 0 else float("nan"),
+                       "reward_r2": _r2(head(imagined), r), "reward_r2_encoded": _r2(head(target), r)}  # fmt: skip
+    return out
+
+
+def fit_heads_rollout(
+    world_model,
+    episodes: TensorDict,
+    *,
+    horizon: int,
+    steps: int,
+    batch_size: int = 256,
+    lr: float = 1e-3,
+    seed: int = 0,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Fit the reward head and the slot-space head on ``horizon``-step windows of ``episodes``
+    (from :func:`encode_episodes`), as a planner uses them: the slot-space head is rolled out
+    from the window's first slots over its actions, and at each imagined step
+
+    - the imagined slots are pulled to the encoded frame's (slot MSE, over the copy MSE of one step),
+    - the reward head read on the imagined slots is pulled to the real reward (squared error over
+      the reward's variance); its gradient reaches the slot-space head too, so the rollout keeps
+      what the reward depends on,
+
+    and the reward head is also fitted on the encoded frames. ``horizon=1`` is one-step fitting
+    (:func:`fit_heads`) with the two losses scaled alike. Adam with a cosine-annealed ``lr``;
+    every other parameter stays as it is. Returns the last losses."""
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1; got {steps}.")
+    if world_model.slot_dynamics is None:
+        raise ValueError("fit_heads_rollout needs the slot-space head (COMPASConfig.dynamics.kind='slots').")
+    _check_horizon(episodes, horizon)
+    head, sd = _reward_head(world_model), world_model.slot_dynamics
+    s = episodes["slots"]
+    slot_scale = float(F.mse_loss(s[:, :-1], s[:, 1:])) or 1.0
+    reward_scale = float(episodes["reward"].var()) or 1.0
+    params = list(head.parameters()) + list(sd.parameters())
+    opt = torch.optim.Adam(params, lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    gen = torch.Generator().manual_seed(seed)
+    head.train()
+    sd.train()
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=steps, desc=f"fit heads ({horizon}-step rollouts)", unit="step", dynamic_ncols=True,
+                   mininterval=1.0)  # fmt: skip
+    losses: dict[str, float] = {}
+    with torch.enable_grad():
+        for _ in range(steps):
+            slots, actions, reward = _windows(episodes, batch_size, horizon, gen)
+            imagined = _imagine(world_model, slots[:, 0], actions)  # [B, H, K, D]
+            loss_slots = F.mse_loss(imagined, slots[:, 1:])
+            loss_imagined = F.mse_loss(head(imagined.flatten(0, 1)), reward.flatten(0, 1))
+            loss_encoded = F.mse_loss(head(slots[:, 1:].flatten(0, 1)), reward.flatten(0, 1))
+            loss = loss_slots / slot_scale + (loss_imagined + loss_encoded) / reward_scale
+            losses = {"slots": float(loss_slots.detach()), "reward_imagined": float(loss_imagined.detach()),
+                      "reward_encoded": float(loss_encoded.detach())}  # fmt: skip
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    world_model.eval()
+    return losses

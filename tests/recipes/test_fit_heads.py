@@ -1,0 +1,50 @@
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.recipes.test_train import _args, _run
+from torchrl_compas.pretrained import load_pretrained
+
+pytest.importorskip("hydra")
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _fit(*args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(ROOT / "recipes" / "fit_heads.py"), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+
+
+def test_fit_heads_on_rollouts_with_a_fresh_larger_slot_head_improves_the_rollouts_and_keeps_the_rest(tmp_path):
+    trained = _run(_args(tmp_path, "run", "model.dynamics=slots", "validation.curve_horizons=[]"))
+    assert trained.returncode == 0, trained.stderr[-3000:]
+    run, out = tmp_path / "run", tmp_path / "heads"
+    res = _fit(str(run), "--horizon", "3", "--steps", "60", "--batch-size", "16", "--lr", "3e-3",
+               "--new-slot-head", "2", "32", "--out", str(out))  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    report = json.loads((out / "heads.json").read_text())
+    assert report["horizon"] == 3 and report["fitted_episodes"] == 4
+    before, after = report["before"]["rollouts"], report["after"]["rollouts"]
+    assert set(after) == {"1", "3", "5"}
+    for h in ("1", "3", "5"):  # the fresh head starts as the copy transition
+        assert before[h]["slots_vs_copy"] == pytest.approx(1.0, abs=1e-6)
+    assert after["3"]["slots_vs_copy"] < 0.99
+    assert "3 steps: slots" in res.stdout
+    model = load_pretrained(out)  # the run folder describes its new head
+    assert len(model.slot_dynamics.dynamics.encoder.layers) == 2
+    assert model.slot_dynamics.dynamics.slot_in[1].out_features == 32
+    old, new = load_pretrained(run).state_dict(), model.state_dict()
+    head = {n for n, _ in model.named_parameters() if n.startswith("module.0.")}
+    assert head and all(torch.equal(old[k], new[k]) for k in new if k not in head and not k.startswith("module.1."))
+    bad = _fit(str(run), "--horizon", "0")
+    assert bad.returncode != 0 and "--horizon" in bad.stderr
+    odd = _fit(str(run), "--new-slot-head", "2", "31", "--steps", "1")  # 31 does not split into the tiny head's 2 heads
+    assert odd.returncode != 0 and "--new-slot-head 2 31" in odd.stderr and "divisible" in odd.stderr
