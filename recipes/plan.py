@@ -61,6 +61,11 @@ def _ci(values) -> str:
     return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
 
 
+def _ci_of(ci: tuple[float, float, float]) -> str:
+    m, lo, hi = ci
+    return f"{m:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+
+
 def _untrained(args) -> tuple:
     torch.manual_seed(args.seed)
     cfg = COMPASConfig.tiny() if args.preset == "tiny" else COMPASConfig.paper_trifinger()
@@ -202,20 +207,34 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
             print(f"{key}: final cube-to-goal distance {_ci(-f for f in r['final_rewards'])} m, "
                   f"return {_ci(r['returns'])}{speed}, {r['wall_s']:.0f} s")  # fmt: skip
 
+    # paired differences of the final distance (the same initial states): against random actions,
+    # and against parked fingertips (the cube stays where it starts: a planner that only keeps
+    # still reaches it, so control shows as a negative difference to it)
+    refs = {ref: key for ref, key in (("random", "random"), ("parked", "fingers parked (the cube stays put)"))
+            if key in results}  # fmt: skip
+    for key, r in results.items():
+        for ref, ref_key in refs.items():
+            if ref_key != key:
+                pairs = zip(r["final_rewards"], results[ref_key]["final_rewards"], strict=True)
+                r[f"final_distance_minus_{ref}_ci"] = mean_ci([ref_reward - reward for reward, ref_reward in pairs])
     lines = [
-        "| policy | final cube-to-goal distance (m), mean [95% CI] | return, mean [95% CI] | actions/s | wall (s) |",
-        "|---|---|---|---|---|",
+        "| policy | final cube-to-goal distance (m), mean [95% CI] | "
+        + "".join(f"minus {ref}, paired | " for ref in refs)
+        + "return, mean [95% CI] | actions/s | wall (s) |",
+        "|---|---|" + "---|" * len(refs) + "---|---|---|",
     ]
     for key, r in results.items():
         speed = f"{r['actions_per_s']:.2f}" if "actions_per_s" in r and key.startswith(("cem", "mppi")) else "-"
-        lines.append(f"| {key} | {_ci(-f for f in r['final_rewards'])} | {_ci(r['returns'])} | {speed} | "
+        paired = "".join(f"{_ci_of(r[f'final_distance_minus_{ref}_ci'])} | " if f"final_distance_minus_{ref}_ci" in r
+                         else "- | " for ref in refs)  # fmt: skip
+        lines.append(f"| {key} | {_ci(-f for f in r['final_rewards'])} | {paired}{_ci(r['returns'])} | {speed} | "
                      f"{r['wall_s']:.0f} |")  # fmt: skip
     repeat = f" of {args.action_repeat} control periods" if args.action_repeat != 1 else ""
     mppi = f", MPPI initial std {args.init_std:g}" + (", warm-started" if args.warm_start else "")
     caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps{repeat} (seed {args.seed}, the same "
                f"initial states for every policy); model: {source}; horizon {args.horizon}, "
                f"{args.candidates} candidates, {args.optim_steps} refinements, CEM top-{args.top_k}{mppi}. 95% CIs: "
-               f"Student t over episodes.")  # fmt: skip
+               f"Student t over episodes; paired: the per-episode difference of final distances.")  # fmt: skip
     text = "\n".join(["### Planning: TriFinger Push", "", *lines, "", caption, ""])
     if args.drift and dataset is not None:
         drift_lines, results["drift"] = drift(world_model, dataset, [1, 3, 5], args.seed, out)

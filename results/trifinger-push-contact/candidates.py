@@ -4,7 +4,10 @@ run's action repeat), draw C random action sequences of H steps, as a planner's 
 does, and score each twice: by the model's imagined return (slot head, reward head) and by its
 true return, simulating it from a copy of the MuJoCo state. Per start state: the rank correlation
 of the two, and the true return of the model's best candidate against the candidates' mean and
-the true best (what one step of "pick the best imagined candidate" gains).
+the true best (what one step of "pick the best imagined candidate" gains). The same for a third
+score, the reward head read on the real frames of each candidate, re-encoded (slot attention
+started at the previous frame's slots): what the reward head and the encoder would rank with a
+perfect slot-space head (``*_encoded_real``).
 
     python results/trifinger-push-contact/candidates.py RUN [STARTS] [C] [H] > OUT.json
 """
@@ -35,20 +38,23 @@ def spearman(a: torch.Tensor, b: torch.Tensor) -> float:
     return float((a * b).sum() / (a.norm() * b.norm() + 1e-12))
 
 
-def true_returns(env: TriFingerEnv, actions: np.ndarray) -> np.ndarray:
-    """Each candidate ``actions [C, H, 9]`` simulated from the env's current state."""
+def true_returns(env: TriFingerEnv, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each candidate ``actions [C, H, 9]`` simulated from the env's current state: the returns
+    ``[C]`` and the frames ``[C, H, 3, S, S]``."""
     qpos, qvel, ctrl = env.data.qpos.copy(), env.data.qvel.copy(), env.data.ctrl.copy()
-    out = []
+    out, frames = [], []
     for seq in actions:
-        total = 0.0
+        total, seen = 0.0, []
         for a in seq:
             env.data.ctrl[:] = env._targets_from_action(a)
             env._mujoco.mj_step(env.model, env.data, nstep=10 * env.action_repeat)
             total += env._reward()
+            seen.append(env._render()[0])
         out.append(total)
+        frames.append(np.stack(seen))
         env.data.qpos[:], env.data.qvel[:], env.data.ctrl[:] = qpos, qvel, ctrl
         env._mujoco.mj_forward(env.model, env.data)
-    return np.array(out)
+    return np.array(out), np.stack(frames)
 
 
 def main(run: str, starts: int = 40, c: int = 64, h: int = 3) -> dict:
@@ -70,20 +76,29 @@ def main(run: str, starts: int = 40, c: int = 64, h: int = 3) -> dict:
                 a = a.numpy()
             obs, *_ = env.step(a)
         actions = rng.uniform(-1, 1, (c, h, 9)).astype(np.float32)
-        real = torch.from_numpy(true_returns(env, actions))
+        real, frames = true_returns(env, actions)
+        real = torch.from_numpy(real)
         start = model_env.reset(TensorDict({"pixels": torch.from_numpy(obs["pixels"])[None].expand(c, -1, -1, -1)},
                                            batch_size=[c]))  # fmt: skip
         rollout = model_env.rollout(h, policy=ActionSequence(torch.from_numpy(actions)), auto_reset=False,
                                     tensordict=start, break_when_any_done=False)  # fmt: skip
         imagined = rollout["next", "reward"].sum(1).reshape(-1).double()
-        pick = int(imagined.argmax())
+        slots, encoded = start["slots"], torch.zeros(c, dtype=torch.float64)
+        for t in range(h):  # the real frames, re-encoded: a perfect slot-space head's rollout
+            slots = wm.slot_encoder.encode(wm.tokenizer.encode(torch.from_numpy(frames[:, t])), slots=slots)[0]
+            encoded += wm.reward_model.module(slots).view(-1).double()
+        pick, pick_real = int(imagined.argmax()), int(encoded.argmax())
         rows.append({"spearman": spearman(imagined, real), "true_of_pick": float(real[pick]),
+                     "spearman_encoded_real": spearman(encoded, real),
+                     "true_of_pick_encoded_real": float(real[pick_real]),
                      "true_mean": float(real.mean()), "true_best": float(real.max()),
                      "true_spread": float(real.max() - real.min())})  # fmt: skip
     keys = rows[0].keys()
     summary = {k: float(np.mean([r[k] for r in rows])) for k in keys}
     summary["pick_minus_mean_per_step_m"] = (summary["true_of_pick"] - summary["true_mean"]) / h
     summary["best_minus_mean_per_step_m"] = (summary["true_best"] - summary["true_mean"]) / h
+    encoded_gain = summary["true_of_pick_encoded_real"] - summary["true_mean"]
+    summary["pick_encoded_real_minus_mean_per_step_m"] = encoded_gain / h
     return {"run": run, "starts": starts, "candidates": c, "horizon": h, "action_repeat": repeat,
             "mean_over_starts": summary, "per_start": rows}  # fmt: skip
 

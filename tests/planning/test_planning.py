@@ -128,8 +128,8 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
 
     root = Path(__file__).resolve().parents[2]
     cmd = [sys.executable, str(root / "recipes" / "plan.py"), "--preset", "tiny", "--episodes", "2", "--steps", "3",
-           "--planners", "mppi", "cem", "random", "scripted", "--dynamics", "tokens", "slots", "--candidates", "8",
-           "--action-repeat", "2", "--out", str(tmp_path)]  # fmt: skip
+           "--planners", "mppi", "cem", "random", "parked", "scripted", "--dynamics", "tokens", "slots",
+           "--candidates", "8", "--action-repeat", "2", "--out", str(tmp_path)]  # fmt: skip
     res = subprocess.run(
         cmd, capture_output=True, text=True, cwd=root, timeout=300, env={**__import__("os").environ, "MUJOCO_GL": "egl"}
     )
@@ -144,6 +144,11 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
     assert len(random["returns"]) == 2 and "actions_per_s" not in random and mppi["actions_per_s"] > 0
     # Push's reward is minus the cube-to-goal distance: the reported distance is its negation
     assert mppi["final_distance"][0] == pytest.approx(-mppi["final_reward"][0]) and mppi["final_distance"][0] > 0
+    # the paired differences: per-episode distances minus random's (parked's), whose mean is the difference of means
+    assert "| minus random, paired | minus parked, paired |" in table
+    diff = mppi["final_distance_minus_random_ci"]
+    assert diff[0] == pytest.approx(mppi["final_distance_ci"][0] - random["final_distance_ci"][0])
+    assert diff[1] <= diff[0] <= diff[2] and "final_distance_minus_random_ci" not in random
 
 
 @pytest.mark.parametrize("discrete", [False, True])
