@@ -147,7 +147,7 @@ def main() -> None:
         train, held = kept(train), kept(held)
         extra = None if extra is None else kept(extra)
     report["fitted_episodes"] = train.shape[0]
-    horizons = [h for h in (1, 3, 5) if h <= held["action"].shape[1]]
+    horizons = [h for h in (1, 3, 5) if h + 1 <= held["action"].shape[1]]
 
     def measure(episodes: TensorDict) -> dict:
         out = head_errors(world_model, episode_transitions(episodes))
@@ -185,7 +185,8 @@ def main() -> None:
         if "dynamics_vs_copy" in e:
             line += f", slot-space MSE {e['dynamics_mse']:.4f} = {e['dynamics_vs_copy']:.2f} x copying the slots"
         for h, r in e.get("rollouts", {}).items():
-            line += f"; {h} steps: slots {r['slots_vs_copy']:.2f} x copying, reward R^2 {r['reward_r2']:.3f}"
+            line += (f"; {h} steps: slots {r['slots_vs_copy']:.2f} x copying, reward R^2 {r['reward_r2']:.3f}, "
+                     f"its change {r['reward_change_r2']:.3f}")  # fmt: skip
         split = f"{args.extra_eval}, {extra.shape[0]}" if when.startswith("extra") else f"eval split, {held.shape[0]}"
         print(line + f" ({split} episodes)")
     print(f"wrote {out} (checkpoint.pt, heads.json) in {report['wall_s']:.0f} s")

@@ -112,6 +112,8 @@ def test_rollout_fitting_learns_known_multi_step_dynamics_and_reward_and_nothing
         assert after[h]["slots_vs_copy"] < 0.15, (h, after[h])
         assert after[h]["reward_r2"] > 0.8 > before[h]["reward_r2"], (h, after[h])
         assert after[h]["reward_r2_encoded"] > 0.8
+        # the copy predicts no change of the reward (R^2 about 0 or below); the fitted rollout predicts it
+        assert before[h]["reward_change_r2"] < 0.01 and after[h]["reward_change_r2"] > 0.5, (h, after[h])
     for n, p in wm.named_parameters():
         if n in frozen:
             assert torch.equal(p, frozen[n]), n

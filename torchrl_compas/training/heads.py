@@ -233,13 +233,17 @@ def rollout_errors(
     world_model, episodes: TensorDict, horizons=(1, 3, 5), *, windows: int = 4096, seed: int = 1
 ) -> dict[str, dict[str, float]]:
     """How the slot-space head's imagined slots and the reward head read on them hold up over
-    several steps, on ``windows`` random windows of ``episodes`` (from :func:`encode_episodes`).
+    several steps, on ``windows`` random windows of ``episodes`` (from :func:`encode_episodes`;
+    each window starts at a frame with a known reward, its episode's second frame or later).
     Per horizon ``h``:
 
     - ``slots_mse``: imagined slots h steps ahead against the encoded frame's, beside ``copy_mse``
       (the start slots as the prediction) and their ratio ``slots_vs_copy``.
     - ``reward_r2``: the reward head on the imagined slots against the reward of step h;
       ``reward_r2_encoded`` is the same head on the encoded frame (what a perfect head would give).
+    - ``reward_change_r2`` (and ``_encoded``): the same for the change of the reward over the h
+      steps, the head's reading at the start subtracted. A planner compares sequences from one
+      start, so this is the part that ranks them; the reward itself is mostly the start state's.
     """
     if world_model.slot_dynamics is None:
         raise ValueError("rollout_errors needs the slot-space head (COMPASConfig.dynamics.kind='slots').")
@@ -247,12 +251,21 @@ def rollout_errors(
     out = {}
     for h in horizons:
         _check_horizon(episodes, h)
-        slots, actions, reward = _windows(episodes, windows, h, torch.Generator().manual_seed(seed))
-        imagined = _imagine(world_model, slots[:, 0], actions)[:, -1]
+        if h + 1 > episodes["action"].shape[1]:
+            raise ValueError(
+                f"horizon {h} needs episodes of > {h + 1} transitions (a window starts after a known reward); "
+                f"these have {episodes['action'].shape[1]}."
+            )
+        slots, actions, reward = _windows(episodes, windows, h + 1, torch.Generator().manual_seed(seed))
+        start, before = slots[:, 1], reward[:, 0]  # the window proper starts after its first transition
+        imagined = _imagine(world_model, start, actions[:, 1:])[:, -1]
         target, r = slots[:, -1], reward[:, -1]
-        mse, copy = float(F.mse_loss(imagined, target)), float(F.mse_loss(slots[:, 0], target))
+        mse, copy = float(F.mse_loss(imagined, target)), float(F.mse_loss(start, target))
+        at_start = head(start)
         out[str(h)] = {"slots_mse": mse, "copy_mse": copy, "slots_vs_copy": mse / copy if copy > 0 else float("nan"),
-                       "reward_r2": _r2(head(imagined), r), "reward_r2_encoded": _r2(head(target), r)}  # fmt: skip
+                       "reward_r2": _r2(head(imagined), r), "reward_r2_encoded": _r2(head(target), r),
+                       "reward_change_r2": _r2(head(imagined) - at_start, r - before),
+                       "reward_change_r2_encoded": _r2(head(target) - at_start, r - before)}  # fmt: skip
     return out
 
 
