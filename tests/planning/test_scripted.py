@@ -61,3 +61,34 @@ def test_epsilon_policy_keeps_the_experts_action_at_zero_and_draws_from_the_spec
     assert spec.is_in(mixed) and torch.equal(mixed[~replaced], expert[~replaced])
     with pytest.raises(ValueError, match="epsilon must lie in"):
         EpsilonPolicy(PushExpert(), 1.5, spec)
+
+
+def test_control_shows_the_policy_the_seeded_initial_state_at_its_first_step():
+    """The collector makes its first observation with an unseeded reset before it is seeded; the
+    first action of a policy that reads observations came from that stale state (a different
+    one at every run: the expert's first-episode return varied from -2.2 to -3.7)."""
+    from tensordict.nn import TensorDictModuleBase
+
+    from torchrl_compas.envs import make_env
+
+    def make():
+        return make_env("trifinger_push", 32, max_episode_steps=2)
+
+    class FirstSeen(TensorDictModuleBase):
+        in_keys, out_keys = ["object_poses"], ["action"]
+
+        def __init__(self):
+            super().__init__()
+            self.seen: list[torch.Tensor] = []
+
+        def forward(self, td):
+            self.seen.append(td["object_poses"].clone())
+            return td.set("action", torch.zeros(*td.batch_size, 9))
+
+    runs = []
+    for _ in range(2):
+        policy = FirstSeen()
+        control(make, policy, episodes=1, steps=2, seed=5)
+        runs.append(policy.seen[-2])  # the first of the 2 steps (the collector probes the policy before)
+    seeded = make().reset(seed=5)["object_poses"]
+    assert torch.equal(runs[0], seeded) and torch.equal(runs[1], seeded)

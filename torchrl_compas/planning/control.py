@@ -58,6 +58,10 @@ def control(
         auto_register_policy_transforms=False,
     )
     collector.set_seed(seed)
+    # the collector made its first observation with an unseeded reset, before set_seed: reset it
+    # again with the seed, else a policy that reads observations (a planner, the expert) acts on
+    # another initial state at its first step (of a different one at every run)
+    collector.reset(seed=seed)
     returns, finals = [], []
     bar = None
     if progress:
