@@ -9,7 +9,7 @@ score, the reward head read on the real frames of each candidate, re-encoded (sl
 started at the previous frame's slots): what the reward head and the encoder would rank with a
 perfect slot-space head (``*_encoded_real``).
 
-    python results/trifinger-push-contact/candidates.py RUN [STARTS] [C] [H] > OUT.json
+    python results/trifinger-push-contact/candidates.py RUN [STARTS] [C] [H] [slots|tokens] > OUT.json
 """
 
 from __future__ import annotations
@@ -57,12 +57,12 @@ def true_returns(env: TriFingerEnv, actions: np.ndarray) -> tuple[np.ndarray, np
     return np.array(out), np.stack(frames)
 
 
-def main(run: str, starts: int = 40, c: int = 64, h: int = 3) -> dict:
+def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "slots") -> dict:
     torch.manual_seed(0)
     wm, dataset, cfg = load_run(run, "cpu", None)
     repeat = collection_options(cfg)["action_repeat"]
     size = wm.config.tokenizer.image_size
-    model_env = COMPASEnv(wm.with_dynamics("slots"), dataset.data["pixels"][:4], seed=0)
+    model_env = COMPASEnv(wm.with_dynamics(dynamics), dataset.data["pixels"][:4], seed=0)
     env = TriFingerEnv("push", image_size=size, labels=False, action_repeat=repeat)
     expert, rng = PushExpert(), np.random.default_rng(0)
     rows = []
@@ -99,11 +99,11 @@ def main(run: str, starts: int = 40, c: int = 64, h: int = 3) -> dict:
     summary["best_minus_mean_per_step_m"] = (summary["true_best"] - summary["true_mean"]) / h
     encoded_gain = summary["true_of_pick_encoded_real"] - summary["true_mean"]
     summary["pick_encoded_real_minus_mean_per_step_m"] = encoded_gain / h
-    return {"run": run, "starts": starts, "candidates": c, "horizon": h, "action_repeat": repeat,
+    return {"run": run, "dynamics": dynamics, "starts": starts, "candidates": c, "horizon": h, "action_repeat": repeat,
             "mean_over_starts": summary, "per_start": rows}  # fmt: skip
 
 
 if __name__ == "__main__":
     torch.set_grad_enabled(False)
-    args = [int(x) for x in sys.argv[2:]]
+    args = [int(x) for x in sys.argv[2:5]] + sys.argv[5:6]
     print(json.dumps(main(sys.argv[1], *args), indent=1))
