@@ -6,7 +6,12 @@ them on a frozen, trained representation is the same objective run for longer: t
 the slots of frame t+1 encoded from slot attention started at the slots of frame t (slot k stays
 object k) and the reward ``("next", "reward")``.
 
-Dimensions: T transitions, K slots, D slot width, A action size.
+A planner scores rollouts of several steps, which one-step fitting leaves unfitted:
+:func:`encode_episodes` encodes whole episodes, :func:`fit_heads_rollout` fits the slot-space
+head's H-step rollouts and the reward read on them, and :func:`rollout_errors` measures them,
+the reward's change over the rollout included (what ranks a planner's candidates).
+
+Dimensions: T transitions (or steps of an episode), E episodes, K slots, D slot width, A action size.
 """
 
 from __future__ import annotations
