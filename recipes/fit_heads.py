@@ -52,6 +52,13 @@ from torchrl_compas.training.heads import (
 )
 
 
+def _slot_head_keys(world_model) -> set[str]:
+    """The state-dict names of ``world_model``'s slot-space head tensors."""
+    head = {id(t) for t in [*world_model.slot_dynamics.parameters(), *world_model.slot_dynamics.buffers()]}
+    tensors = dict(world_model.named_parameters()) | dict(world_model.named_buffers())
+    return {name for name, t in tensors.items() if id(t) in head}
+
+
 def fresh_slot_head(description: dict, world_model, layers: int, width: int) -> tuple[dict, torch.nn.Module]:
     """The model ``description`` with a slot-space head of ``layers`` x ``width``, and that model
     with ``world_model``'s weights everywhere but in the new head (which starts as the copy)."""
@@ -65,14 +72,10 @@ def fresh_slot_head(description: dict, world_model, layers: int, width: int) -> 
         fresh = build(description)
     except ValueError as err:
         raise SystemExit(f"--new-slot-head {layers} {width}: {err}") from err
-    head = {id(t) for t in [*world_model.slot_dynamics.parameters(), *world_model.slot_dynamics.buffers()]}
-    tensors = dict(world_model.named_parameters()) | dict(world_model.named_buffers())
-    old_head = {n for n, t in tensors.items() if id(t) in head}
+    old_head = _slot_head_keys(world_model)
     kept = {k: v for k, v in world_model.state_dict().items() if k not in old_head}
     result = fresh.load_state_dict(kept, strict=False)
-    new_head = {id(t) for t in [*fresh.slot_dynamics.parameters(), *fresh.slot_dynamics.buffers()]}
-    fresh_tensors = dict(fresh.named_parameters()) | dict(fresh.named_buffers())
-    left = [k for k in result.missing_keys if id(fresh_tensors.get(k)) not in new_head]
+    left = [k for k in result.missing_keys if k not in _slot_head_keys(fresh)]
     if left or result.unexpected_keys:
         raise RuntimeError(f"--new-slot-head: weights not carried over: {left + list(result.unexpected_keys)}")
     return description, fresh.eval()

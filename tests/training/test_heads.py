@@ -63,13 +63,17 @@ def test_fitting_the_heads_learns_a_known_reward_and_dynamics_and_nothing_else()
         fit_heads(wm, fit, steps=0)
 
 
-def test_encoded_transitions_pair_each_frame_with_the_next(tmp_path):
+def _shapes_episodes_and_model(tmp_path):
+    """3 Shapes episodes of 5 steps at 20 px, and a tiny slot-head model that reads them."""
     path = collect_dataset("shapes", tmp_path / "s", episodes=3, steps=5, seed=0, image_size=20, progress=False)
-    ds = load_dataset(path)
     cfg = COMPASConfig.tiny()
     cfg.tokenizer = TokenizerConfig(image_size=20, vocab_size=32, hidden=16)
     cfg.dynamics = dataclasses.replace(cfg.dynamics, kind="slots")
-    wm = make_compas_world_model(cfg, OneHot(20)).eval()
+    return load_dataset(path), make_compas_world_model(cfg, OneHot(20)).eval()
+
+
+def test_encoded_transitions_pair_each_frame_with_the_next(tmp_path):
+    ds, wm = _shapes_episodes_and_model(tmp_path)
     tr = encode_transitions(wm, ds, episodes_per_batch=2)
     assert tr.shape == (3 * 4,)  # 4 transitions per 5-step episode
     eps = ds.episodes()
@@ -153,12 +157,7 @@ def test_rollout_fitting_refuses_bad_horizons_and_models_without_a_slot_head():
 
 
 def test_encoded_episodes_chain_slot_attention_and_give_the_transitions(tmp_path):
-    path = collect_dataset("shapes", tmp_path / "s", episodes=3, steps=5, seed=0, image_size=20, progress=False)
-    ds = load_dataset(path)
-    cfg = COMPASConfig.tiny()
-    cfg.tokenizer = TokenizerConfig(image_size=20, vocab_size=32, hidden=16)
-    cfg.dynamics = dataclasses.replace(cfg.dynamics, kind="slots")
-    wm = make_compas_world_model(cfg, OneHot(20)).eval()
+    ds, wm = _shapes_episodes_and_model(tmp_path)
     ep = encode_episodes(wm, ds, episodes_per_batch=2)
     assert ep.shape == (3,) and ep["slots"].shape == (3, 5, 3, 16) and ep["action"].shape == (3, 4, 20)
     raw = ds.episodes()

@@ -107,6 +107,26 @@ def fit_heads(
     """Fit the reward head and the slot-space head (when there is one) on ``transitions`` for
     ``steps`` Adam steps (cosine-annealed ``lr``); every other parameter stays as it is.
     Returns the last losses."""
+    head = _reward_head(world_model)
+    sd = world_model.slot_dynamics
+    n = transitions.shape[0]
+
+    def batch_loss(gen: torch.Generator) -> tuple[torch.Tensor, dict[str, float]]:
+        b = transitions[torch.randint(0, n, (batch_size,), generator=gen)]
+        loss_r = F.mse_loss(head(b["next_slots"]), b["reward"])
+        loss, losses = loss_r, {"reward": float(loss_r.detach())}
+        if sd is not None:
+            loss_d = F.mse_loss(sd.step(b["slots"], b["action"]), b["next_slots"])
+            loss = loss + loss_d
+            losses["slot_dynamics"] = float(loss_d.detach())
+        return loss, losses
+
+    return _fit(world_model, batch_loss, steps=steps, lr=lr, seed=seed, progress=progress, desc="fit heads")
+
+
+def _fit(world_model, batch_loss, *, steps: int, lr: float, seed: int, progress: bool, desc: str) -> dict[str, float]:
+    """``steps`` Adam steps (cosine-annealed ``lr``) on the reward head and the slot-space head
+    (when there is one) of ``batch_loss(generator) -> (loss, losses)``; returns the last losses."""
     if steps < 1:
         raise ValueError(f"steps must be >= 1; got {steps}.")
     head = _reward_head(world_model)
@@ -118,23 +138,15 @@ def fit_heads(
     head.train()
     if sd is not None:
         sd.train()
-    n = transitions.shape[0]
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=steps, desc="fit heads", unit="step", dynamic_ncols=True, mininterval=1.0)
+        bar = tqdm(total=steps, desc=desc, unit="step", dynamic_ncols=True, mininterval=1.0)
     losses: dict[str, float] = {}
     with torch.enable_grad():
         for _ in range(steps):
-            b = transitions[torch.randint(0, n, (batch_size,), generator=gen)]
-            loss_r = F.mse_loss(head(b["next_slots"]), b["reward"])
-            loss = loss_r
-            losses["reward"] = float(loss_r.detach())
-            if sd is not None:
-                loss_d = F.mse_loss(sd.step(b["slots"], b["action"]), b["next_slots"])
-                loss = loss + loss_d
-                losses["slot_dynamics"] = float(loss_d.detach())
+            loss, losses = batch_loss(gen)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -266,11 +278,11 @@ def rollout_errors(
         imagined = _imagine(world_model, start, actions[:, 1:])[:, -1]
         target, r = slots[:, -1], reward[:, -1]
         mse, copy = float(F.mse_loss(imagined, target)), float(F.mse_loss(start, target))
-        at_start = head(start)
+        at_start, on_imagined, on_target = head(start), head(imagined), head(target)
         out[str(h)] = {"slots_mse": mse, "copy_mse": copy, "slots_vs_copy": mse / copy if copy > 0 else float("nan"),
-                       "reward_r2": _r2(head(imagined), r), "reward_r2_encoded": _r2(head(target), r),
-                       "reward_change_r2": _r2(head(imagined) - at_start, r - before),
-                       "reward_change_r2_encoded": _r2(head(target) - at_start, r - before)}  # fmt: skip
+                       "reward_r2": _r2(on_imagined, r), "reward_r2_encoded": _r2(on_target, r),
+                       "reward_change_r2": _r2(on_imagined - at_start, r - before),
+                       "reward_change_r2_encoded": _r2(on_target - at_start, r - before)}  # fmt: skip
     return out
 
 
@@ -297,45 +309,23 @@ def fit_heads_rollout(
     and the reward head is also fitted on the encoded frames. ``horizon=1`` is one-step fitting
     (:func:`fit_heads`) with the two losses scaled alike. Adam with a cosine-annealed ``lr``;
     every other parameter stays as it is. Returns the last losses."""
-    if steps < 1:
-        raise ValueError(f"steps must be >= 1; got {steps}.")
     if world_model.slot_dynamics is None:
         raise ValueError("fit_heads_rollout needs the slot-space head (COMPASConfig.dynamics.kind='slots').")
     _check_horizon(episodes, horizon)
-    head, sd = _reward_head(world_model), world_model.slot_dynamics
+    head = _reward_head(world_model)
     s = episodes["slots"]
     slot_scale = float(F.mse_loss(s[:, :-1], s[:, 1:])) or 1.0
     reward_scale = float(episodes["reward"].var()) or 1.0
-    params = list(head.parameters()) + list(sd.parameters())
-    opt = torch.optim.Adam(params, lr=lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
-    gen = torch.Generator().manual_seed(seed)
-    head.train()
-    sd.train()
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
 
-        bar = tqdm(total=steps, desc=f"fit heads ({horizon}-step rollouts)", unit="step", dynamic_ncols=True,
-                   mininterval=1.0)  # fmt: skip
-    losses: dict[str, float] = {}
-    with torch.enable_grad():
-        for _ in range(steps):
-            slots, actions, reward = _windows(episodes, batch_size, horizon, gen)
-            imagined = _imagine(world_model, slots[:, 0], actions)  # [B, H, K, D]
-            loss_slots = F.mse_loss(imagined, slots[:, 1:])
-            loss_imagined = F.mse_loss(head(imagined.flatten(0, 1)), reward.flatten(0, 1))
-            loss_encoded = F.mse_loss(head(slots[:, 1:].flatten(0, 1)), reward.flatten(0, 1))
-            loss = loss_slots / slot_scale + (loss_imagined + loss_encoded) / reward_scale
-            losses = {"slots": float(loss_slots.detach()), "reward_imagined": float(loss_imagined.detach()),
+    def batch_loss(gen: torch.Generator) -> tuple[torch.Tensor, dict[str, float]]:
+        slots, actions, reward = _windows(episodes, batch_size, horizon, gen)
+        imagined = _imagine(world_model, slots[:, 0], actions)  # [B, H, K, D]
+        loss_slots = F.mse_loss(imagined, slots[:, 1:])
+        loss_imagined = F.mse_loss(head(imagined.flatten(0, 1)), reward.flatten(0, 1))
+        loss_encoded = F.mse_loss(head(slots[:, 1:].flatten(0, 1)), reward.flatten(0, 1))
+        loss = loss_slots / slot_scale + (loss_imagined + loss_encoded) / reward_scale
+        return loss, {"slots": float(loss_slots.detach()), "reward_imagined": float(loss_imagined.detach()),
                       "reward_encoded": float(loss_encoded.detach())}  # fmt: skip
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            if bar is not None:
-                bar.update(1)
-    if bar is not None:
-        bar.close()
-    world_model.eval()
-    return losses
+
+    return _fit(world_model, batch_loss, steps=steps, lr=lr, seed=seed, progress=progress,
+                desc=f"fit heads ({horizon}-step rollouts)")  # fmt: skip
