@@ -9,10 +9,11 @@ on 2D Shapes.
 **TriFinger Push.** A ``CEMPlanner`` (TorchRL's) or ``ReturnMPPIPlanner`` imagines in
 :class:`~torchrl_compas.envs.COMPASEnv` and controls the real env through a TorchRL ``Collector``:
 every step encodes the camera frame, plans ``--horizon`` steps ahead with the reward head, and
-applies the first action. The default head is the slot-space one (``model.dynamics=slots`` at
-training): the token head decodes every imagined frame token by token and plans two orders of
-magnitude slower (``--dynamics tokens`` to measure it). Reported over ``--episodes`` seeded
-episodes (the same initial states for every policy), against the random policy, fingertips
+applies the first action. ``--warm-start --init-std S`` starts both at their previous plan with
+std S (local moves; CEM is then :class:`ReturnCEMPlanner`). The default head is the slot-space
+one (``model.dynamics=slots`` at training): the token head decodes every imagined frame token by
+token and plans two orders of magnitude slower (``--dynamics tokens`` to measure it). Reported
+over ``--episodes`` seeded episodes (the same initial states for every policy), against the random policy, fingertips
 parked above the arena (the cube stays where it starts) and a scripted expert that reads the true
 cube pose: the final cube-to-goal distance (Push's reward is minus
 that distance) and the return, with 95% Student-t intervals, and the planning speed.
@@ -44,6 +45,7 @@ from torchrl_compas.envs import COMPASEnv, make_env
 from torchrl_compas.planning import (
     CEMPlanner,
     GoalBeamPlanner,
+    ReturnCEMPlanner,
     ReturnMPPIPlanner,
     control,
     goal_planning_policy,
@@ -189,10 +191,15 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
             else:
                 stepping = world_model.with_dynamics(head)  # shares every parameter with world_model
                 imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
-                if name == "cem":
+                gen = torch.Generator(device=args.device).manual_seed(args.seed)
+                if name == "cem" and args.warm_start:  # TorchRL's CEMPlanner always starts at mean 0, std 1
+                    planner = ReturnCEMPlanner(
+                        imagined, args.horizon, args.optim_steps, args.candidates, top_k=args.top_k, generator=gen,
+                        init_std=args.init_std, warm_start=True,
+                    )  # fmt: skip
+                elif name == "cem":
                     planner = CEMPlanner(imagined, args.horizon, args.optim_steps, args.candidates, args.top_k)
                 else:
-                    gen = torch.Generator(device=args.device).manual_seed(args.seed)
                     planner = ReturnMPPIPlanner(
                         imagined, args.horizon, args.optim_steps, args.candidates, generator=gen,
                         init_std=args.init_std, warm_start=args.warm_start,
@@ -230,7 +237,8 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
         lines.append(f"| {key} | {_ci(-f for f in r['final_rewards'])} | {paired}{_ci(r['returns'])} | {speed} | "
                      f"{r['wall_s']:.0f} |")  # fmt: skip
     repeat = f" of {args.action_repeat} control periods" if args.action_repeat != 1 else ""
-    mppi = f", MPPI initial std {args.init_std:g}" + (", warm-started" if args.warm_start else "")
+    mppi = (f", CEM (ReturnCEMPlanner) and MPPI warm-started, initial std {args.init_std:g}" if args.warm_start
+            else f", MPPI initial std {args.init_std:g}")  # fmt: skip
     caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps{repeat} (seed {args.seed}, the same "
                f"initial states for every policy); model: {source}; horizon {args.horizon}, "
                f"{args.candidates} candidates, {args.optim_steps} refinements, CEM top-{args.top_k}{mppi}. 95% CIs: "
@@ -353,9 +361,11 @@ def main() -> None:
     parser.add_argument("--candidates", type=int, default=64, help="Push: CEM / MPPI candidates")
     parser.add_argument("--optim-steps", type=int, default=3, help="Push: CEM / MPPI refinements")
     parser.add_argument("--top-k", type=int, default=8, help="CEM elites")
-    parser.add_argument("--init-std", type=float, default=1.0, help="Push: MPPI's initial action std")
+    parser.add_argument("--init-std", type=float, default=1.0,
+                        help="Push: the initial action std of MPPI (and of CEM with --warm-start)")  # fmt: skip
     parser.add_argument("--warm-start", action="store_true",
-                        help="Push: MPPI starts each step at its previous plan shifted by one step")  # fmt: skip
+                        help="Push: CEM and MPPI start each step at their previous plan shifted by one step, with "
+                             "std --init-std (CEM is then ReturnCEMPlanner: TorchRL's starts at 0, std 1)")  # fmt: skip
     parser.add_argument("--goal-steps", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6], help="Shapes: n")
     parser.add_argument("--budget", type=int, default=None, help="Shapes: steps per goal episode (default 2n + 2)")
     parser.add_argument("--beam", type=int, default=16, help="Shapes: beam width")

@@ -9,7 +9,11 @@ score, the reward head read on the real frames of each candidate, re-encoded (sl
 started at the previous frame's slots): what the reward head and the encoder would rank with a
 perfect slot-space head (``*_encoded_real``).
 
-    python results/trifinger-push-contact/candidates.py RUN [STARTS] [C] [H] [slots|tokens] > OUT.json
+    python results/trifinger-push-contact/candidates.py RUN [STARTS] [C] [H] [slots|tokens] [LOCAL_STD] > OUT.json
+
+``LOCAL_STD`` > 0 draws local candidates instead: the current fingertip targets plus a Gaussian
+random walk of that std per step (in action units), clipped to the action box; what a warm-started
+planner with a small std explores.
 """
 
 from __future__ import annotations
@@ -57,7 +61,7 @@ def true_returns(env: TriFingerEnv, actions: np.ndarray) -> tuple[np.ndarray, np
     return np.array(out), np.stack(frames)
 
 
-def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "slots") -> dict:
+def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "slots", local: float = 0.0) -> dict:
     torch.manual_seed(0)
     wm, dataset, cfg = load_run(run, "cpu", None)
     repeat = collection_options(cfg)["action_repeat"]
@@ -75,7 +79,11 @@ def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "s
                 a = expert(TensorDict({k: torch.from_numpy(np.asarray(obs[k])) for k in expert.in_keys}))["action"]
                 a = a.numpy()
             obs, *_ = env.step(a)
-        actions = rng.uniform(-1, 1, (c, h, 9)).astype(np.float32)
+        if local > 0:  # the current targets plus a random walk
+            current = 2 * (env.data.ctrl - env._ctrl_lo) / (env._ctrl_hi - env._ctrl_lo) - 1
+            actions = np.clip(current + rng.normal(0, local, (c, h, 9)).cumsum(1), -1, 1).astype(np.float32)
+        else:
+            actions = rng.uniform(-1, 1, (c, h, 9)).astype(np.float32)
         real, frames = true_returns(env, actions)
         real = torch.from_numpy(real)
         start = model_env.reset(TensorDict({"pixels": torch.from_numpy(obs["pixels"])[None].expand(c, -1, -1, -1)},
@@ -100,10 +108,10 @@ def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "s
     encoded_gain = summary["true_of_pick_encoded_real"] - summary["true_mean"]
     summary["pick_encoded_real_minus_mean_per_step_m"] = encoded_gain / h
     return {"run": run, "dynamics": dynamics, "starts": starts, "candidates": c, "horizon": h, "action_repeat": repeat,
-            "mean_over_starts": summary, "per_start": rows}  # fmt: skip
+            "local_std": local, "mean_over_starts": summary, "per_start": rows}  # fmt: skip
 
 
 if __name__ == "__main__":
     torch.set_grad_enabled(False)
-    args = [int(x) for x in sys.argv[2:5]] + sys.argv[5:6]
+    args = [int(x) for x in sys.argv[2:5]] + sys.argv[5:6] + [float(x) for x in sys.argv[6:7]]
     print(json.dumps(main(sys.argv[1], *args), indent=1))

@@ -12,7 +12,7 @@ from torchrl.data import Bounded, OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.envs import COMPASEnv
-from torchrl_compas.planning import CEMPlanner, ReturnMPPIPlanner, planning_policy
+from torchrl_compas.planning import CEMPlanner, ReturnCEMPlanner, ReturnMPPIPlanner, planning_policy
 
 TARGET = torch.tensor([0.7, -0.4, 0.2])
 
@@ -52,12 +52,15 @@ def _toy_env(discrete: bool, seed: int = 0) -> COMPASEnv:
     return COMPASEnv(wm, frames, seed=seed)
 
 
-@pytest.mark.parametrize("make", ["cem", "mppi"])
+@pytest.mark.parametrize("make", ["cem", "return_cem", "mppi"])
 def test_planner_finds_the_rewarding_continuous_action(make):
     env = _toy_env(discrete=False)
     torch.manual_seed(0)
     if make == "cem":
         planner = CEMPlanner(env, planning_horizon=2, optim_steps=6, num_candidates=200, top_k=20)
+    elif make == "return_cem":
+        planner = ReturnCEMPlanner(env, planning_horizon=2, optim_steps=6, num_candidates=200, top_k=20,
+                                   generator=torch.Generator().manual_seed(0))  # fmt: skip
     else:
         planner = ReturnMPPIPlanner(
             env, planning_horizon=2, optim_steps=6, num_candidates=200, generator=torch.Generator().manual_seed(0)
@@ -88,12 +91,14 @@ def test_mppi_warm_start_begins_at_the_shifted_previous_plan_and_restarts_at_is_
     assert torch.allclose(planner(start.clone())["action"], torch.zeros(3))
 
 
-@pytest.mark.parametrize("make", ["cem", "mppi"])
+@pytest.mark.parametrize("make", ["cem", "return_cem", "mppi"])
 def test_planner_picks_the_rewarding_discrete_action_and_stays_in_the_spec(make):
     env = _toy_env(discrete=True)
     torch.manual_seed(1)
     if make == "cem":
         planner = CEMPlanner(env, planning_horizon=1, optim_steps=4, num_candidates=64, top_k=8)
+    elif make == "return_cem":
+        planner = ReturnCEMPlanner(env, planning_horizon=1, optim_steps=4, num_candidates=64, top_k=8)
     else:
         planner = ReturnMPPIPlanner(env, planning_horizon=1, optim_steps=4, num_candidates=64)
     out = planner(env.reset())
@@ -112,12 +117,39 @@ def test_planning_policy_acts_on_pixels_within_the_spec():
     assert action.shape == (3,) and env.action_spec.is_in(action)
 
 
+def test_return_cem_moves_to_the_elites_and_warm_starts_at_the_shifted_plan():
+    """One refinement with all candidates equal but one, the best: with top_k=1 the refined mean
+    is that candidate and its std the floor. A warm-started call with no spread (init_std 0)
+    returns the previous plan's second action; at ``is_init`` it starts at 0 again."""
+    env = _toy_env(discrete=False)
+    gen = torch.Generator().manual_seed(0)
+    planner = ReturnCEMPlanner(env, planning_horizon=2, optim_steps=6, num_candidates=200, top_k=20, generator=gen,
+                               warm_start=True, min_std=0.01)  # fmt: skip
+    actions = torch.zeros(4, 2, 3)
+    actions[2] = TARGET
+    returns = torch.tensor([[-1.0], [-1.0], [0.0], [-1.0]])
+    planner.top_k = 1
+    mean, std = planner._refine(actions, returns, 0)
+    assert torch.equal(mean[0], actions[2]) and torch.equal(std, torch.full((1, 2, 3), 0.01))
+    planner.top_k = 20
+    start = env.reset()
+    planner(start.clone())
+    plan = planner.last_plan["actions"].clone()
+    assert (plan[1] - TARGET).abs().max() < 0.2, plan
+    planner.num_candidates, planner.top_k, planner.optim_steps, planner.init_std, planner.min_std = 2, 2, 1, 0.0, 0.0
+    assert torch.allclose(planner(start.clone())["action"], plan[1])
+    assert torch.allclose(planner(start.clone().set("is_init", torch.ones(1, dtype=torch.bool)))["action"],
+                          torch.zeros(3))  # fmt: skip
+
+
 def test_bad_planner_arguments():
     env = _toy_env(discrete=False)
     with pytest.raises(ValueError, match="num_candidates must be >= 1; got 0"):
         ReturnMPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=0)
     with pytest.raises(ValueError, match="temperature must be > 0"):
         ReturnMPPIPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=4, temperature=0.0)
+    with pytest.raises(ValueError, match=r"top_k must lie in \[1, num_candidates=4\]; got 5"):
+        ReturnCEMPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=4, top_k=5)
 
 
 def test_plan_recipe_controls_trifinger_push(tmp_path):

@@ -9,7 +9,7 @@ from torchrl.modules.planners import CEMPlanner
 
 from torchrl_compas.planning.control import TimedPolicy, control
 from torchrl_compas.planning.goal import GoalBeamPlanner, matched_distance
-from torchrl_compas.planning.mppi import ActionSequence, ReturnMPPIPlanner
+from torchrl_compas.planning.mppi import ActionSequence, ReturnCEMPlanner, ReturnMPPIPlanner
 from torchrl_compas.planning.policy import (
     GoalEncoder,
     ObservationEncoder,
@@ -23,6 +23,7 @@ __all__ = [
     "CEMPlanner",
     "GoalBeamPlanner",
     "GoalEncoder",
+    "ReturnCEMPlanner",
     "ReturnMPPIPlanner",
     "ObservationEncoder",
     "TimedPolicy",

@@ -1,4 +1,5 @@
-"""Model-predictive path integral control over a model-based env, from imagined rewards alone.
+"""Model-predictive path integral control (and the cross-entropy method) over a model-based env,
+from imagined rewards alone.
 
 Named apart from TorchRL's ``torchrl.modules.planners.MPPIPlanner``, which weighs candidates by
 what an ``advantage_module`` writes at ``"advantage"`` (a reward-to-go module would do, not
@@ -6,7 +7,8 @@ necessarily a value network), with ``exp(temperature * advantage)`` over its top
 standardisation, no floor on the refined std, the global generator, and a hard-coded
 ``"action"`` key. :class:`ReturnMPPIPlanner` weighs candidates by their imagined return with a
 scale-free softmax over standardised returns, floors the std, takes a seeded generator and
-respects ``action_key``.
+respects ``action_key``; :class:`ReturnCEMPlanner` is the same loop with CEM's elite update, and,
+unlike TorchRL's ``CEMPlanner``, an initial std and a warm start.
 """
 
 from __future__ import annotations
@@ -124,10 +126,59 @@ class ReturnMPPIPlanner(MPCPlannerBase):
                 break_when_any_done=False,
             )
             returns = rollout.get(self.reward_key).sum(dim=cand_dim + 1)  # [*batch, C, 1]
-            z = (returns - returns.mean(cand_dim, keepdim=True)) / (returns.std(cand_dim, keepdim=True) + 1e-8)
-            w = (z / self.temperature).softmax(dim=cand_dim)
-            w = w.view(*batch, c, *([1] * (1 + len(a_shape))))
-            mean = (w * actions).sum(cand_dim, keepdim=True)
-            std = (w * (actions - mean).pow(2)).sum(cand_dim, keepdim=True).sqrt().clamp_min(self.min_std)
+            mean, std = self._refine(actions, returns, cand_dim)
         self.last_plan = {"actions": mean[..., 0, :, :]}  # [*batch, H, A]: the refined mean sequence
         return mean[..., 0, 0, :]
+
+    def _refine(self, actions: torch.Tensor, returns: torch.Tensor, cand_dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """``actions [*batch, C, H, A]``, ``returns [*batch, C, 1]`` -> the refined ``(mean, std)``,
+        each ``[*batch, 1, H, A]``: MPPI's softmax over standardised returns."""
+        z = (returns - returns.mean(cand_dim, keepdim=True)) / (returns.std(cand_dim, keepdim=True) + 1e-8)
+        w = (z / self.temperature).softmax(dim=cand_dim)
+        w = w.view(*w.shape[: cand_dim + 1], *([1] * (actions.ndim - cand_dim - 1)))
+        mean = (w * actions).sum(cand_dim, keepdim=True)
+        std = (w * (actions - mean).pow(2)).sum(cand_dim, keepdim=True).sqrt().clamp_min(self.min_std)
+        return mean, std
+
+
+class ReturnCEMPlanner(ReturnMPPIPlanner):
+    """The cross-entropy method on imagined returns: like :class:`ReturnMPPIPlanner` (seeded
+    generator, ``init_std``, ``min_std``, ``warm_start``), but each refinement moves the Gaussian
+    to the mean and std of the ``top_k`` candidates by return (the elites).
+
+    TorchRL's ``CEMPlanner`` (which ``recipes/plan.py`` uses by default) starts every call at mean
+    0 and std 1 over the whole action box; this one can start at the previous plan with a small
+    std (``warm_start=True, init_std=0.2``), so that its candidates stay near the motion being
+    carried out.
+
+    Args:
+        top_k: elites per refinement (``<= num_candidates``); the other arguments are
+            :class:`ReturnMPPIPlanner`'s (``temperature`` is not used).
+
+    Examples:
+        >>> from torchrl.data import Bounded
+        >>> from torchrl_compas import COMPASConfig, make_compas_world_model
+        >>> from torchrl_compas.envs import COMPASEnv
+        >>> wm = make_compas_world_model(COMPASConfig.tiny(), Bounded(-1.0, 1.0, shape=(2,)))
+        >>> env = COMPASEnv(wm, torch.randint(0, 256, (2, 3, 16, 16), dtype=torch.uint8), seed=0)
+        >>> planner = ReturnCEMPlanner(env, 2, 2, 16, top_k=4, generator=torch.Generator().manual_seed(0))
+        >>> planner(env.reset())["action"].shape
+        torch.Size([2])
+    """
+
+    def __init__(self, env: EnvBase, planning_horizon: int, optim_steps: int, num_candidates: int, *,
+                 top_k: int = 8, **kwargs) -> None:  # fmt: skip
+        super().__init__(env, planning_horizon, optim_steps, num_candidates, **kwargs)
+        if not 1 <= int(top_k) <= self.num_candidates:
+            raise ValueError(f"top_k must lie in [1, num_candidates={self.num_candidates}]; got {top_k}.")
+        self.top_k = int(top_k)
+
+    def _refine(self, actions: torch.Tensor, returns: torch.Tensor, cand_dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+        idx = returns.topk(self.top_k, dim=cand_dim).indices  # [*batch, k, 1]
+        idx = idx.view(*idx.shape[: cand_dim + 1], *([1] * (actions.ndim - cand_dim - 1))).expand(
+            *idx.shape[: cand_dim + 1], *actions.shape[cand_dim + 1 :]
+        )
+        elites = actions.gather(cand_dim, idx)
+        mean = elites.mean(cand_dim, keepdim=True)
+        std = elites.std(cand_dim, keepdim=True, correction=0).clamp_min(self.min_std)
+        return mean, std

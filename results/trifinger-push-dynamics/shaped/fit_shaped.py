@@ -1,0 +1,68 @@
+"""Refit a Push run's reward and slot-space heads on 3-step rollouts (``fit_heads_rollout``) with a
+dense, CausalWorld-like planning reward: minus the cube-to-goal distance minus W times the nearest
+fingertip's distance to the cube centre, recomputed from the datasets' true states (the task's
+metric stays the cube-to-goal distance). Train: the run's train split plus NOISY_TRAIN; measured on
+the run's eval split and NOISY_EVAL, before and after.
+
+    python results/trifinger-push-dynamics/shaped/fit_shaped.py RUN NOISY_TRAIN NOISY_EVAL W STEPS OUT
+    # here: RUN = the rollout5 heads, W 0.33, 3000 steps (4.7 min fitting, 2 threads)
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from torchrl_compas.data import load_dataset
+from torchrl_compas.envs.trifinger import DEFAULT_GOAL
+from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
+from torchrl_compas.training.config import dataset_path
+from torchrl_compas.training.heads import encode_episodes, fit_heads_rollout, rollout_errors
+from torchrl_compas.training.runs import load_run
+
+
+def encoded_shaped(world_model, path, weight: float):
+    """The episodes of ``path`` encoded, whole episodes above 0.3 m dropped, the reward replaced."""
+    ep = encode_episodes(world_model, load_dataset(path), seed=0)
+    states = load_dataset(path).episodes()
+    ep = ep[(ep["reward"].abs() <= 0.3).flatten(1).all(1)]
+    states = states[(states["next", "reward"][:, :-1].abs() <= 0.3).flatten(1).all(1)]
+    cube, fingers = states["object_poses"][:, 1:, 0, :3], states["fingertip_positions"][:, 1:]  # frame t + 1
+    goal = -(cube[..., :2] - torch.tensor(DEFAULT_GOAL)).norm(dim=-1)
+    if not torch.allclose(goal, ep["reward"][..., 0], atol=1e-4):
+        raise RuntimeError(f"{path}: the recomputed cube-to-goal reward differs from the stored one.")
+    ep = ep.clone()
+    ep["reward"] = (goal - weight * (fingers - cube[..., None, :]).norm(dim=-1).amin(-1))[..., None]
+    return ep
+
+
+def main(run: str, noisy_train: str, noisy_eval: str, weight: float, steps: int, out: str) -> dict:
+    world_model, _, cfg = load_run(run, "cpu", None)
+    train = torch.cat([encoded_shaped(world_model, p, weight) for p in (dataset_path(cfg, "train"), noisy_train)])
+    held = {"expert-mix eval": encoded_shaped(world_model, dataset_path(cfg, "eval"), weight),
+            "noisy-expert eval": encoded_shaped(world_model, noisy_eval, weight)}  # fmt: skip
+    report = {"run": run, "weight": weight, "steps": steps, "train_episodes": train.shape[0]}
+    report["before"] = {k: rollout_errors(world_model, v, (1, 3)) for k, v in held.items()}
+    t0 = time.perf_counter()
+    report["last_losses"] = fit_heads_rollout(world_model, train, horizon=3, steps=steps, seed=0)
+    report["fit_wall_s"] = time.perf_counter() - t0
+    report["after"] = {k: rollout_errors(world_model, v, (1, 3)) for k, v in held.items()}
+    saved = load_checkpoint(Path(run) / LATEST)
+    state = {k: v for k, v in saved.items() if k not in ("optimizer", "scheduler", "rng")}
+    state["model"] = world_model.state_dict()
+    Path(out).mkdir(parents=True, exist_ok=True)
+    shutil.copy2(Path(run) / "config.yaml", Path(out) / "config.yaml")
+    save_checkpoint(Path(out) / LATEST, state)
+    (Path(out) / "heads.json").write_text(json.dumps(report, indent=1))
+    return report
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(2)
+    a = sys.argv[1:]
+    main(a[0], a[1], a[2], float(a[3]), int(a[4]), a[5])
