@@ -183,6 +183,41 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
     assert diff[1] <= diff[0] <= diff[2] and "final_distance_minus_random_ci" not in random
 
 
+def test_plan_recipe_warm_start_plans_cem_with_return_cem(tmp_path, monkeypatch):
+    """``--warm-start --init-std S``: CEM is ReturnCEMPlanner with that std and a warm start (TorchRL's
+    CEMPlanner has neither), MPPI gets both too, and the caption says so."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location("plan_recipe", root / "recipes" / "plan.py")
+    plan = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plan)
+    made = []
+
+    def recording(cls):
+        class Recording(cls):
+            def __init__(self, *args, **kwargs):
+                made.append((cls.__name__, kwargs))
+                super().__init__(*args, **kwargs)
+
+        return Recording
+
+    for cls in (ReturnCEMPlanner, ReturnMPPIPlanner):
+        monkeypatch.setattr(plan, cls.__name__, recording(cls))
+    monkeypatch.setattr(sys, "argv", ["plan.py", "--episodes", "1", "--steps", "2", "--planners", "cem", "mppi",
+                                      "--candidates", "4", "--optim-steps", "1", "--top-k", "2", "--warm-start",
+                                      "--init-std", "0.2", "--out", str(tmp_path)])  # fmt: skip
+    with torch.no_grad():
+        plan.main()
+    assert [name for name, _ in made] == ["ReturnCEMPlanner", "ReturnMPPIPlanner"]
+    for _, kwargs in made:
+        assert kwargs["init_std"] == 0.2 and kwargs["warm_start"] is True
+    assert made[0][1]["top_k"] == 2
+    assert "CEM (ReturnCEMPlanner) and MPPI warm-started, initial std 0.2" in (tmp_path / "plan.md").read_text()
+
+
 @pytest.mark.parametrize("discrete", [False, True])
 def test_an_env_on_a_custom_transition_advertises_what_it_steps(discrete):
     """The env reads its observations from the transition's keys: a custom transition that writes

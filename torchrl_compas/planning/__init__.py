@@ -1,7 +1,8 @@
-"""Planning with a COMPAS world model: MPPI from imagined rewards, beam search to a goal image in
-slot space, and the actors that encode a real env's pixels (and a goal frame) and plan in
+"""Planning with a COMPAS world model: MPPI and CEM from imagined rewards, beam search to a goal
+image in slot space, and the actors that encode a real env's pixels (and a goal frame) and plan in
 :class:`~torchrl_compas.envs.COMPASEnv`. CEM is TorchRL's ``torchrl.modules.planners.CEMPlanner``,
-used as is."""
+used as is, or :class:`ReturnCEMPlanner` where a planner should start at its previous plan with a
+small std (TorchRL's always starts at mean 0, std 1)."""
 
 from __future__ import annotations
 
