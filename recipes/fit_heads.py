@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -40,7 +39,7 @@ from tensordict import TensorDict
 
 from torchrl_compas.data import load_dataset
 from torchrl_compas.pretrained import build, from_checkpoint
-from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
+from torchrl_compas.training.checkpoint import LATEST, load_checkpoint
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import (
     encode_episodes,
@@ -50,6 +49,7 @@ from torchrl_compas.training.heads import (
     head_errors,
     rollout_errors,
 )
+from torchrl_compas.training.runs import save_refitted_run
 
 
 def _slot_head_keys(world_model) -> set[str]:
@@ -174,13 +174,7 @@ def main() -> None:
         report["extra_eval_after"] = measure(extra)
     report["wall_s"] = time.perf_counter() - t0
 
-    out.mkdir(parents=True, exist_ok=True)
-    if (args.run / "config.yaml").is_file():
-        shutil.copy2(args.run / "config.yaml", out / "config.yaml")
-    state = {k: v for k, v in saved.items() if k not in ("optimizer", "scheduler", "rng")}
-    state["model"] = world_model.state_dict()
-    state["command"] = list(saved.get("command", [])) + [" ".join(["python", *sys.argv])]
-    save_checkpoint(out / LATEST, state)
+    save_refitted_run(args.run, out, world_model, saved=saved, command=" ".join(["python", *sys.argv]))
     (out / "heads.json").write_text(json.dumps(report, indent=2))
     for when in [w for w in ("before", "after", "extra_eval_before", "extra_eval_after") if w in report]:
         e = report[when]

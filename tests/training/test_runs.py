@@ -73,3 +73,26 @@ class _Marker:
 
     def __reduce__(self):
         return (open, (self.path, "w"))
+
+
+def test_save_refitted_run_keeps_the_run_but_its_optimiser_and_writes_the_new_weights(tmp_path):
+    import torch
+    from torch import nn
+
+    from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
+    from torchrl_compas.training.runs import save_refitted_run
+
+    run, out = tmp_path / "run", tmp_path / "out"
+    run.mkdir()
+    (run / "config.yaml").write_text("env: {name: shapes}\n")
+    save_checkpoint(run / LATEST, {"model": {"w": torch.zeros(2)}, "optimizer": {"x": 1}, "scheduler": {},
+                                   "rng": {}, "step": 7, "command": ["python recipes/train.py"]})  # fmt: skip
+    net = nn.Linear(2, 1)
+    save_refitted_run(run, out, net, command="python recipes/fit_heads.py run")
+    saved = load_checkpoint(out / LATEST)
+    assert set(saved) == {"model", "step", "command"} and saved["step"] == 7
+    assert torch.equal(saved["model"]["weight"], net.weight.detach())
+    assert saved["command"] == ["python recipes/train.py", "python recipes/fit_heads.py run"]
+    assert (out / "config.yaml").read_text() == "env: {name: shapes}\n"
+    save_refitted_run(run, tmp_path / "out2", net)  # no command: the run's commands as they were
+    assert load_checkpoint(tmp_path / "out2" / LATEST)["command"] == ["python recipes/train.py"]

@@ -6,7 +6,7 @@ import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from torchrl_compas.training.checkpoint import LATEST, load_checkpoint
+from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
 from torchrl_compas.training.config import MODEL_NAMES, collect_hint, dataset_path, is_cswm
 
 if TYPE_CHECKING:
@@ -187,3 +187,28 @@ def checkpoint_identity(run_dir: str | Path) -> dict[str, Any]:
 
     path = Path(run_dir) / LATEST
     return {"step": int(load_checkpoint(path)["step"]), "sha256": file_sha256(path)}
+
+
+def save_refitted_run(
+    run_dir: str | Path,
+    out_dir: str | Path,
+    world_model,
+    *,
+    saved: dict[str, Any] | None = None,
+    command: str | None = None,
+) -> Path:
+    """Write ``out_dir``, a run folder that :func:`load_run` reads, holding ``world_model``'s
+    weights (heads refitted on a trained run, say): ``run_dir``'s config.yaml when it has one,
+    and its checkpoint (``saved``, default read from ``run_dir``) without the optimiser,
+    scheduler and RNG states (not a run to resume), with ``command`` appended to its commands.
+    Returns the checkpoint's path."""
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    saved = load_checkpoint(run_dir / LATEST) if saved is None else saved
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if (run_dir / "config.yaml").is_file():
+        shutil.copy2(run_dir / "config.yaml", out_dir / "config.yaml")
+    state = {k: v for k, v in saved.items() if k not in ("optimizer", "scheduler", "rng")}
+    state["model"] = world_model.state_dict()
+    if command is not None:
+        state["command"] = list(saved.get("command", [])) + [command]
+    return save_checkpoint(out_dir / LATEST, state)

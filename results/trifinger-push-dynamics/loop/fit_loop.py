@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -25,10 +24,9 @@ from tensordict import TensorDict
 
 from torchrl_compas.data import load_dataset
 from torchrl_compas.envs.trifinger import DEFAULT_GOAL
-from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import encode_episodes, fit_heads_rollout, rollout_errors
-from torchrl_compas.training.runs import load_run
+from torchrl_compas.training.runs import load_run, save_refitted_run
 
 WEIGHT, REPEAT, FRAMES = 0.33, 5, 31
 
@@ -88,12 +86,7 @@ def main(run: str, noisy_train: str, noisy_eval: str, out: str, steps: int, memb
     if members == 0:
         fit_heads_rollout(wm, train, horizon=3, steps=steps, seed=0)
         report["after"] = {k: rollout_errors(wm, v, (1, 3)) for k, v in held.items()}
-        saved = load_checkpoint(Path(run) / LATEST)
-        state = {k: v for k, v in saved.items() if k not in ("optimizer", "scheduler", "rng")}
-        state["model"] = wm.state_dict()
-        Path(out).mkdir(parents=True, exist_ok=True)
-        shutil.copy2(Path(run) / "config.yaml", Path(out) / "config.yaml")
-        save_checkpoint(Path(out) / LATEST, state)
+        save_refitted_run(run, out, wm)
     else:
         states = []
         for m in range(members):

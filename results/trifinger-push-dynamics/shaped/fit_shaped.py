@@ -11,7 +11,6 @@ the run's eval split and NOISY_EVAL, before and after.
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -20,10 +19,9 @@ import torch
 
 from torchrl_compas.data import load_dataset
 from torchrl_compas.envs.trifinger import DEFAULT_GOAL
-from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import encode_episodes, fit_heads_rollout, rollout_errors
-from torchrl_compas.training.runs import load_run
+from torchrl_compas.training.runs import load_run, save_refitted_run
 
 
 def encoded_shaped(world_model, path, weight: float):
@@ -52,12 +50,7 @@ def main(run: str, noisy_train: str, noisy_eval: str, weight: float, steps: int,
     report["last_losses"] = fit_heads_rollout(world_model, train, horizon=3, steps=steps, seed=0)
     report["fit_wall_s"] = time.perf_counter() - t0
     report["after"] = {k: rollout_errors(world_model, v, (1, 3)) for k, v in held.items()}
-    saved = load_checkpoint(Path(run) / LATEST)
-    state = {k: v for k, v in saved.items() if k not in ("optimizer", "scheduler", "rng")}
-    state["model"] = world_model.state_dict()
-    Path(out).mkdir(parents=True, exist_ok=True)
-    shutil.copy2(Path(run) / "config.yaml", Path(out) / "config.yaml")
-    save_checkpoint(Path(out) / LATEST, state)
+    save_refitted_run(run, out, world_model)
     (Path(out) / "heads.json").write_text(json.dumps(report, indent=1))
     return report
 
