@@ -34,10 +34,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from functools import partial
 from pathlib import Path
 
 import torch
 from torchrl.data import Bounded
+from torchrl.envs import TransformedEnv
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.data.collect import repeat_kwargs
@@ -51,7 +53,7 @@ from torchrl_compas.planning import (
     goal_planning_policy,
     planning_policy,
 )
-from torchrl_compas.planning.scripted import ParkedFingers, PushExpert
+from torchrl_compas.planning.scripted import ParkedFingers, PushExpert, one_fingertip_subspace
 from torchrl_compas.planning.shapes_goals import goal_reaching, make_goal_tasks, run_goal_episode
 from torchrl_compas.planning.stats import mean_ci, wilson_ci
 from torchrl_compas.training.config import collection_options
@@ -92,6 +94,11 @@ def _repeat(args) -> dict:
     return repeat_kwargs(args.action_repeat)
 
 
+def _searched(args, env):
+    """``env`` as the planners search it: with ``--one-finger``, fingertip 0's 3 dimensions only."""
+    return TransformedEnv(env, one_fingertip_subspace()) if args.one_finger else env
+
+
 def push_goal_frame(size: int) -> torch.Tensor:
     """A Push frame ``uint8 [3, S, S]`` with the cube at the goal (what the task asks for)."""
     from torchrl_compas.envs.trifinger import TriFingerEnv
@@ -115,9 +122,9 @@ def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path
     stepping = world_model.with_dynamics(head)
     imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
     gen = torch.Generator(device=args.device).manual_seed(args.seed)
-    planner = ReturnMPPIPlanner(imagined, args.horizon, args.optim_steps, args.candidates, generator=gen,
-                                init_std=args.init_std, warm_start=args.warm_start)  # fmt: skip
-    real = make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args))
+    planner = ReturnMPPIPlanner(_searched(args, imagined), args.horizon, args.optim_steps, args.candidates,
+                                generator=gen, init_std=args.init_std, warm_start=args.warm_start)  # fmt: skip
+    real = _searched(args, make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args)))
     policy = planning_policy(imagined, planner, action_spec=real.action_spec)
     real.set_seed(args.seed)
     td = real.reset()
@@ -130,6 +137,7 @@ def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path
         pics = []
         with world_model.fixed_slot_init(args.seed + 1):
             for a in plan:
+                a = real.transform.full_action(a) if args.one_finger else a
                 slots = stepping.step(slots, a).get("slots")
                 pics.append(world_model.render_slots(slots))
         pics = (torch.stack(pics).clamp(0, 1) * 255).round().to(torch.uint8)
@@ -175,10 +183,11 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
     heads = args.dynamics or (["slots"] if world_model.slot_dynamics is not None else ["tokens"])
     planners = args.planners or ["cem", "mppi", "random", "parked", "scripted"]
 
-    def make_real_env():
-        return make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args))
+    def make_real_env(planner: bool = False):
+        env = make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args))
+        return _searched(args, env) if planner else env
 
-    real_spec = make_real_env().action_spec  # actions in the real env's dtype and bounds
+    real_spec = make_real_env(planner=True).action_spec  # actions in the real env's dtype and bounds
     results: dict[str, dict] = {}
     for name in planners:
         for head in heads if name in ("cem", "mppi") else [None]:
@@ -191,21 +200,23 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
             else:
                 stepping = world_model.with_dynamics(head)  # shares every parameter with world_model
                 imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
+                searched = _searched(args, imagined)
                 gen = torch.Generator(device=args.device).manual_seed(args.seed)
                 if name == "cem" and args.warm_start:  # TorchRL's CEMPlanner always starts at mean 0, std 1
                     planner = ReturnCEMPlanner(
-                        imagined, args.horizon, args.optim_steps, args.candidates, top_k=args.top_k, generator=gen,
+                        searched, args.horizon, args.optim_steps, args.candidates, top_k=args.top_k, generator=gen,
                         init_std=args.init_std, warm_start=True,
                     )  # fmt: skip
                 elif name == "cem":
-                    planner = CEMPlanner(imagined, args.horizon, args.optim_steps, args.candidates, args.top_k)
+                    planner = CEMPlanner(searched, args.horizon, args.optim_steps, args.candidates, args.top_k)
                 else:
                     planner = ReturnMPPIPlanner(
-                        imagined, args.horizon, args.optim_steps, args.candidates, generator=gen,
+                        searched, args.horizon, args.optim_steps, args.candidates, generator=gen,
                         init_std=args.init_std, warm_start=args.warm_start,
                     )  # fmt: skip
                 key, policy = f"{name} ({head} dynamics)", planning_policy(imagined, planner, action_spec=real_spec)
-            r = control(make_real_env, policy, episodes=args.episodes, steps=args.steps, seed=args.seed, progress=True)
+            make = partial(make_real_env, planner=name in ("cem", "mppi"))
+            r = control(make, policy, episodes=args.episodes, steps=args.steps, seed=args.seed, progress=True)
             r["final_distance"] = (-r["final_reward"][0], r["final_reward"][1])
             r["final_distance_ci"] = mean_ci([-f for f in r["final_rewards"]])
             r["return_ci"] = mean_ci(r["returns"])
@@ -239,10 +250,11 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
     repeat = f" of {args.action_repeat} control periods" if args.action_repeat != 1 else ""
     mppi = (f", CEM (ReturnCEMPlanner) and MPPI warm-started, initial std {args.init_std:g}" if args.warm_start
             else f", MPPI initial std {args.init_std:g}")  # fmt: skip
+    one = "; CEM and MPPI move fingertip 0 only, the others parked (--one-finger)" if args.one_finger else ""
     caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps{repeat} (seed {args.seed}, the same "
                f"initial states for every policy); model: {source}; horizon {args.horizon}, "
-               f"{args.candidates} candidates, {args.optim_steps} refinements, CEM top-{args.top_k}{mppi}. 95% CIs: "
-               f"Student t over episodes; paired: the per-episode difference of final distances.")  # fmt: skip
+               f"{args.candidates} candidates, {args.optim_steps} refinements, CEM top-{args.top_k}{mppi}{one}. "
+               f"95% CIs: Student t over episodes; paired: the per-episode difference of final distances.")  # fmt: skip
     text = "\n".join(["### Planning: TriFinger Push", "", *lines, "", caption, ""])
     if args.drift and dataset is not None:
         drift_lines, results["drift"] = drift(world_model, dataset, [1, 3, 5], args.seed, out)
@@ -363,6 +375,12 @@ def main() -> None:
     parser.add_argument("--top-k", type=int, default=8, help="CEM elites")
     parser.add_argument("--init-std", type=float, default=1.0,
                         help="Push: the initial action std of MPPI (and of CEM with --warm-start)")  # fmt: skip
+    parser.add_argument(
+        "--one-finger",
+        action="store_true",
+        help="Push: CEM and MPPI search fingertip 0's (x, y, z) target only, the other two held "
+        "parked (3 action dimensions instead of 9, as the scripted expert uses the fingers)",
+    )
     parser.add_argument("--warm-start", action="store_true",
                         help="Push: CEM and MPPI start each step at their previous plan shifted by one step, with "
                              "std --init-std (CEM is then ReturnCEMPlanner: TorchRL's starts at 0, std 1)")  # fmt: skip

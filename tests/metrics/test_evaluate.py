@@ -114,11 +114,18 @@ def test_same_seed_same_numbers_and_pools(shapes):
     cfg.tokenizer = TokenizerConfig(image_size=32, vocab_size=32, hidden=16)
     wm = make_compas_world_model(cfg, OneHot(20))
     a = evaluate(wm, shapes, horizons=(1, 3), seed=4, batch_size=5)
+    assert evaluate(wm, shapes, horizons=(1, 3), seed=4, batch_size=5) == a  # the same seed: the same numbers
     b = evaluate(wm, shapes, horizons=(1, 3), seed=4, batch_size=7)
-    # batching does not change the numbers either (the mean drift distance up to float rounding)
-    drift = [(r[m][h].pop("distance"), m, h) for r in (a, b) for m in ("model", "copy") for h in (1, 3)]
-    assert a == b
-    assert [d for d, *_ in drift[:4]] == pytest.approx([d for d, *_ in drift[4:]], rel=1e-5)
+    # batching changes the numbers only by float rounding: the same pools and starts, the errors
+    # and drift up to 1e-5, and the ranks up to a near-tie of this untrained model's slots (float
+    # noise of a batch size's kernels, e.g. at one thread, can flip one rank in the pool of 16)
+    assert a["protocol"] == b["protocol"]
+    for m in ("model", "copy"):
+        for h in (1, 3):
+            ra, rb = a[m][h], b[m][h]
+            for key in ("mse", "psnr", "distance"):
+                assert ra[key] == pytest.approx(rb[key], rel=1e-5, abs=1e-8), (m, h, key)
+            assert abs(ra["hits_at_1"] - rb["hits_at_1"]) <= 1 / 16 and abs(ra["mrr"] - rb["mrr"]) <= 1 / 32
     c = evaluate(wm, shapes, horizons=(1, 3), seed=5, pool_size=8)
     assert c["protocol"]["pool_size"] == 8 and c["protocol"]["start_steps"] != a["protocol"]["start_steps"][:8]
     with pytest.raises(ValueError, match=r"pool_size must be in \[1, 16\]"):

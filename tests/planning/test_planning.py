@@ -218,6 +218,37 @@ def test_plan_recipe_warm_start_plans_cem_with_return_cem(tmp_path, monkeypatch)
     assert "CEM (ReturnCEMPlanner) and MPPI warm-started, initial std 0.2" in (tmp_path / "plan.md").read_text()
 
 
+def test_plan_recipe_one_finger_searches_fingertip_0_only(tmp_path, monkeypatch):
+    """``--one-finger``: both planners search a 3-d action (fingertip 0's target) of an imagined
+    env that steps the full 9-d action, the real env reads the same 3-d actions, and the caption
+    says so."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    spec = importlib.util.spec_from_file_location("plan_recipe", root / "recipes" / "plan.py")
+    plan = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(plan)
+    searched = []
+
+    class Recording(ReturnMPPIPlanner):
+        def planning(self, tensordict):
+            action = super().planning(tensordict)
+            searched.append((tuple(self.env.action_spec.shape), tuple(self.env.base_env.action_spec.shape)))
+            return action
+
+    monkeypatch.setattr(plan, "ReturnMPPIPlanner", Recording)
+    monkeypatch.setattr(sys, "argv", ["plan.py", "--episodes", "1", "--steps", "2", "--planners", "mppi", "parked",
+                                      "--candidates", "4", "--optim-steps", "1", "--one-finger",
+                                      "--out", str(tmp_path)])  # fmt: skip
+    with torch.no_grad():
+        plan.main()
+    assert len(searched) >= 2 and set(searched) == {((3,), (9,))}  # every call searched 3 of the 9 dimensions
+    text = (tmp_path / "plan.md").read_text()
+    assert "| mppi (slots dynamics) |" in text and "move fingertip 0 only, the others parked (--one-finger)" in text
+
+
 @pytest.mark.parametrize("discrete", [False, True])
 def test_an_env_on_a_custom_transition_advertises_what_it_steps(discrete):
     """The env reads its observations from the transition's keys: a custom transition that writes

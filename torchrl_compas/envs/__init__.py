@@ -6,6 +6,7 @@ from typing import Any
 
 from torchrl.envs import EnvBase
 
+from torchrl_compas.envs.action_subspace import ActionSubspace
 from torchrl_compas.envs.compas_env import COMPASEnv
 from torchrl_compas.envs.sizes import check_image_size
 
@@ -39,4 +40,4 @@ def make_env(name: str, image_size: int | None = None, *, seed: int | None = Non
     return make_trifinger_env(name.split("_")[1], size, seed=seed, **kwargs)
 
 
-__all__ = ["COMPASEnv", "DEFAULT_IMAGE_SIZE", "ENV_NAMES", "check_image_size", "make_env"]
+__all__ = ["ActionSubspace", "COMPASEnv", "DEFAULT_IMAGE_SIZE", "ENV_NAMES", "check_image_size", "make_env"]

@@ -13,6 +13,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 
+from torchrl_compas.envs.action_subspace import ActionSubspace
 from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL, FINGER_RADIUS, FINGER_XY, FINGER_Z
 
 LOW, HIGH, PARKED = FINGER_RADIUS + 0.002, 0.11, 0.15
@@ -155,3 +156,21 @@ def collection_policy(policy: str, env: str, action_spec) -> TensorDictModuleBas
     module = EpsilonPolicy(PushExpert(), epsilon, action_spec)
     module.name = policy  # what collect_dataset's metadata records
     return module
+
+
+def one_fingertip_subspace(finger: int = 0) -> ActionSubspace:
+    """Push's action with only fingertip ``finger``'s ``(x, y, z)`` target free (3 dimensions
+    instead of 9): the other two are held above their spots at reset (radius 0.12 m, angles
+    ``2 pi i / 3``) at the parked height, as :class:`PushExpert` uses them. Wrap the imagined and
+    the real env with it (:class:`~torchrl_compas.envs.action_subspace.ActionSubspace`).
+
+    Examples:
+        >>> one_fingertip_subspace().full_action(torch.zeros(3)).shape
+        torch.Size([9])
+    """
+    if finger not in (0, 1, 2):
+        raise ValueError(f"finger must be 0, 1 or 2; got {finger!r}.")
+    angles = torch.arange(3, dtype=torch.float64) * (2 * torch.pi / 3)
+    parked = torch.stack([0.12 * angles.cos(), 0.12 * angles.sin(), torch.full((3,), PARKED, dtype=torch.float64)], -1)
+    fixed = PushExpert().action_of(parked)  # [9]
+    return ActionSubspace(range(3 * finger, 3 * finger + 3), fixed)
