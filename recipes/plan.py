@@ -53,7 +53,7 @@ from torchrl_compas.planning import (
     goal_planning_policy,
     planning_policy,
 )
-from torchrl_compas.planning.scripted import ParkedFingers, PushExpert, one_fingertip_subspace
+from torchrl_compas.planning.scripted import LOW, ParkedFingers, PushExpert, one_fingertip_subspace
 from torchrl_compas.planning.shapes_goals import goal_reaching, make_goal_tasks, run_goal_episode
 from torchrl_compas.planning.stats import mean_ci, wilson_ci
 from torchrl_compas.training.config import collection_options
@@ -95,8 +95,11 @@ def _repeat(args) -> dict:
 
 
 def _searched(args, env):
-    """``env`` as the planners search it: with ``--one-finger``, fingertip 0's 3 dimensions only."""
-    return TransformedEnv(env, one_fingertip_subspace()) if args.one_finger else env
+    """``env`` as the planners search it: with ``--one-finger``, fingertip 0's 3 (xyz) or 2 (xy,
+    at the pushing height) dimensions only."""
+    if not args.one_finger:
+        return env
+    return TransformedEnv(env, one_fingertip_subspace(height=None if args.one_finger == "xyz" else LOW))
 
 
 def push_goal_frame(size: int) -> torch.Tensor:
@@ -250,7 +253,8 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
     repeat = f" of {args.action_repeat} control periods" if args.action_repeat != 1 else ""
     mppi = (f", CEM (ReturnCEMPlanner) and MPPI warm-started, initial std {args.init_std:g}" if args.warm_start
             else f", MPPI initial std {args.init_std:g}")  # fmt: skip
-    one = "; CEM and MPPI move fingertip 0 only, the others parked (--one-finger)" if args.one_finger else ""
+    one = (f"; CEM and MPPI move fingertip 0 only ({args.one_finger}), the others parked (--one-finger)"
+           if args.one_finger else "")  # fmt: skip
     caption = (f"TriFinger Push, {args.episodes} episodes x {args.steps} steps{repeat} (seed {args.seed}, the same "
                f"initial states for every policy); model: {source}; horizon {args.horizon}, "
                f"{args.candidates} candidates, {args.optim_steps} refinements, CEM top-{args.top_k}{mppi}{one}. "
@@ -377,9 +381,13 @@ def main() -> None:
                         help="Push: the initial action std of MPPI (and of CEM with --warm-start)")  # fmt: skip
     parser.add_argument(
         "--one-finger",
-        action="store_true",
-        help="Push: CEM and MPPI search fingertip 0's (x, y, z) target only, the other two held "
-        "parked (3 action dimensions instead of 9, as the scripted expert uses the fingers)",
+        nargs="?",
+        const="xyz",
+        choices=["xyz", "xy"],
+        default=None,
+        help="Push: CEM and MPPI search fingertip 0's target only, the other two held parked, as the scripted "
+        "expert uses the fingers: xyz (the default; 3 action dimensions instead of 9) or xy (2, at the pushing "
+        "height)",
     )
     parser.add_argument("--warm-start", action="store_true",
                         help="Push: CEM and MPPI start each step at their previous plan shifted by one step, with "

@@ -55,7 +55,8 @@ def test_bad_subspaces_are_refused():
 
 def test_one_fingertip_subspace_moves_fingertip_0_and_parks_the_others():
     from torchrl_compas.envs import make_env
-    from torchrl_compas.planning.scripted import PARKED, one_fingertip_subspace
+    from torchrl_compas.envs.trifinger import FINGER_Z
+    from torchrl_compas.planning.scripted import LOW, PARKED, one_fingertip_subspace
 
     t = one_fingertip_subspace()
     assert t.free.tolist() == [0, 1, 2]
@@ -73,3 +74,10 @@ def test_one_fingertip_subspace_moves_fingertip_0_and_parks_the_others():
     assert tips[0, :2].tolist() == pytest.approx([0.07, -0.07], abs=0.01)  # 0.5 and -0.5 of 0.14 m
     with pytest.raises(ValueError, match="finger must be 0, 1 or 2; got 3"):
         one_fingertip_subspace(3)
+    # with a height, fingertip 0's target height is held there: 2 free dimensions
+    flat = one_fingertip_subspace(height=LOW)
+    assert flat.free.tolist() == [0, 1]
+    z = flat.full_action(torch.tensor([0.1, 0.2]))[2]
+    assert (z + 1) / 2 * (FINGER_Z[1] - FINGER_Z[0]) + FINGER_Z[0] == pytest.approx(LOW)
+    with pytest.raises(ValueError, match=r"height must lie in \[0.02, 0.16\] m; got 0.3"):
+        one_fingertip_subspace(height=0.3)

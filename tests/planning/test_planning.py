@@ -246,7 +246,8 @@ def test_plan_recipe_one_finger_searches_fingertip_0_only(tmp_path, monkeypatch)
         plan.main()
     assert len(searched) >= 2 and set(searched) == {((3,), (9,))}  # every call searched 3 of the 9 dimensions
     text = (tmp_path / "plan.md").read_text()
-    assert "| mppi (slots dynamics) |" in text and "move fingertip 0 only, the others parked (--one-finger)" in text
+    assert "| mppi (slots dynamics) |" in text
+    assert "move fingertip 0 only (xyz), the others parked (--one-finger)" in text
 
 
 @pytest.mark.parametrize("discrete", [False, True])

@@ -158,11 +158,12 @@ def collection_policy(policy: str, env: str, action_spec) -> TensorDictModuleBas
     return module
 
 
-def one_fingertip_subspace(finger: int = 0) -> ActionSubspace:
+def one_fingertip_subspace(finger: int = 0, height: float | None = None) -> ActionSubspace:
     """Push's action with only fingertip ``finger``'s ``(x, y, z)`` target free (3 dimensions
     instead of 9): the other two are held above their spots at reset (radius 0.12 m, angles
-    ``2 pi i / 3``) at the parked height, as :class:`PushExpert` uses them. Wrap the imagined and
-    the real env with it (:class:`~torchrl_compas.envs.action_subspace.ActionSubspace`).
+    ``2 pi i / 3``) at the parked height, as :class:`PushExpert` uses them. With ``height`` (m),
+    its target height is held there too (2 dimensions; ``LOW``: pushing height). Wrap the
+    imagined and the real env with it (:class:`~torchrl_compas.envs.action_subspace.ActionSubspace`).
 
     Examples:
         >>> one_fingertip_subspace().full_action(torch.zeros(3)).shape
@@ -172,5 +173,9 @@ def one_fingertip_subspace(finger: int = 0) -> ActionSubspace:
         raise ValueError(f"finger must be 0, 1 or 2; got {finger!r}.")
     angles = torch.arange(3, dtype=torch.float64) * (2 * torch.pi / 3)
     parked = torch.stack([0.12 * angles.cos(), 0.12 * angles.sin(), torch.full((3,), PARKED, dtype=torch.float64)], -1)
+    if height is not None:
+        if not FINGER_Z[0] <= height <= FINGER_Z[1]:
+            raise ValueError(f"height must lie in [{FINGER_Z[0]}, {FINGER_Z[1]}] m; got {height!r}.")
+        parked[finger, 2] = height
     fixed = PushExpert().action_of(parked)  # [9]
-    return ActionSubspace(range(3 * finger, 3 * finger + 3), fixed)
+    return ActionSubspace(range(3 * finger, 3 * finger + (3 if height is None else 2)), fixed)

@@ -4,13 +4,17 @@ fingertip's distance to the cube centre, recomputed from the datasets' true stat
 metric stays the cube-to-goal distance). Train: the run's train split plus NOISY_TRAIN; measured on
 the run's eval split and NOISY_EVAL, before and after.
 
-    python results/trifinger-push-dynamics/shaped/fit_shaped.py RUN NOISY_TRAIN NOISY_EVAL W STEPS OUT
+    python results/trifinger-push-dynamics/shaped/fit_shaped.py RUN NOISY_TRAIN NOISY_EVAL W STEPS OUT [behind]
     # here: RUN = the rollout5 heads, W 0.33, 3000 steps (4.7 min fitting, 2 threads)
+    # behind: the fingertip's distance to the point behind the cube (on the line from the goal, at
+    # pushing height, where PushExpert descends) instead of to its centre; RUN = the first's output
+    # (8 min fitting, 1 thread)
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -18,14 +22,16 @@ from pathlib import Path
 import torch
 
 from torchrl_compas.data import load_dataset
-from torchrl_compas.envs.trifinger import DEFAULT_GOAL
+from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL, FINGER_RADIUS, FINGER_XY
+from torchrl_compas.planning.scripted import LOW
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import encode_episodes, fit_heads_rollout, rollout_errors
 from torchrl_compas.training.runs import load_run, save_refitted_run
 
 
-def encoded_shaped(world_model, path, weight: float):
-    """The episodes of ``path`` encoded, whole episodes above 0.3 m dropped, the reward replaced."""
+def encoded_shaped(world_model, path, weight: float, behind: bool = False):
+    """The episodes of ``path`` encoded, whole episodes above 0.3 m dropped, the reward replaced
+    (``behind``: the fingertip's distance to the point behind the cube instead of its centre)."""
     ep = encode_episodes(world_model, load_dataset(path), seed=0)
     states = load_dataset(path).episodes()
     ep = ep[(ep["reward"].abs() <= 0.3).flatten(1).all(1)]
@@ -35,16 +41,26 @@ def encoded_shaped(world_model, path, weight: float):
     if not torch.allclose(goal, ep["reward"][..., 0], atol=1e-4):
         raise RuntimeError(f"{path}: the recomputed cube-to-goal reward differs from the stored one.")
     ep = ep.clone()
-    ep["reward"] = (goal - weight * (fingers - cube[..., None, :]).norm(dim=-1).amin(-1))[..., None]
+    if behind:  # the point behind the cube on the line from the goal, at pushing height (PushExpert's)
+        g = torch.tensor(DEFAULT_GOAL)
+        d = (g - cube[..., :2]) / ((g - cube[..., :2]).norm(dim=-1, keepdim=True) + 1e-9)
+        point = (cube[..., :2] - d * (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005)).clamp(-FINGER_XY, FINGER_XY)
+        point = torch.cat([point, torch.full_like(point[..., :1], LOW)], -1)
+    else:
+        point = cube
+    ep["reward"] = (goal - weight * (fingers - point[..., None, :]).norm(dim=-1).amin(-1))[..., None]
     return ep
 
 
-def main(run: str, noisy_train: str, noisy_eval: str, weight: float, steps: int, out: str) -> dict:
+def main(
+    run: str, noisy_train: str, noisy_eval: str, weight: float, steps: int, out: str, behind: bool = False
+) -> dict:
     world_model, _, cfg = load_run(run, "cpu", None)
-    train = torch.cat([encoded_shaped(world_model, p, weight) for p in (dataset_path(cfg, "train"), noisy_train)])
-    held = {"expert-mix eval": encoded_shaped(world_model, dataset_path(cfg, "eval"), weight),
-            "noisy-expert eval": encoded_shaped(world_model, noisy_eval, weight)}  # fmt: skip
-    report = {"run": run, "weight": weight, "steps": steps, "train_episodes": train.shape[0]}
+    paths = (dataset_path(cfg, "train"), noisy_train)
+    train = torch.cat([encoded_shaped(world_model, p, weight, behind) for p in paths])
+    held = {"expert-mix eval": encoded_shaped(world_model, dataset_path(cfg, "eval"), weight, behind),
+            "noisy-expert eval": encoded_shaped(world_model, noisy_eval, weight, behind)}  # fmt: skip
+    report = {"run": run, "weight": weight, "behind": behind, "steps": steps, "train_episodes": train.shape[0]}
     report["before"] = {k: rollout_errors(world_model, v, (1, 3)) for k, v in held.items()}
     t0 = time.perf_counter()
     report["last_losses"] = fit_heads_rollout(world_model, train, horizon=3, steps=steps, seed=0)
@@ -56,6 +72,6 @@ def main(run: str, noisy_train: str, noisy_eval: str, weight: float, steps: int,
 
 
 if __name__ == "__main__":
-    torch.set_num_threads(2)
+    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", 2)))
     a = sys.argv[1:]
-    main(a[0], a[1], a[2], float(a[3]), int(a[4]), a[5])
+    main(a[0], a[1], a[2], float(a[3]), int(a[4]), a[5], a[6:7] == ["behind"])
