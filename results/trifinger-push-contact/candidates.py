@@ -9,11 +9,12 @@ score, the reward head read on the real frames of each candidate, re-encoded (sl
 started at the previous frame's slots): what the reward head and the encoder would rank with a
 perfect slot-space head (``*_encoded_real``).
 
-    python results/trifinger-push-contact/candidates.py RUN [STARTS] [C] [H] [slots|tokens] [LOCAL_STD] > OUT.json
+    python results/trifinger-push-contact/candidates.py RUN [STARTS] [C] [H] [slots|tokens] [LOCAL_STD] [xyz] > OUT.json
 
 ``LOCAL_STD`` > 0 draws local candidates instead: the current fingertip targets plus a Gaussian
 random walk of that std per step (in action units), clipped to the action box; what a warm-started
-planner with a small std explores.
+planner with a small std explores. ``xyz``: the candidates move fingertip 0 only, the other two
+held parked (``plan.py --one-finger``'s subspace), what a one-finger planner explores.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from tensordict import TensorDict
 from torchrl_compas.envs import COMPASEnv
 from torchrl_compas.envs.trifinger import TriFingerEnv
 from torchrl_compas.planning.mppi import ActionSequence
-from torchrl_compas.planning.scripted import PushExpert
+from torchrl_compas.planning.scripted import PushExpert, one_fingertip_subspace
 from torchrl_compas.training.config import collection_options
 from torchrl_compas.training.runs import load_run
 
@@ -61,7 +62,10 @@ def true_returns(env: TriFingerEnv, actions: np.ndarray) -> tuple[np.ndarray, np
     return np.array(out), np.stack(frames)
 
 
-def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "slots", local: float = 0.0) -> dict:
+def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "slots", local: float = 0.0,
+         space: str = "all") -> dict:  # fmt: skip
+    if space not in ("all", "xyz"):
+        raise ValueError(f"space must be 'all' or 'xyz'; got {space!r}.")
     torch.manual_seed(0)
     wm, dataset, cfg = load_run(run, "cpu", None)
     repeat = collection_options(cfg)["action_repeat"]
@@ -79,11 +83,15 @@ def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "s
                 a = expert(TensorDict({k: torch.from_numpy(np.asarray(obs[k])) for k in expert.in_keys}))["action"]
                 a = a.numpy()
             obs, *_ = env.step(a)
+        dim = 3 if space == "xyz" else 9
         if local > 0:  # the current targets plus a random walk
             current = 2 * (env.data.ctrl - env._ctrl_lo) / (env._ctrl_hi - env._ctrl_lo) - 1
-            actions = np.clip(current + rng.normal(0, local, (c, h, 9)).cumsum(1), -1, 1).astype(np.float32)
+            actions = np.clip(current[:dim] + rng.normal(0, local, (c, h, dim)).cumsum(1), -1, 1)
         else:
-            actions = rng.uniform(-1, 1, (c, h, 9)).astype(np.float32)
+            actions = rng.uniform(-1, 1, (c, h, dim))
+        if space == "xyz":
+            actions = one_fingertip_subspace().full_action(torch.from_numpy(actions).float()).numpy()
+        actions = actions.astype(np.float32)
         real, frames = true_returns(env, actions)
         real = torch.from_numpy(real)
         start = model_env.reset(TensorDict({"pixels": torch.from_numpy(obs["pixels"])[None].expand(c, -1, -1, -1)},
@@ -108,10 +116,10 @@ def main(run: str, starts: int = 40, c: int = 64, h: int = 3, dynamics: str = "s
     encoded_gain = summary["true_of_pick_encoded_real"] - summary["true_mean"]
     summary["pick_encoded_real_minus_mean_per_step_m"] = encoded_gain / h
     return {"run": run, "dynamics": dynamics, "starts": starts, "candidates": c, "horizon": h, "action_repeat": repeat,
-            "local_std": local, "mean_over_starts": summary, "per_start": rows}  # fmt: skip
+            "local_std": local, "space": space, "mean_over_starts": summary, "per_start": rows}  # fmt: skip
 
 
 if __name__ == "__main__":
     torch.set_grad_enabled(False)
-    args = [int(x) for x in sys.argv[2:5]] + sys.argv[5:6] + [float(x) for x in sys.argv[6:7]]
+    args = [int(x) for x in sys.argv[2:5]] + sys.argv[5:6] + [float(x) for x in sys.argv[6:7]] + sys.argv[7:8]
     print(json.dumps(main(sys.argv[1], *args), indent=1))
