@@ -92,3 +92,25 @@ def test_control_shows_the_policy_the_seeded_initial_state_at_its_first_step():
         runs.append(policy.seen[-2])  # the first of the 2 steps (the collector probes the policy before)
     seeded = make().reset(seed=5)["object_poses"]
     assert torch.equal(runs[0], seeded) and torch.equal(runs[1], seeded)
+
+
+def test_dense_push_reward_rewards_the_fingertip_behind_the_cube_on_the_line_from_the_goal():
+    from torchrl_compas.envs.trifinger import FINGER_RADIUS
+    from torchrl_compas.planning.scripted import dense_push_reward
+
+    goal = torch.tensor(DEFAULT_GOAL)
+    cube = torch.tensor([goal[0] - 0.1, goal[1], CUBE_HALF])  # 10 cm from the goal, along -x
+    behind = torch.tensor([cube[0] - (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005), cube[1], LOW])
+    ahead = torch.tensor([cube[0] + 0.07, cube[1], LOW])  # as far from the centre, on the goal side
+    parked = torch.tensor([[0.0, 0.1, 0.15], [0.0, -0.1, 0.15]])
+    at = lambda tip: torch.cat([tip[None], parked])  # noqa: E731
+    # the cube-to-goal distance alone when a fingertip is exactly behind the cube
+    assert float(dense_push_reward(cube, at(behind), behind=True)) == pytest.approx(-0.1, abs=1e-6)
+    # the centre term cannot tell the two sides apart; the behind term can
+    centre_ahead, centre_behind = float(dense_push_reward(cube, at(ahead))), float(dense_push_reward(cube, at(behind)))
+    assert centre_ahead == pytest.approx(centre_behind, abs=3e-3)
+    gap = float(dense_push_reward(cube, at(behind), behind=True) - dense_push_reward(cube, at(ahead), behind=True))
+    assert gap == pytest.approx(0.33 * float((ahead - behind).norm()), abs=1e-6)
+    # the nearest fingertip counts, and batch dimensions pass through
+    both = torch.stack([at(behind), at(ahead)])
+    assert dense_push_reward(cube.expand(2, 3), both, behind=True).shape == (2,)

@@ -179,3 +179,41 @@ def one_fingertip_subspace(finger: int = 0, height: float | None = None) -> Acti
         parked[finger, 2] = height
     fixed = PushExpert().action_of(parked)  # [9]
     return ActionSubspace(range(3 * finger, 3 * finger + (3 if height is None else 2)), fixed)
+
+
+def dense_push_reward(
+    cube: torch.Tensor,
+    fingers: torch.Tensor,
+    weight: float = 0.33,
+    behind: bool = False,
+    goal: tuple[float, float] = DEFAULT_GOAL,
+) -> torch.Tensor:
+    """A dense Push planning reward, CausalWorld's kind: minus the cube-to-goal distance minus
+    ``weight`` times the nearest fingertip's distance to the cube centre or, with ``behind``, to
+    the point behind the cube on the line from the goal at pushing height (where
+    :class:`PushExpert` descends; it tells a planner which side to approach from). For refitting a
+    reward head on a dataset's true states; the task's metric stays the cube-to-goal distance.
+
+    Args:
+        cube: the cube's position ``[*, 3]`` (m).
+        fingers: the fingertips' positions ``[*, 3, 3]`` (m).
+        weight: the fingertip term's weight.
+        behind: measure the fingertip term to the point behind the cube.
+        goal: the cube's goal ``(x, y)``.
+
+    Returns:
+        ``[*]``.
+
+    Examples:
+        >>> cube = torch.tensor([0.08, 0.06, 0.0325])
+        >>> dense_push_reward(cube, cube.expand(3, 3).clone())  # on the goal, a fingertip at its centre
+        tensor(0.)
+    """
+    g = torch.tensor(goal, dtype=cube.dtype, device=cube.device)
+    distance = (cube[..., :2] - g).norm(dim=-1)
+    point = cube
+    if behind:
+        d = (g - cube[..., :2]) / (distance[..., None] + 1e-9)
+        xy = (cube[..., :2] - d * (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005)).clamp(-FINGER_XY, FINGER_XY)
+        point = torch.cat([xy, torch.full_like(xy[..., :1], LOW)], -1)
+    return -distance - weight * (fingers - point[..., None, :]).norm(dim=-1).amin(-1)

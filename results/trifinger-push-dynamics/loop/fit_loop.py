@@ -5,15 +5,18 @@ windows, with ``shaped/``'s dense planning reward (W = 0.33). The last eighth of
 episodes is held out and measured with the two eval splits, before and after.
 
     python results/trifinger-push-dynamics/loop/fit_loop.py RUN NOISY_TRAIN NOISY_EVAL OUT STEPS MEMBERS PLANNER.pt ...
+        [--behind]
 
 ``MEMBERS`` 0: OUT is a run folder with the refitted heads (``recipes/plan.py --run OUT``).
 ``MEMBERS`` M: OUT.pt holds M refits (seeds 0..M-1, each on a bootstrap resample of the windows),
-the ensemble ``ensemble_plan.py`` plans with.
+the ensemble ``ensemble_plan.py`` plans with. ``--behind``: the dense reward's fingertip term is
+measured to the point behind the cube (``shaped/fit_shaped.py ... behind``).
 """
 
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import sys
 import time
@@ -23,7 +26,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import load_dataset
-from torchrl_compas.envs.trifinger import DEFAULT_GOAL
+from torchrl_compas.planning.scripted import dense_push_reward
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import encode_episodes, fit_heads_rollout, rollout_errors
 from torchrl_compas.training.runs import load_run, save_refitted_run
@@ -31,12 +34,12 @@ from torchrl_compas.training.runs import load_run, save_refitted_run
 WEIGHT, REPEAT, FRAMES = 0.33, 5, 31
 
 
-def shaped(ep: TensorDict) -> TensorDict:
-    """Episodes within 0.3 m of the goal, their reward replaced by the dense planning reward."""
+def shaped_episodes(ep: TensorDict, behind: bool = False) -> TensorDict:
+    """Episodes within 0.3 m of the goal, their reward replaced by the dense planning reward
+    (``dense_push_reward``; ``behind``: its fingertip term to the point behind the cube)."""
     ep = ep[(ep["reward"].abs() <= 0.3).flatten(1).all(1)]
     cube, fingers = ep["object_poses"][:, 1:, 0, :3], ep["fingertip_positions"][:, 1:]  # frame t + 1
-    goal = -(cube[..., :2] - torch.tensor(DEFAULT_GOAL)).norm(dim=-1)
-    reward = goal - WEIGHT * (fingers - cube[..., None, :]).norm(dim=-1).amin(-1)
+    reward = dense_push_reward(cube, fingers, WEIGHT, behind)
     return TensorDict({"slots": ep["slots"], "action": ep["action"], "reward": reward[..., None]}, ep.batch_size[:1])
 
 
@@ -71,7 +74,11 @@ def encoded_planner(wm, path) -> TensorDict:
     return TensorDict(fields, [e])
 
 
-def main(run: str, noisy_train: str, noisy_eval: str, out: str, steps: int, members: int, planner: list[str]) -> None:
+def main(
+    run: str, noisy_train: str, noisy_eval: str, out: str, steps: int, members: int, planner: list[str],
+    behind: bool = False,
+) -> None:  # fmt: skip
+    shaped = functools.partial(shaped_episodes, behind=behind)
     wm, _, cfg = load_run(run, "cpu", None)
     plan = torch.cat([encoded_planner(wm, p) for p in planner])
     held_out = max(1, plan.shape[0] // 8)
@@ -80,7 +87,8 @@ def main(run: str, noisy_train: str, noisy_eval: str, out: str, steps: int, memb
     held = {"expert-mix eval": shaped(encoded_dataset(wm, dataset_path(cfg, "eval"))),
             "noisy-expert eval": shaped(encoded_dataset(wm, noisy_eval)),
             "planner, held out": shaped(plan[-held_out:])}  # fmt: skip
-    report = {"run": run, "planner": planner, "steps": steps, "members": members, "train_windows": train.shape[0],
+    report = {"run": run, "planner": planner, "behind": behind, "steps": steps, "members": members,
+              "train_windows": train.shape[0],
               "before": {k: rollout_errors(wm, v, (1, 3)) for k, v in held.items()}}  # fmt: skip
     t0 = time.perf_counter()
     if members == 0:
@@ -103,5 +111,5 @@ def main(run: str, noisy_train: str, noisy_eval: str, out: str, steps: int, memb
 
 if __name__ == "__main__":
     torch.set_num_threads(2)
-    a = sys.argv[1:]
-    main(a[0], a[1], a[2], a[3], int(a[4]), int(a[5]), a[6:])
+    a = [x for x in sys.argv[1:] if x != "--behind"]
+    main(a[0], a[1], a[2], a[3], int(a[4]), int(a[5]), a[6:], "--behind" in sys.argv)

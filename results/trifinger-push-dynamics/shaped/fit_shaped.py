@@ -22,8 +22,8 @@ from pathlib import Path
 import torch
 
 from torchrl_compas.data import load_dataset
-from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL, FINGER_RADIUS, FINGER_XY
-from torchrl_compas.planning.scripted import LOW
+from torchrl_compas.envs.trifinger import DEFAULT_GOAL
+from torchrl_compas.planning.scripted import dense_push_reward
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import encode_episodes, fit_heads_rollout, rollout_errors
 from torchrl_compas.training.runs import load_run, save_refitted_run
@@ -41,14 +41,7 @@ def encoded_shaped(world_model, path, weight: float, behind: bool = False):
     if not torch.allclose(goal, ep["reward"][..., 0], atol=1e-4):
         raise RuntimeError(f"{path}: the recomputed cube-to-goal reward differs from the stored one.")
     ep = ep.clone()
-    if behind:  # the point behind the cube on the line from the goal, at pushing height (PushExpert's)
-        g = torch.tensor(DEFAULT_GOAL)
-        d = (g - cube[..., :2]) / ((g - cube[..., :2]).norm(dim=-1, keepdim=True) + 1e-9)
-        point = (cube[..., :2] - d * (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005)).clamp(-FINGER_XY, FINGER_XY)
-        point = torch.cat([point, torch.full_like(point[..., :1], LOW)], -1)
-    else:
-        point = cube
-    ep["reward"] = (goal - weight * (fingers - point[..., None, :]).norm(dim=-1).amin(-1))[..., None]
+    ep["reward"] = dense_push_reward(cube, fingers, weight, behind)[..., None]
     return ep
 
 
