@@ -205,9 +205,9 @@ def dense_push_reward(
         ``[*]``.
 
     Examples:
-        >>> cube = torch.tensor([0.08, 0.06, 0.0325])
-        >>> dense_push_reward(cube, cube.expand(3, 3).clone())  # on the goal, a fingertip at its centre
-        tensor(0.)
+        >>> cube = torch.tensor([-0.02, 0.06, 0.0325])  # 10 cm from the goal (0.08, 0.06)
+        >>> round(float(dense_push_reward(cube, cube.expand(3, 3))), 4)  # a fingertip at its centre
+        -0.1
     """
     g = torch.tensor(goal, dtype=cube.dtype, device=cube.device)
     distance = (cube[..., :2] - g).norm(dim=-1)
