@@ -183,17 +183,24 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
     assert diff[1] <= diff[0] <= diff[2] and "final_distance_minus_random_ci" not in random
 
 
-def test_plan_recipe_warm_start_plans_cem_with_return_cem(tmp_path, monkeypatch):
-    """``--warm-start --init-std S``: CEM is ReturnCEMPlanner with that std and a warm start (TorchRL's
-    CEMPlanner has neither), MPPI gets both too, and the caption says so."""
+def _plan_recipe():
+    """``recipes/plan.py`` imported as a module (its planner classes can then be monkeypatched)."""
     import importlib.util
-    import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
     spec = importlib.util.spec_from_file_location("plan_recipe", root / "recipes" / "plan.py")
     plan = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(plan)
+    return plan
+
+
+def test_plan_recipe_warm_start_plans_cem_with_return_cem(tmp_path, monkeypatch):
+    """``--warm-start --init-std S``: CEM is ReturnCEMPlanner with that std and a warm start (TorchRL's
+    CEMPlanner has neither), MPPI gets both too, and the caption says so."""
+    import sys
+
+    plan = _plan_recipe()
     made = []
 
     def recording(cls):
@@ -219,17 +226,12 @@ def test_plan_recipe_warm_start_plans_cem_with_return_cem(tmp_path, monkeypatch)
 
 
 def test_plan_recipe_one_finger_searches_fingertip_0_only(tmp_path, monkeypatch):
-    """``--one-finger``: both planners search a 3-d action (fingertip 0's target) of an imagined
-    env that steps the full 9-d action, the real env reads the same 3-d actions, and the caption
-    says so."""
-    import importlib.util
+    """``--one-finger``: the planner (MPPI here; CEM gets the same env) searches a 3-d action
+    (fingertip 0's target) of an imagined env that steps the full 9-d action, the real env reads
+    the same 3-d actions, and the caption says so."""
     import sys
-    from pathlib import Path
 
-    root = Path(__file__).resolve().parents[2]
-    spec = importlib.util.spec_from_file_location("plan_recipe", root / "recipes" / "plan.py")
-    plan = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(plan)
+    plan = _plan_recipe()
     searched = []
 
     class Recording(ReturnMPPIPlanner):

@@ -20,6 +20,13 @@ LOW, HIGH, PARKED = FINGER_RADIUS + 0.002, 0.11, 0.15
 """Fingertip heights (m): pushing, travelling above the cube, and out of the way."""
 
 
+def behind_point(cube_xy: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
+    """Where a fingertip pushes the cube from: ``cube_xy [*, 2]`` minus the unit ``direction
+    [*, 2]`` to the goal times the cube's half-diagonal plus the fingertip's radius and 5 mm,
+    clipped to the fingertips' box (m)."""
+    return (cube_xy - direction * (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005)).clamp(-FINGER_XY, FINGER_XY)
+
+
 class PushExpert(TensorDictModuleBase):
     """Scripted Push policy: ``object_poses [*, 1, 7]``, ``fingertip_positions [*, 3, 3]`` ->
     ``action [*, 9]`` (absolute fingertip targets in ``[-1, 1]``, TriFinger's default action mode).
@@ -54,7 +61,7 @@ class PushExpert(TensorDictModuleBase):
         v = self.goal - cube
         dist = v.norm(dim=-1, keepdim=True)
         d = v / (dist + 1e-9)
-        behind = (cube - d * (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005)).clamp(-FINGER_XY, FINGER_XY)
+        behind = behind_point(cube, d)
         f = fingers[..., 0, :]
         rel = f[..., :2] - cube
         along = (rel * d).sum(-1, keepdim=True)
@@ -213,7 +220,6 @@ def dense_push_reward(
     distance = (cube[..., :2] - g).norm(dim=-1)
     point = cube
     if behind:
-        d = (g - cube[..., :2]) / (distance[..., None] + 1e-9)
-        xy = (cube[..., :2] - d * (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005)).clamp(-FINGER_XY, FINGER_XY)
+        xy = behind_point(cube[..., :2], (g - cube[..., :2]) / (distance[..., None] + 1e-9))
         point = torch.cat([xy, torch.full_like(xy[..., :1], LOW)], -1)
     return -distance - weight * (fingers - point[..., None, :]).norm(dim=-1).amin(-1)
