@@ -12,29 +12,25 @@ from __future__ import annotations
 import json
 import sys
 
-import numpy as np
 import torch
 from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
 from torchrl_compas.envs import COMPASEnv
-from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL, FINGER_RADIUS, FINGER_XY, TriFingerEnv
+from torchrl_compas.envs.trifinger import TriFingerEnv
 from torchrl_compas.planning.mppi import ActionSequence
-from torchrl_compas.planning.scripted import LOW, PushExpert, one_fingertip_subspace
+from torchrl_compas.planning.scripted import LOW, PushExpert, dense_push_reward, one_fingertip_subspace
 from torchrl_compas.training.runs import load_run
 
 WEIGHT = 0.33
 
 
 def dense(env: TriFingerEnv) -> float:
-    """Minus the cube-to-goal distance minus WEIGHT x the nearest fingertip's distance to the point
-    behind the cube (``fit_shaped.py``'s behind reward, from the simulator's state)."""
-    cube = env.data.qpos[env._cube_qpos[0] : env._cube_qpos[0] + 3]
-    fingers = env.data.qpos[env._finger_qpos].reshape(3, 3)
-    goal = np.asarray(DEFAULT_GOAL)
-    d = (goal - cube[:2]) / (np.linalg.norm(goal - cube[:2]) + 1e-9)
-    behind = np.clip(cube[:2] - d * (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005), -FINGER_XY, FINGER_XY)
-    return float(-np.linalg.norm(cube[:2] - goal) - WEIGHT * np.linalg.norm(fingers - [*behind, LOW], axis=1).min())
+    """``dense_push_reward`` with the behind term (``fit_shaped.py``'s behind reward), from the
+    simulator's state."""
+    cube = torch.from_numpy(env.data.qpos[env._cube_qpos[0] : env._cube_qpos[0] + 3].copy())
+    fingers = torch.from_numpy(env.data.qpos[env._finger_qpos].reshape(3, 3).copy())
+    return float(dense_push_reward(cube, fingers, WEIGHT, behind=True))
 
 
 def main(run: str) -> dict:
@@ -70,7 +66,8 @@ def main(run: str) -> dict:
         actions = torch.stack([target(p) for p in points]).float()  # [3, 3]
         env.data.qpos[:], env.data.qvel[:], env.data.ctrl[:] = state
         env._mujoco.mj_forward(env.model, env.data)
-        slots = wm.slot_encoder.encode(wm.tokenizer.encode(torch.from_numpy(obs["pixels"])[None]))[0]
+        first = wm.tokenizer.encode(torch.from_numpy(obs["pixels"])[None])  # every plan from the same seeded slots
+        slots = wm.slot_encoder.encode(first, generator=torch.Generator().manual_seed(0))[0]
         true, encoded = [], []
         for a in actions:
             o, *_ = env.step(sub.full_action(a).numpy())
