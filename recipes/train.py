@@ -325,6 +325,8 @@ def main(cfg: DictConfig) -> None:
                                     ties=cfg.validation.ties, distance=cfg.validation.distance, seed=cfg.seed,
                                     device=device)  # fmt: skip
                 val["hits_at_1"], val["mrr"] = one_step["model"][1]["hits_at_1"], one_step["model"][1]["mrr"]
+                if "binding" in one_step:  # slot masks against the label maps, on the pool's start frames
+                    val.update({k: one_step["binding"][k] for k in ("fg_ari", "mbo", "own_slot_share")})
                 curve = sorted(set(cfg.validation.curve_horizons))
                 if curve:  # a quality-vs-time curve: the final evaluation's protocol at these horizons
                     ranked = evaluate(world_model, val_ds, horizons=curve, pool_size=cfg.validation.pool_size,
@@ -350,6 +352,9 @@ def main(cfg: DictConfig) -> None:
                         parts += [f"next-token accuracy {val['accuracy_next_tokens']:.3f}",
                                   f"reconstruction MSE {val['reconstruction_mse']:.5f}"]  # fmt: skip
                     parts.append(f"1-step HITS@1 {val['hits_at_1']:.2f} / MRR {val['mrr']:.2f}")
+                    if "fg_ari" in val:
+                        parts.append(f"FG-ARI {val['fg_ari']:.2f} / mBO {val['mbo']:.2f} / "
+                                     f"own slots {val['own_slot_share']:.2f}")  # fmt: skip
                     parts += [
                         f"{h}-step HITS@1 {val[f'hits_at_1_h{h}']:.2f} (copy {val[f'copy_hits_at_1_h{h}']:.2f})"
                         for h in curve

@@ -89,6 +89,13 @@ class SlotEncoderConfig:
             init) the slot-attention inputs hardly depend on where a token is: on 2D Shapes the
             slots then carried no position and the decoder ignored them (slot-dependence gap
             0.00 vs 0.65 nats at step 500).
+        key_position: weight of the position embedding in the inputs that slot attention's keys
+            are computed from (the values always get it at weight 1). 1: one input for keys and
+            values (the paper's). Below 1, which slot a token joins depends more on what the
+            token is than on where it is, while each slot still learns where its tokens are.
+        mixture_decoder: also build a :class:`~torchrl_compas.models.slot_decoder.SlotMixtureDecoder`
+            (not in the paper): each slot predicts the tokens of its own frame on its own, mixed
+            by the slot-attention masks; trained by ``COMPASLoss(slot_decoder_coef=...)``.
     """
 
     num_slots: int = 5
@@ -99,11 +106,15 @@ class SlotEncoderConfig:
     epsilon: float = 1e-8
     init: SlotInit = "gaussian"
     position_std: float = 1.0
+    key_position: float = 1.0
+    mixture_decoder: bool = False
 
     def __post_init__(self) -> None:
         _check_positive(self, "num_slots", "slot_dim", "iterations", "embed_dim", "mlp_hidden")
         if not self.position_std >= 0:
             raise ValueError(f"SlotEncoderConfig.position_std must be >= 0; got {self.position_std}.")
+        if not (0 <= self.key_position <= 1):
+            raise ValueError(f"SlotEncoderConfig.key_position must be in [0, 1]; got {self.key_position}.")
         if not (self.epsilon > 0 and math.isfinite(self.epsilon)):
             raise ValueError(f"SlotEncoderConfig.epsilon must be a small positive number (1e-8); got {self.epsilon}.")
         if self.init not in SLOT_INITS:

@@ -137,40 +137,93 @@ def rollout_figure(
     return fig
 
 
-def slots_figure(frames: torch.Tensor, attention: torch.Tensor, *, title: str = "") -> Any:
-    """Per frame (a row): the frame, its argmax-slot segmentation in the slot colours over it, then
-    each slot's mask as alpha over the frame, titled with its index and its share of the frame.
+def match_slots_over_time(attention: torch.Tensor) -> torch.Tensor:
+    """Reorder the slots of every frame after the first so that slot k of frame r is the slot
+    whose mask overlaps most with slot k of frame r - 1 (Hungarian matching on the masks'
+    overlap): a slot then keeps its index, and its colour, along an episode.
 
     Args:
-        frames: ``[F, 3, H, W]``.
-        attention: ``[F, K, N]`` masks over an ``sqrt(N) x sqrt(N)`` grid (softmax over slots).
-        title: figure title.
+        attention: ``[F, K, N]`` masks of consecutive frames.
+
+    Returns:
+        the same masks ``[F, K, N]``, slots permuted per frame.
+
+    Examples:
+        >>> a = torch.tensor([[[1.0, 0.0], [0.0, 1.0]], [[0.0, 1.0], [1.0, 0.0]]])  # slots swap in frame 1
+        >>> match_slots_over_time(a)[1].tolist()
+        [[1.0, 0.0], [0.0, 1.0]]
     """
+    from scipy.optimize import linear_sum_assignment
+
+    out = [attention[0]]
+    for r in range(1, attention.shape[0]):
+        overlap = out[-1].float() @ attention[r].float().T  # [K previous, K now]
+        _, cols = linear_sum_assignment(overlap.cpu().numpy(), maximize=True)
+        out.append(attention[r][torch.as_tensor(cols)])
+    return torch.stack(out)
+
+
+def slots_figure(
+    frames: torch.Tensor,
+    attention: torch.Tensor,
+    *,
+    labels: torch.Tensor | None = None,
+    steps: Sequence[int] | None = None,
+    title: str = "",
+) -> Any:
+    """Per frame (a row, labelled with its time step): the frame, the ground-truth segmentation
+    (given ``labels``), the argmax-slot segmentation in the slot colours over the frame (with its
+    FG-ARI against the labels), then each slot's mask as alpha over the frame, titled with its
+    index and its share of the frame. Slots are matched across rows
+    (:func:`match_slots_over_time`): one colour is one slot along the episode.
+
+    Args:
+        frames: ``[F, 3, H, W]`` consecutive frames of one episode.
+        attention: ``[F, K, N]`` masks over an ``sqrt(N) x sqrt(N)`` grid (softmax over slots).
+        labels: optional ``[F, H, W]`` object label maps (0 background).
+        steps: the frames' time steps (default ``0 .. F - 1``).
+        title: figure title; the mean FG-ARI is appended when ``labels`` are given.
+    """
+    from torchrl_compas.metrics.pixels import fg_ari
+
     plt = _plt()
     f, k, n = attention.shape
     g = int(round(n**0.5))
     h, w = frames.shape[-2:]
-    masks = torch.nn.functional.interpolate(attention.float().reshape(f * k, 1, g, g), size=(h, w), mode="nearest")
-    masks = masks.reshape(f, k, h, w).cpu()
+    attention = match_slots_over_time(attention.float().cpu())
+    masks = torch.nn.functional.interpolate(attention.reshape(f * k, 1, g, g), size=(h, w), mode="nearest")
+    masks = masks.reshape(f, k, h, w)
+    segments = masks.argmax(1)  # [F, H, W]
     colours = torch.tensor([SLOT_COLOURS[i % len(SLOT_COLOURS)] for i in range(k)])  # [K, 3]
-    fig, axes = plt.subplots(f, k + 2, figsize=(1.3 * (k + 2), 1.45 * f + 0.4), squeeze=False)
+    aris = fg_ari(labels.cpu().long(), segments) if labels is not None else None
+    steps = list(range(f)) if steps is None else list(steps)
+    extra = 3 if labels is not None else 2
+    fig, axes = plt.subplots(f, k + extra, figsize=(1.3 * (k + extra), 1.45 * f + 0.5), squeeze=False)
     for r in range(f):
         image = torch.from_numpy(_image(frames[r]))  # [H, W, 3]
-        segmentation = colours[masks[r].argmax(0)]  # [H, W, 3]
-        panels = [(image, "frame", ""), (0.45 * image + 0.55 * segmentation, "argmax slot", "")]
-        for s in range(k):
-            alpha = masks[r, s].unsqueeze(-1)  # white where the slot is absent
-            share = f"{float(masks[r, s].mean()):.0%}"
-            panels.append((alpha * image + (1 - alpha) * 1.0, f"slot {s} ({share})", share))
-        for c, (panel, label, share) in enumerate(panels):
+        panels: list[tuple] = [(image, "frame")]
+        if labels is not None:
+            palette = torch.tensor([(0.0, 0.0, 0.0), *SLOT_COLOURS[::-1]])  # background black
+            panels.append((palette[labels[r].long().cpu() % len(palette)], "ground truth"))
+        ari = "" if aris is None else f"FG-ARI {float(aris[r]):.2f}"
+        panels.append((0.45 * image + 0.55 * colours[segments[r]], "argmax slot" + (f"\n{ari}" if ari else ""), ari))
+        for s_ in range(k):
+            alpha = masks[r, s_].unsqueeze(-1)  # white where the slot is absent
+            share = f"{float(masks[r, s_].mean()):.0%}"
+            panels.append((alpha * image + (1 - alpha) * 1.0, f"slot {s_} ({share})", share))
+        for c, panel in enumerate(panels):
+            image_, label = panel[0], panel[1]
             ax = axes[r, c]
-            ax.imshow(panel.clamp(0, 1).numpy(), interpolation="nearest")
+            ax.imshow(image_.clamp(0, 1).numpy(), interpolation="nearest")
             ax.set_xticks([]), ax.set_yticks([])
-            colour = colours[c - 2].tolist() if c >= 2 else "black"
+            colour = colours[c - extra].tolist() if c >= extra else "black"
             if r == 0:
-                ax.set_title(label, fontsize=8, color=colour)
-            elif share:
-                ax.set_title(share, fontsize=7, color=colour)
+                ax.set_title(label, fontsize=7, color=colour)
+            elif len(panel) > 2 and panel[2]:  # later rows: only what changes (share, FG-ARI)
+                ax.set_title(panel[2], fontsize=7, color=colour)
+        axes[r, 0].set_ylabel(f"t = {steps[r]}", fontsize=8)
+    if aris is not None:
+        title = f"{title}{': ' if title else ''}FG-ARI {float(aris.nanmean()):.2f} over these frames"
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()

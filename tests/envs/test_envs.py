@@ -268,3 +268,43 @@ def test_shapes_reads_float_actions_by_their_argmax():
     scores[9] = 0.6  # object 2, direction 1
     td["action"] = scores
     assert torch.equal(env.step(td)["next", "positions"], env.move(before, 9))
+
+
+def test_shapes_labels_mark_each_objects_shape_pixels():
+    env = Shapes2DEnv(image_size=20, seed=0)
+    td = env.reset()
+    labels, pixels = td["labels"], td["pixels"]
+    assert labels.dtype == torch.uint8 and labels.shape == (20, 20)
+    assert torch.equal(labels > 0, (pixels > 0).any(0))  # every lit pixel, and only those, is an object
+    for i, (r, c) in enumerate(td["positions"].tolist()):
+        cell = labels[r * 4 : (r + 1) * 4, c * 4 : (c + 1) * 4]
+        assert i + 1 in cell and set(cell.unique().tolist()) <= {0, i + 1}  # object i, nothing else
+        assert (pixels[:, r * 4 : (r + 1) * 4, c * 4 : (c + 1) * 4][:, cell == i + 1] == COLORS[i][:, None]).all()
+    batched = env.render_labels(torch.stack([td["positions"], td["positions"].flip(0)]))
+    assert batched.shape == (2, 20, 20) and torch.equal(batched[0], labels)
+
+
+def test_pong_labels_find_the_paddles_and_the_ball_by_colour():
+    from torchrl_compas.envs.pong import PONG_COLORS, pong_labels
+
+    frame = torch.zeros(210, 160, 3, dtype=torch.uint8)
+    frame[:] = torch.tensor([144, 72, 17], dtype=torch.uint8)  # the field
+    frame[80:96, 16:20] = PONG_COLORS[0]  # opponent paddle (left)
+    frame[120:136, 140:144] = PONG_COLORS[1]  # agent paddle (right)
+    frame[100:104, 78:80] = PONG_COLORS[2]  # ball
+    frame[10:20, 78:80] = PONG_COLORS[2]  # white in the score rows, cropped away
+    labels = pong_labels(frame, 64)
+    assert labels.shape == (64, 64) and labels.unique().tolist() == [0, 1, 2, 3]
+    cols = {i: torch.nonzero(labels == i)[:, 1].float().mean() for i in (1, 2, 3)}
+    assert cols[1] < cols[3] < cols[2]  # left paddle, ball, right paddle
+    assert int((labels == 3).sum()) <= 4  # the ball stays small
+
+
+def test_pong_env_writes_labels_with_its_pixels():
+    env = make_env("pong", 64, seed=0)
+    td = env.rollout(30)
+    assert td["labels"].shape == (30, 64, 64) and td["labels"].dtype == torch.uint8
+    assert int(td["labels"].max()) <= 3
+    seen = [(td["labels"][10:] == i).any(-1).any(-1) for i in (1, 2, 3)]
+    assert bool(seen[0].all()) and bool(seen[2].all())  # past the reset frames: the opponent and the ball
+    assert seen[1].float().mean() > 0.5  # the agent's paddle, but when random actions push it off the field

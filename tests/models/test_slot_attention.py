@@ -106,3 +106,25 @@ def test_position_embedding_at_token_scale():
     assert gpt2.position_embedding.std().item() < 0.03
     with pytest.raises(ValueError, match="position_std"):
         SlotEncoderConfig(position_std=-1.0)
+
+
+def test_keys_without_positions_group_tokens_by_what_they_are():
+    """key_position=0: identical tokens get identical keys wherever they are, so their masks over
+    the slots are the same; with the default, the positions make them differ."""
+    torch.manual_seed(0)
+    tokens = torch.zeros(1, 16, dtype=torch.long)
+    tokens[0, 5] = 3  # one object token among fifteen background tokens
+    for key_position, same in ((0.0, True), (1.0, False)):
+        cfg = SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=16, mlp_hidden=32, key_position=key_position)
+        enc = SlotEncoder(cfg, vocab_size=8, num_tokens=16)
+        slots, attn = enc(tokens, generator=0)
+        background = attn[0][:, tokens[0] == 0]  # [K, 15]
+        assert torch.allclose(background, background[:, :1].expand_as(background), atol=1e-5) == same
+        # the values still see the positions: moving the object changes the slots
+        moved = tokens.roll(3, dims=1)
+        assert not torch.allclose(enc(moved, generator=0)[0], slots)
+
+
+def test_key_position_is_checked():
+    with pytest.raises(ValueError, match="key_position"):
+        SlotEncoderConfig(key_position=1.5)

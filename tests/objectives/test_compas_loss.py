@@ -300,3 +300,23 @@ def test_changed_tokens_weight_is_a_weighted_mean_over_the_changed_tokens(cfg):
     assert torch.allclose(heavy["loss_next_tokens"], 0.8 * heavy["ce_next_tokens"])
     with pytest.raises(ValueError, match="changed_tokens_weight must be a finite number >= 0"):
         COMPASLoss(world_model, changed_tokens_weight=float("nan"))
+
+
+def test_slot_decoder_term_trains_the_slot_encoder_only(cfg):
+    import dataclasses
+
+    torch.manual_seed(0)
+    with_decoder = dataclasses.replace(cfg, slots=dataclasses.replace(cfg.slots, mixture_decoder=True))
+    wm = make_compas_world_model(with_decoder, OneHot(6))
+    loss_fn = COMPASLoss(wm, slot_decoder_coef=0.5)
+    td = make_batch(with_decoder)
+    out = loss_fn(td)
+    assert "loss_slot_decoder" in loss_fn.out_keys
+    assert out["loss_slot_decoder"].item() == pytest.approx(0.5 * out["ce_slot_decoder"].item())
+    encoder = list(wm.slot_encoder.parameters())
+    others = [p for p in wm.parameters() if all(p is not q for q in encoder)]
+    assert any(g.abs().sum() > 0 for g in _grads(out["loss_slot_decoder"], encoder))
+    assert all(g.abs().sum() == 0 for g in _grads(out["loss_slot_decoder"], others))
+    assert "loss_slot_decoder" not in COMPASLoss(wm).out_keys  # off by default (the paper)
+    with pytest.raises(ValueError, match="mixture_decoder=True"):
+        COMPASLoss(make_compas_world_model(cfg, OneHot(6)), slot_decoder_coef=1.0)

@@ -14,6 +14,7 @@ from torchrl.envs.transforms import Transform
 from torchrl_compas import keys as K
 from torchrl_compas.data.collect import FORMAT_VERSION, METADATA, STORAGE
 from torchrl_compas.data.integrity import CorruptDataset, check_storage, verify_checksums
+from torchrl_compas.envs import LABEL_NAMES
 
 
 class COMPASDataset:
@@ -63,6 +64,12 @@ class COMPASDataset:
     @property
     def env(self) -> str:
         return self.metadata["env"]
+
+    @property
+    def object_names(self) -> dict[int, str] | None:
+        """What each id of the ``labels`` map is (:data:`~torchrl_compas.envs.LABEL_NAMES`), or
+        None for an env without one."""
+        return LABEL_NAMES.get(self.env)
 
     def __len__(self) -> int:
         return self.num_episodes * self.steps

@@ -12,6 +12,14 @@ from torchrl_compas.envs.sizes import check_image_size
 
 ENV_NAMES = ("pong", "trifinger_push", "trifinger_stack", "shapes")
 DEFAULT_IMAGE_SIZE = {"pong": 64, "trifinger_push": 96, "trifinger_stack": 96, "shapes": 64}
+_TRIFINGER_LABELS = {1: "fingertip 0", 2: "fingertip 1", 3: "fingertip 2", 4: "cube 0", 5: "cube 1"}
+LABEL_NAMES: dict[str, dict[int, str]] = {
+    "pong": {1: "opponent paddle", 2: "agent paddle", 3: "ball"},
+    "shapes": {1: "red square", 2: "green circle", 3: "blue triangle", 4: "yellow cross", 5: "magenta diamond"},
+    "trifinger_push": {k: v for k, v in _TRIFINGER_LABELS.items() if k <= 4},
+    "trifinger_stack": _TRIFINGER_LABELS,
+}
+"""What each id of an env's ``labels uint8 [H, W]`` map is (0 is the background everywhere)."""
 
 
 def make_env(name: str, image_size: int | None = None, *, seed: int | None = None, **kwargs: Any) -> EnvBase:
@@ -40,4 +48,12 @@ def make_env(name: str, image_size: int | None = None, *, seed: int | None = Non
     return make_trifinger_env(name.split("_")[1], size, seed=seed, **kwargs)
 
 
-__all__ = ["ActionSubspace", "COMPASEnv", "DEFAULT_IMAGE_SIZE", "ENV_NAMES", "check_image_size", "make_env"]
+__all__ = [
+    "ActionSubspace",
+    "COMPASEnv",
+    "DEFAULT_IMAGE_SIZE",
+    "ENV_NAMES",
+    "LABEL_NAMES",
+    "check_image_size",
+    "make_env",
+]

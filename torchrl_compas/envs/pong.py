@@ -17,11 +17,42 @@ from torchrl_compas.envs.transforms import crop_resize
 PONG_ID = "ALE/Pong-v5"
 PONG_ROWS = (35, 190)
 """Rows of the 210x160 frame kept by the paper protocol (the score and borders are cut)."""
+PONG_COLORS = torch.tensor([[213, 130, 74], [92, 186, 92], [236, 236, 236]], dtype=torch.uint8)
+"""The objects' colours in ALE's frames, in label order: opponent paddle (left), agent paddle
+(right), ball (the walls, the only other white, lie outside :data:`PONG_ROWS`)."""
+_COLOR_CODES = (PONG_COLORS.to(torch.int32) * torch.tensor([1 << 16, 1 << 8, 1], dtype=torch.int32)).sum(1)
+LABEL_COVERAGE = 0.2
+"""A pixel of the resized label map takes an object's id when the object covers at least this
+share of its area in the original frame (the ball is 2 x 4 pixels there, about 1 x 2 at 64 px)."""
+
+
+def pong_labels(frame: torch.Tensor, size: int, rows: tuple[int, int] = PONG_ROWS) -> torch.Tensor:
+    """The object label map of a raw ALE frame: ``uint8 [210, 160, 3]`` -> ``uint8 [size, size]``
+    (0 background, 1 opponent paddle, 2 agent paddle, 3 ball), cropped to ``rows`` and resized
+    like the pixels. Objects are found by their exact colour (:data:`PONG_COLORS`); each pixel
+    of the resized map takes the object that covers most of its area, when that is at least
+    :data:`LABEL_COVERAGE`.
+
+    Examples:
+        >>> frame = torch.zeros(210, 160, 3, dtype=torch.uint8)
+        >>> frame[100:104, 80:82] = PONG_COLORS[2]  # the ball
+        >>> labels = pong_labels(frame, 64)
+        >>> labels.unique().tolist(), int((labels == 3).sum()) > 0
+        ([0, 3], True)
+    """
+    crop = frame[rows[0] : rows[1]].to(torch.int32)
+    code = (crop[..., 0] << 16) | (crop[..., 1] << 8) | crop[..., 2]  # one int per colour, [h, w]
+    masks = (code == _COLOR_CODES.view(-1, 1, 1)).float()  # [3, h, w]
+    cover = torch.nn.functional.interpolate(masks.unsqueeze(0), size=(size, size), mode="area")[0]  # [3, S, S]
+    best, which = cover.max(0)
+    return torch.where(best >= LABEL_COVERAGE, which + 1, 0).to(torch.uint8)
 
 
 class PongEnv(InitFlag, GymEnv):
     """``ALE/Pong-v5`` with ``pixels uint8 [3, S, S]``: rows 35:190, bicubic resize in torch;
-    ``is_init`` as an ``InitTracker`` would add it (:class:`~torchrl_compas.envs.init_flag.InitFlag`).
+    ``labels uint8 [S, S]`` (0 background, 1 opponent paddle, 2 agent paddle, 3 ball:
+    :func:`pong_labels`); ``is_init`` as an ``InitTracker`` would add it
+    (:class:`~torchrl_compas.envs.init_flag.InitFlag`).
 
     The preprocessing runs inside the env's observation reader rather than as a
     ``TransformedEnv`` layer: the same frames (:func:`crop_resize`), a third less TorchRL
@@ -42,10 +73,14 @@ class PongEnv(InitFlag, GymEnv):
         super()._make_specs(env, batch_size=batch_size)
         s = self.image_size
         self.observation_spec[K.PIXELS] = Bounded(0, 255, shape=(3, s, s), dtype=torch.uint8, device=self.device)
+        self.observation_spec["labels"] = Bounded(0, 3, shape=(s, s), dtype=torch.uint8, device=self.device)
 
     def read_obs(self, observations) -> dict[str, Any]:
         frame = torch.from_numpy(np.ascontiguousarray(observations))  # [210, 160, 3]
-        return {K.PIXELS: crop_resize(frame, self.image_size, PONG_ROWS).to(self.device)}
+        return {
+            K.PIXELS: crop_resize(frame, self.image_size, PONG_ROWS).to(self.device),
+            "labels": pong_labels(frame, self.image_size).to(self.device),
+        }
 
 
 def make_pong_env(

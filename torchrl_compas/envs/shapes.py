@@ -41,7 +41,9 @@ class Shapes2DEnv(EnvBase):
     """C-SWM's 2D Shapes grid world as a TorchRL env (batch size ``[]``).
 
     Observation: ``pixels uint8 [3, image_size, image_size]`` (a black 5x5 grid, each object a
-    coloured shape in its cell) and ``positions int64 [n, 2]`` (row, col of every object). Action:
+    coloured shape in its cell), ``positions int64 [n, 2]`` (row, col of every object) and
+    ``labels uint8 [image_size, image_size]`` (the ground-truth segmentation: 0 background, object
+    i's pixels ``i + 1``, as TriFinger's; :meth:`render_labels`). Action:
     one-hot of 4n = object x direction (up, right, down, left); a move into a wall or another
     object leaves the scene unchanged. Reward 0, never done (cap episodes with ``max_steps`` or a
     ``StepCounter``).
@@ -80,6 +82,7 @@ class Shapes2DEnv(EnvBase):
         self.observation_spec = Composite(
             pixels=Bounded(0, 255, shape=(3, image_size, image_size), dtype=torch.uint8),
             positions=Bounded(0, GRID - 1, shape=(num_objects, 2), dtype=torch.int64),
+            labels=Bounded(0, num_objects, shape=(image_size, image_size), dtype=torch.uint8),
             is_init=init_flag_spec((1,)),  # as an InitTracker would add it
         )
         self.action_spec = OneHot(num_objects * 4)
@@ -103,8 +106,35 @@ class Shapes2DEnv(EnvBase):
             patch[:, self._masks[i]] = COLORS[i].unsqueeze(1)
         return img
 
+    def render_labels(self, positions: torch.Tensor) -> torch.Tensor:
+        """``int64 [*, n, 2]`` grid positions -> ``uint8 [*, H, W]`` label maps: 0 background,
+        ``i + 1`` on the pixels of object i's shape (the pixels :meth:`render_positions` colours).
+
+        Examples:
+            >>> env = Shapes2DEnv(image_size=20, num_objects=2)
+            >>> labels = env.render_labels(torch.tensor([[0, 0], [4, 4]]))
+            >>> labels.shape, labels.unique().tolist(), int(labels[2, 2]), int(labels[18, 18])
+            (torch.Size([20, 20]), [0, 1, 2], 1, 2)
+        """
+        positions = torch.as_tensor(positions).long()
+        lead, n = positions.shape[:-2], positions.shape[-2]
+        if n > self._masks.shape[0] or positions.shape[-1] != 2:
+            raise ValueError(f"positions must be [*, n <= {self._masks.shape[0]}, 2]; got {list(positions.shape)}.")
+        flat = positions.reshape(-1, n, 2)
+        c, o = self.cell, self.offset
+        out = torch.zeros(flat.shape[0], self.image_size, self.image_size, dtype=torch.uint8)
+        for i in range(n):
+            for b, (row, col) in enumerate(flat[:, i].tolist()):
+                patch = out[b, o + row * c : o + (row + 1) * c, o + col * c : o + (col + 1) * c]
+                patch[self._masks[i]] = i + 1
+        return out.reshape(*lead, self.image_size, self.image_size)
+
     def _obs(self) -> dict:
-        return {K.PIXELS: self.render_positions(self.positions), "positions": self.positions.clone()}
+        return {
+            K.PIXELS: self.render_positions(self.positions),
+            "positions": self.positions.clone(),
+            "labels": self.render_labels(self.positions),
+        }
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         # a chosen scene (a goal-reaching task's start) only under its own key: collectors pass

@@ -16,8 +16,9 @@ from tensordict import TensorDict
 
 from torchrl_compas import keys as K
 from torchrl_compas.data import COMPASDataset
+from torchrl_compas.metrics.binding import binding_metrics, summarize
 from torchrl_compas.metrics.matching import slot_distance_matrix
-from torchrl_compas.metrics.pixels import fg_ari, mse, psnr_of_mean_mse
+from torchrl_compas.metrics.pixels import mse, psnr_of_mean_mse
 from torchrl_compas.metrics.ranking import Ties, hits_at_k, mean_reciprocal_rank
 from torchrl_compas.protocol import SlotWorldModel
 
@@ -38,16 +39,6 @@ def draw_starts(num_episodes: int, steps: int, max_horizon: int, seed: int) -> t
         raise ValueError(f"horizon {max_horizon} does not fit in episodes of {steps} steps.")
     g = torch.Generator().manual_seed(seed)
     return torch.randint(0, steps - max_horizon, (num_episodes,), generator=g)
-
-
-def _mask_ari(attention: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-    """FG-ARI ``[B]`` of the argmax slot per pixel (``attention [B, K, N]``) against the object
-    label map ``labels [B, H, W]``."""
-    b, _, n = attention.shape
-    g = int(round(n**0.5))
-    cell = labels.shape[-1] // g
-    segments = attention.argmax(1).view(b, g, g).repeat_interleave(cell, -1).repeat_interleave(cell, -2)
-    return fg_ari(labels.cpu(), segments.cpu())
 
 
 @torch.no_grad()
@@ -86,10 +77,12 @@ def evaluate(
         how far it drifts from the re-encoded real frame), ``mse`` (mean over the pool) and
         ``psnr`` (of that mean MSE) when the model predicts frames
         (``has_decoder`` and ``predicts_tokens``: COMPAS with token dynamics; not C-SWM or the
-        slot-space head), and ``fg_ari`` (slot masks of the start frames against the label maps)
-        when the dataset has ``labels`` (TriFinger) and the model has slot masks on its token
-        grid (``has_decoder`` and ``has_slot_masks``). The same model, data and seed give the
-        same numbers.
+        slot-space head), and ``binding`` when the dataset has ``labels`` and the model has
+        slot masks (``has_slot_masks``: COMPAS's slot attention, C-SWM's object maps): the argmax
+        masks of the start frames, upsampled to pixels, against the label maps
+        (:mod:`~torchrl_compas.metrics.binding`: ``fg_ari``, ``mbo``, ``own_slot_share``,
+        ``own_slot_by_object``, ``frames``); ``fg_ari`` is also at the top level. The same
+        model, data and seed give the same numbers.
     """
     if distance not in DISTANCES:
         raise ValueError(f"distance must be one of {tuple(DISTANCES)}; got {distance!r}.")
@@ -109,12 +102,10 @@ def evaluate(
     was_training = world_model.training
     world_model.eval()
     # pixel metrics need predicted tokens and a decoder (not C-SWM, not COMPAS's slot-space
-    # head); FG-ARI needs slot masks on the token grid (COMPAS)
+    # head); binding needs slot masks (COMPAS's attention, C-SWM's object maps) and labels
     decodes = world_model.has_decoder and world_model.predicts_tokens
-    labels_key = (
-        "labels" if "labels" in dataset.data.keys() and world_model.has_decoder and world_model.has_slot_masks else None
-    )
-    aris = []
+    labels_key = "labels" if "labels" in dataset.data.keys() and world_model.has_slot_masks else None
+    binding = []
     start_slots, pred_slots, pred_pixels = [], {h: [] for h in horizons}, {h: [] for h in horizons}
     target_slots, target_pixels, start_pixels = {h: [] for h in horizons}, {h: [] for h in horizons}, []
     # Encoding must be a function of the frame alone: no per-episode slot noise may link the
@@ -138,7 +129,7 @@ def evaluate(
                     # one encoding gives both the start slots and the masks scored against the labels
                     td0 = world_model.encode(TensorDict({keys.pixels: px0}, batch_size=[len(idx)]))
                     slots0 = td0.get(keys.slots)
-                    aris.append(_mask_ari(td0.get(keys.slot_attention), eps[labels_key][rows, s]))
+                    binding.append(binding_metrics(td0.get(keys.slot_attention), eps[labels_key][rows, s]))
                 else:
                     _, slots0 = world_model.encode_pixels(px0)
                 out = world_model.rollout(TensorDict({keys.slots: slots0}, batch_size=[len(idx)]), actions)
@@ -173,8 +164,9 @@ def evaluate(
         "model": {},
         "copy": {},
     }
-    if aris:
-        result["fg_ari"] = float(torch.cat(aris).nanmean())
+    if binding:
+        result["binding"] = {**summarize(binding, dataset.object_names), "frames": p}
+        result["fg_ari"] = result["binding"]["fg_ari"]
     for h in horizons:
         target = torch.cat(target_slots[h])
         for name, slots, frames in (

@@ -11,14 +11,40 @@ if TYPE_CHECKING:
     from torchrl_compas.protocol import SlotWorldModel
 
 
+BINDING_SUMMARY = ("fg_ari", "mbo", "own_slot_share")
+"""The binding figures a table shows (:func:`~torchrl_compas.metrics.binding.summarize`)."""
+
+
+def binding_line(binding: dict[str, Any]) -> str:
+    """One sentence of a result's ``binding`` (values or (mean, std))."""
+    per_object = ", ".join(f"{name} {_cell(v)}" for name, v in binding.get("own_slot_by_object", {}).items())
+    return (
+        f"Binding (argmax slot masks of {binding['frames']} start frames against the label maps): FG-ARI "
+        f"{_cell(binding['fg_ari'])}, mBO {_cell(binding['mbo'])}, every object in a slot of its own in "
+        f"{_cell(binding['own_slot_share'])} of the frames" + (f"; per object: {per_object}." if per_object else ".")
+    )
+
+
 def aggregate(results: list[dict[str, Any]]) -> dict[str, Any]:
     """Mean and std over runs (e.g. seeds) of every metric: ``{name: {h: {metric: (mean, std)}}}``."""
     if not results:
         raise ValueError("aggregate needs at least one result.")
     out: dict[str, Any] = {"protocol": {**results[0]["protocol"], "runs": len(results)}}
+
+    def mean_std(values: list[float]) -> tuple[float, float]:
+        return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
     if all("fg_ari" in r for r in results):
-        values = [float(r["fg_ari"]) for r in results]
-        out["fg_ari"] = (statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0)
+        out["fg_ari"] = mean_std([float(r["fg_ari"]) for r in results])
+    if all("binding" in r for r in results):
+        out["binding"] = {k: mean_std([float(r["binding"][k]) for r in results]) for k in BINDING_SUMMARY}
+        out["binding"]["frames"] = results[0]["binding"]["frames"]
+        names = set.intersection(*(set(r["binding"]["own_slot_by_object"]) for r in results))
+        out["binding"]["own_slot_by_object"] = {
+            n: mean_std([float(r["binding"]["own_slot_by_object"][n]) for r in results])
+            for n in results[0]["binding"]["own_slot_by_object"]
+            if n in names
+        }
     for name in ("model", "copy"):
         out[name] = {}
         for h in results[0][name]:
@@ -66,6 +92,8 @@ def markdown_table(result: dict[str, Any], title: str = "COMPAS", model_name: st
             cells = [f"{_fmt_small(result[name][h]['mse'])} | {_cell(result[name][h]['psnr'])}" for h in horizons]
             pixel_table.append(f"| {label} | " + " | ".join(cells) + " |")
     notes = [caption(proto)]
+    if "binding" in result:
+        notes.append(binding_line(result["binding"]))
     if pixel_table:
         notes.append("MSE: mean over the pool's frames in [0, 1]; PSNR: of that mean MSE (torchmetrics' convention).")
     return "\n".join([f"### {title}", "", head, rule, *rows, *pixel_table, "", *notes, ""])
@@ -185,7 +213,8 @@ def episode_pictures(world_model: SlotWorldModel, dataset, steps: int = 10) -> d
     """The pictures of eval episode 0 that reports and validation logs show.
 
     Returns:
-        ``frames [F, 3, H, W]`` (up to four frames of the first ``steps``) and, for a model with
+        ``frames [F, 3, H, W]`` (up to four frames of the first ``steps``), their time steps
+        ``frame_steps [F]`` and, when the dataset has them, ``labels [F, H, W]``; for a model with
         slot masks, their ``attention [F, K, N]``; for a model that predicts frames, ``start``
         (frame 0), ``actions [T, A]``, ``real`` (frames 1..T, uint8), ``predicted`` (decoded, float
         in [0, 1]) and ``side_by_side`` (real beside predicted, uint8 ``[T, 3, H, 2W]``), with
@@ -198,8 +227,11 @@ def episode_pictures(world_model: SlotWorldModel, dataset, steps: int = 10) -> d
     ep = dataset.episode(0)
     steps = min(steps, dataset.steps - 1)
     keys = world_model.keys
-    frames = ep[K.PIXELS][torch.arange(0, steps, max(1, steps // 4))[:4]]
-    out = {"frames": frames}
+    frame_steps = torch.arange(0, steps, max(1, steps // 4))[:4]
+    frames = ep[K.PIXELS][frame_steps]
+    out = {"frames": frames, "frame_steps": frame_steps}
+    if "labels" in ep.keys():
+        out["labels"] = ep["labels"][frame_steps]
     td = world_model.encode(TensorDict({keys.pixels: frames}, batch_size=[len(frames)]))
     if world_model.has_slot_masks:
         out["attention"] = td.get(keys.slot_attention)
@@ -230,7 +262,7 @@ def write_evaluation(
     paths = {"metrics": run_dir / "metrics.json", "report": run_dir / "report.md"}
     paths["metrics"].write_text(json.dumps(_jsonable(result), indent=2))
     lines = [f"# {title}: evaluation", "", markdown_table(result, title=title, model_name=title)]
-    if "fg_ari" in result:
+    if "fg_ari" in result and "binding" not in result:  # reports written before the binding metrics
         lines += [f"FG-ARI of the slot masks against the object label maps: {_cell(result['fg_ari'])}", ""]
     if "diagnostics" in result:
         lines += diagnostics_table(result["diagnostics"])
@@ -244,10 +276,14 @@ def write_evaluation(
             lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
                       "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
             if labelled:
-                fig = figures.slots_figure(frames, attn, title=f"{title}: slots on eval episode 0")
+                fig = figures.slots_figure(frames, attn, labels=pictures.get("labels"),
+                                           steps=pictures["frame_steps"].tolist(),
+                                           title=f"{title}: slots on eval episode 0")  # fmt: skip
                 paths["slots_figure"] = figures.save_figure(fig, run_dir / "slots.png")
-                lines += ["", "Each frame, its argmax-slot segmentation, then every slot's mask with its "
-                          "share of the frame:", "", "![slots](slots.png)"]  # fmt: skip
+                lines += ["", "Each frame (a row per time step), its ground-truth segmentation when the data "
+                          "has labels, the argmax-slot segmentation with its FG-ARI, then every slot's mask "
+                          "with its share of the frame (slots matched across rows: one colour, one slot):", "",
+                          "![slots](slots.png)"]  # fmt: skip
         if "real" in pictures:
             real, pred = pictures["real"], pictures["predicted"]
             paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))

@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from torchrl_compas.config import SlotEncoderConfig
+from torchrl_compas.models.slot_decoder import SlotMixtureDecoder
 
 
 class SlotAttention(nn.Module):
@@ -124,6 +125,7 @@ class SlotAttention(nn.Module):
         inputs: torch.Tensor,
         generator: torch.Generator | int | None = None,
         slots: torch.Tensor | None = None,
+        key_inputs: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Group ``inputs`` into slots.
 
@@ -132,12 +134,14 @@ class SlotAttention(nn.Module):
             generator: a generator or an int seed for the initial slots (ignored when ``slots``
                 is given).
             slots: optional initial slots ``[B, K, D]`` (e.g. the previous frame's slots).
+            key_inputs: optional ``[B, N, E]`` the keys are computed from (default: ``inputs``,
+                from which the values always are).
 
         Returns:
             slots ``[B, K, D]`` and attention ``[B, K, N]`` of the last iteration.
         """
-        inputs = self.norm_inputs(inputs)
-        k, v = self.to_k(inputs), self.to_v(inputs)
+        v = self.to_v(self.norm_inputs(inputs))
+        k = self.to_k(self.norm_inputs(inputs if key_inputs is None else key_inputs))
         if slots is None:
             slots = self.initial_slots(inputs.shape[0], generator, device=inputs.device, dtype=inputs.dtype)
         init = slots
@@ -153,6 +157,10 @@ class SlotAttention(nn.Module):
 
 class SlotEncoder(nn.Module):
     """Tokens to slots: token embedding + learned positions, LayerNorm + MLP, slot attention.
+
+    With ``cfg.mixture_decoder`` it also holds :attr:`mixture_decoder` (a
+    :class:`~torchrl_compas.models.slot_decoder.SlotMixtureDecoder`), which
+    ``COMPASLoss(slot_decoder_coef=...)`` trains; encoding does not use it.
 
     Args:
         cfg: the slot encoder configuration.
@@ -181,10 +189,14 @@ class SlotEncoder(nn.Module):
         self.slot_attention = SlotAttention(
             e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon, cfg.init
         )
+        self.mixture_decoder = (
+            SlotMixtureDecoder(cfg.slot_dim, num_tokens, vocab_size, cfg.mlp_hidden) if cfg.mixture_decoder else None
+        )
 
-    def embed(self, tokens: torch.Tensor) -> torch.Tensor:
-        """``[B, N]`` token indices to slot-attention inputs ``[B, N, E]``."""
-        x = self.token_embedding(tokens) + self.position_embedding
+    def embed(self, tokens: torch.Tensor, position_weight: float = 1.0) -> torch.Tensor:
+        """``[B, N]`` token indices to slot-attention inputs ``[B, N, E]``, the position
+        embedding at ``position_weight``."""
+        x = self.token_embedding(tokens) + position_weight * self.position_embedding
         return self.mlp(x)
 
     def forward(
@@ -203,4 +215,6 @@ class SlotEncoder(nn.Module):
         Returns:
             slots ``[B, K, D]`` and attention masks ``[B, K, N]``.
         """
-        return self.slot_attention(self.embed(tokens), generator=generator, slots=slots)
+        w = self.cfg.key_position
+        keys = None if w == 1 else self.embed(tokens, w)
+        return self.slot_attention(self.embed(tokens), generator=generator, slots=slots, key_inputs=keys)

@@ -59,6 +59,14 @@ class COMPASLoss(LossModule):
       initialised from slots_t (so that slot k stays object k); present when the world model
       has the head (``COMPASConfig.dynamics.kind="slots"``).
 
+    An optional binding term (not in the paper; off by default): ``loss_slot_decoder`` =
+    ``slot_decoder_coef`` x cross-entropy of the tokens of frame t under the slot encoder's
+    :class:`~torchrl_compas.models.slot_decoder.SlotMixtureDecoder` (each slot predicts the tokens
+    alone, the predictions mixed by the slot-attention masks; needs
+    ``SlotEncoderConfig(mixture_decoder=True)``). It reaches the slot encoder only. The
+    autoregressive decoder reads every slot at once, so L_t and L_t+1 never ask a slot to hold one
+    object; this term does.
+
     Tokens are hard dVAE indices, so the token losses send no gradient into the dVAE and the
     reconstruction loss reaches only the dVAE. Detached diagnostics ride along:
     ``reconstruction_mse``, ``ce_current_tokens``, ``ce_next_tokens``, ``accuracy_current_tokens``,
@@ -73,6 +81,7 @@ class COMPASLoss(LossModule):
         slot_dynamics_coef: weight of the slot-space head's loss (used when the head exists).
         codebook_coef: weight of the codebook-usage term (0: off, the paper).
         changed_tokens_weight: weight in L_t+1 of the tokens that change from frame t (1: the paper).
+        slot_decoder_coef: weight of the per-slot mixture decoder's cross-entropy (0: off, the paper).
 
     Input keys (defaults; change with :meth:`set_keys`, which the constructor first aligns with the
     world model's keys): ``pixels [*, 3, H, W]``, ``action [*, A]``, ``("next", "pixels")``. The
@@ -119,6 +128,7 @@ class COMPASLoss(LossModule):
         "slot_dynamics_coef",
         "codebook_coef",
         "changed_tokens_weight",
+        "slot_decoder_coef",
     )
     """The weights, in the constructor's order; each is a buffer."""
     _schedulable_buffers = frozenset(COEFFICIENTS)
@@ -134,6 +144,7 @@ class COMPASLoss(LossModule):
         slot_dynamics_coef: float = 1.0,
         codebook_coef: float = 0.0,
         changed_tokens_weight: float = 1.0,
+        slot_decoder_coef: float = 0.0,
     ) -> None:
         if not isinstance(world_model, COMPASWorldModel):
             raise ValueError(
@@ -142,7 +153,7 @@ class COMPASLoss(LossModule):
         super().__init__()
         self.world_model = world_model
         values = (reconstruction_coef, current_tokens_coef, next_tokens_coef, reward_coef, slot_dynamics_coef,
-                  codebook_coef, changed_tokens_weight)  # fmt: skip
+                  codebook_coef, changed_tokens_weight, slot_decoder_coef)  # fmt: skip
         for name, value in zip(self.COEFFICIENTS, values, strict=True):
             if isinstance(value, bool) or not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0; got {value}.")
@@ -152,6 +163,17 @@ class COMPASLoss(LossModule):
         self._reward_on = reward_coef > 0
         self._codebook_on = codebook_coef > 0
         self._reweighted = changed_tokens_weight != 1
+        self._slot_decoder_on = slot_decoder_coef > 0
+        if self._slot_decoder_on and self._mixture_decoder() is None:
+            raise ValueError(
+                f"slot_decoder_coef={slot_decoder_coef} needs a slot encoder with a mixture decoder: build the "
+                "model with SlotEncoderConfig(mixture_decoder=True) (recipes: model.mixture_decoder=true)."
+            )
+
+    def _mixture_decoder(self):
+        """The slot encoder's :class:`SlotMixtureDecoder`, or None."""
+        network = getattr(self.world_model.slot_encoder, "encoder", None)
+        return getattr(network, "mixture_decoder", None)
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -184,6 +206,7 @@ class COMPASLoss(LossModule):
             "loss_current_tokens",
             "loss_next_tokens",
             *(["loss_codebook"] if self._codebook_on else []),
+            *(["loss_slot_decoder", "ce_slot_decoder"] if self._slot_decoder_on else []),
             *heads,
             "reconstruction_mse",
             "ce_current_tokens",
@@ -249,7 +272,14 @@ class COMPASLoss(LossModule):
         # Slots of frame t through the slot encoder's keys (it may be any module).
         td = tensordict.copy()
         td.set(wm.keys.tokens, tokens)
-        slots = get_key(wm.slot_encoder(td), wm.keys.slots, "slots written by the slot encoder")
+        td = wm.slot_encoder(td)
+        slots = get_key(td, wm.keys.slots, "slots written by the slot encoder")
+        if self._slot_decoder_on:
+            masks = get_key(td, wm.keys.slot_attention, "slot masks [*, K, N] written by the slot encoder")
+            log_p = self._mixture_decoder()(slots.reshape(-1, *slots.shape[-2:]), masks.reshape(-1, *masks.shape[-2:]))
+            ce_mix = F.nll_loss(log_p.reshape(-1, log_p.shape[-1]), tokens.reshape(-1))
+            out.set("loss_slot_decoder", self.slot_decoder_coef * ce_mix)
+            out.set("ce_slot_decoder", ce_mix.detach())
 
         # Both branches, one batched pass: (slots_t, no-op) -> tokens_t; (slots_t, a_t) -> tokens_t+1.
         logits_t, logits_next = wm.transformer.paired_logits(slots, action, tokens, next_tokens)

@@ -38,6 +38,8 @@ class ModelConfig:
     position_std: float | None = None  # slot-encoder position embedding init std: 1.0 (the public code's) [0.02 before]
     memory_norm: bool | None = None  # LayerNorm over the decoder's slot + action memory: true [false]
     input_mask: float | None = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
+    key_position: float | None = None  # weight of positions in slot attention's keys: 1.0 [1.0]
+    mixture_decoder: bool | None = None  # per-slot token decoder mixed by the slot masks: false [false]
     # C-SWM baselines only (None: the env's C-SWM preset, torchrl_compas.baselines.CSWMConfig)
     encoder: str | None = None  # small | medium | large object extractor
     embedding_dim: int | None = None
@@ -66,6 +68,7 @@ class OptimConfig:
     slot_dynamics_coef: float = 1.0  # slot-space head (model.dynamics=slots)
     codebook_coef: float = 0.0  # dVAE codebook-usage term (0: off, the paper)
     changed_tokens_weight: float = 1.0  # weight in L_t+1 of the tokens that change from frame t (1: the paper)
+    slot_decoder_coef: float = 0.0  # per-slot mixture decoder's loss (needs model.mixture_decoder; 0: off, the paper)
     codebook_steps: int | None = None  # the codebook term fades out linearly over these steps (None: constant)
     dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
     lr_schedule: str = "constant"  # constant after the warmup (the paper) | cosine (decays to 0 at the last step)
@@ -356,6 +359,10 @@ def model_config(cfg: Any) -> COMPASConfig:
     }
     if m.position_std is not None:
         slot_changes["position_std"] = float(m.position_std)
+    if m.key_position is not None:
+        slot_changes["key_position"] = float(m.key_position)
+    if m.mixture_decoder is not None:
+        slot_changes["mixture_decoder"] = bool(m.mixture_decoder)
     decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}
     return replace(
         base,

@@ -54,6 +54,7 @@ def build_model(cfg: Any, action_spec) -> tuple[SlotWorldModel, Any, Any]:
         slot_dynamics_coef=o.slot_dynamics_coef,
         codebook_coef=o.codebook_coef,
         changed_tokens_weight=o.changed_tokens_weight,
+        slot_decoder_coef=o.slot_decoder_coef,
     )
     return world_model, loss_fn, model_cfg
 
