@@ -93,6 +93,11 @@ class SlotEncoderConfig:
             are computed from (the values always get it at weight 1). 1: one input for keys and
             values (the paper's). Below 1, which slot a token joins depends more on what the
             token is than on where it is, while each slot still learns where its tokens are.
+        fixed_keys: slot attention's keys are a fixed random code of each token (and, with
+            ``key_position > 0``, of each position at that weight), drawn at construction and
+            never trained, instead of a learned projection of the embedded tokens. Which slot a
+            token joins then depends on what the token is, and training cannot merge the keys of
+            two kinds of token (learned keys merged two 2D Shapes objects with the background).
         mixture_decoder: also build a :class:`~torchrl_compas.models.slot_decoder.SlotMixtureDecoder`
             (not in the paper): each slot predicts the tokens of its own frame on its own, mixed
             by the slot-attention masks; trained by ``COMPASLoss(slot_decoder_coef=...)``.
@@ -107,6 +112,7 @@ class SlotEncoderConfig:
     init: SlotInit = "gaussian"
     position_std: float = 1.0
     key_position: float = 1.0
+    fixed_keys: bool = False
     mixture_decoder: bool = False
 
     def __post_init__(self) -> None:

@@ -228,3 +228,36 @@ def test_the_slot_space_head_is_evaluated_with_the_same_metrics(shapes):
     tokens = evaluate(wm.with_dynamics("tokens"), shapes, horizons=(1, 3), seed=0)
     assert "mse" in tokens["model"][3]
     assert tokens["copy"][1]["mrr"] == slots["copy"][1]["mrr"]  # same encoder, same protocol
+
+
+class PerfectMasksModel(PerfectShapesModel):
+    """The perfect model on 20 px Shapes, with slot masks that give each object's token to its own
+    slot and every background token to a sixth slot."""
+
+    has_slot_masks = True
+
+    def __init__(self):
+        super().__init__()
+        self.env = Shapes2DEnv(20)
+
+    def encode(self, td):
+        td = super().encode(td)
+        pos = self.positions(td["pixels"])  # [B, 5, 2]
+        owner = torch.full((len(pos), GRID * GRID), 5)
+        owner.scatter_(1, pos[..., 0] * GRID + pos[..., 1], torch.arange(5).expand(len(pos), -1))
+        td["slot_attention"] = torch.nn.functional.one_hot(owner, 6).transpose(1, 2).float()  # [B, 6, 25]
+        return td
+
+
+def test_binding_of_perfect_masks_and_of_data_without_labels(tmp_path):
+    path = collect_dataset("shapes", tmp_path / "s20", episodes=6, steps=12, seed=0, image_size=20, progress=False)
+    ds = load_dataset(path)
+    r = evaluate(PerfectMasksModel(), ds, horizons=(1,), seed=0)
+    b = r["binding"]
+    assert b["frames"] == 6 and b["fg_ari"] == pytest.approx(1.0) and b["own_slot_share"] == 1.0
+    assert set(b["own_slot_by_object"]) == {"red square", "green circle", "blue triangle", "yellow cross",
+                                            "magenta diamond"} and all(v == 1.0 for v in b["own_slot_by_object"].values())  # fmt: skip
+    masks = Shapes2DEnv(20)._masks  # each object's shape inside its 4x4 cell: IoU = shape area / 16
+    assert b["mbo"] == pytest.approx(float(masks.flatten(1).sum(1).float().mean() / 16), abs=1e-5)
+    ds.data = ds.data.exclude("labels")  # a dataset collected before the label maps
+    assert "binding" not in evaluate(PerfectMasksModel(), ds, horizons=(1,), seed=0)

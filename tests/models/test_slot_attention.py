@@ -128,3 +128,18 @@ def test_keys_without_positions_group_tokens_by_what_they_are():
 def test_key_position_is_checked():
     with pytest.raises(ValueError, match="key_position"):
         SlotEncoderConfig(key_position=1.5)
+
+
+def test_fixed_keys_are_buffers_that_no_gradient_reaches():
+    torch.manual_seed(0)
+    cfg = SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=16, mlp_hidden=32, key_position=0.0, fixed_keys=True)
+    enc = SlotEncoder(cfg, vocab_size=8, num_tokens=16)
+    assert {"key_codes", "key_position_codes"} <= set(dict(enc.named_buffers()))
+    assert not any("key_codes" in n for n, _ in enc.named_parameters())
+    tokens = torch.zeros(2, 16, dtype=torch.long)
+    tokens[:, 3], tokens[1, 9] = 5, 5
+    slots, attn = enc(tokens, generator=0)
+    slots.sum().backward()
+    assert enc.slot_attention.to_k.weight.grad is None  # the learned key projection is not used
+    # same token, same key: every background token's mask over the slots is the same
+    assert torch.allclose(attn[0][:, tokens[0] == 0], attn[0][:, :1].expand(-1, 15), atol=1e-5)

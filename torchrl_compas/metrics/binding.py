@@ -6,8 +6,11 @@ an object label map (``0`` background, one id per object, as the datasets' ``lab
 - :func:`~torchrl_compas.metrics.pixels.fg_ari`: the adjusted Rand index over foreground pixels;
 - :func:`mean_best_overlap` (mBO, as in OCLF and DINOSAUR): for every object, the best IoU of a
   predicted segment with its mask, averaged over objects;
-- :func:`own_slots`: whether every object has a slot of its own, one in which it, not another
-  object and not the background, holds the most pixels.
+- :func:`own_slots`: whether every object has a slot of its own, shared with no other object and
+  not with the background. It is judged on the masks' own grid (:func:`cell_labels`: a cell
+  belongs to the object with the most pixels in it, else to the background), since a mask cell
+  cannot split an object from the background around it: on 2D Shapes at 20 px a diamond covers
+  4 of its token's 16 pixels.
 
 Dimensions: B frames, K slots, N = g * g mask cells, H = W pixels.
 """
@@ -45,6 +48,26 @@ def _overlaps(labels: torch.Tensor, segments: torch.Tensor, background: int = 0)
     t = F.one_hot(labels.reshape(b, -1).long(), max(int(labels.max()), background) + 1).float()  # [B, P, L]
     s = F.one_hot(segments.reshape(b, -1).long(), int(segments.max()) + 1).float()  # [B, P, S]
     return t.transpose(1, 2) @ s
+
+
+def cell_labels(labels: torch.Tensor, grid: int, background: int = 0) -> torch.Tensor:
+    """Label maps ``[B, H, W]`` on a ``grid x grid`` mask grid ``int64 [B, grid, grid]``: each cell
+    takes the object (a label but ``background``) with the most pixels in it, the background
+    only where the cell holds no object pixel.
+
+    Examples:
+        >>> labels = torch.zeros(1, 4, 4, dtype=torch.long)
+        >>> labels[0, 0, 0], labels[0, 3, 2:] = 1, 2  # one pixel of object 1, two of object 2
+        >>> cell_labels(labels, 2)[0].tolist()
+        [[1, 0], [0, 2]]
+    """
+    n_labels = max(int(labels.max()), background) + 1
+    one_hot = F.one_hot(labels.long(), n_labels).movedim(-1, 1).float()  # [B, L, H, W]
+    counts = F.adaptive_avg_pool2d(one_hot, grid)  # [B, L, g, g], shares of each cell
+    objects = counts.clone()
+    objects[:, background] = 0
+    share, best = objects.max(1)
+    return torch.where(share > 0, best, torch.full_like(best, background))
 
 
 def mean_best_overlap(labels: torch.Tensor, segments: torch.Tensor, background: int = 0) -> torch.Tensor:
@@ -110,13 +133,18 @@ def binding_metrics(masks: torch.Tensor, labels: torch.Tensor, background: int =
     """Per-frame binding of slot masks ``[B, K, N]`` against label maps ``[B, H, W]``.
 
     Returns:
-        ``fg_ari [B]``, ``mbo [B]`` (NaN for frames without objects), ``all_own [B]`` (every
-        visible object has a slot of its own; NaN without objects), ``own [B, L]`` and
-        ``visible [B, L]`` (per label, for per-object shares).
+        ``fg_ari [B]`` and ``mbo [B]`` of the masks upsampled to pixels (NaN for frames without
+        objects), ``all_own [B]`` (every visible object has a slot of its own on the mask grid;
+        NaN without objects), ``own [B, L]`` and ``visible [B, L]`` (per label, for per-object
+        shares).
     """
-    seg = segment(masks.float().cpu(), labels.shape[-1])
+    masks = masks.float().cpu()
+    seg = segment(masks, labels.shape[-1])
     labels = labels.cpu().long()
-    own = own_slots(labels, seg, background)
+    g = int(round(masks.shape[-1] ** 0.5))
+    own = own_slots(cell_labels(labels, g, background), masks.argmax(1).view(-1, g, g), background)
+    if own.shape[1] < int(labels.max()) + 1:  # an object too small to take a cell counts as not owned
+        own = F.pad(own, (0, int(labels.max()) + 1 - own.shape[1]))
     b, n_labels = own.shape
     visible = F.one_hot(labels.reshape(b, -1), n_labels).sum(1) > 0  # own_slots' L covers every label
     visible[:, background] = False

@@ -126,6 +126,7 @@ class SlotAttention(nn.Module):
         generator: torch.Generator | int | None = None,
         slots: torch.Tensor | None = None,
         key_inputs: torch.Tensor | None = None,
+        keys: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Group ``inputs`` into slots.
 
@@ -136,12 +137,16 @@ class SlotAttention(nn.Module):
             slots: optional initial slots ``[B, K, D]`` (e.g. the previous frame's slots).
             key_inputs: optional ``[B, N, E]`` the keys are computed from (default: ``inputs``,
                 from which the values always are).
+            keys: optional ``[B, N, D]`` keys as they are (no projection; e.g. fixed codes).
 
         Returns:
             slots ``[B, K, D]`` and attention ``[B, K, N]`` of the last iteration.
         """
         v = self.to_v(self.norm_inputs(inputs))
-        k = self.to_k(self.norm_inputs(inputs if key_inputs is None else key_inputs))
+        if keys is not None:
+            k = keys.to(v.dtype)
+        else:
+            k = self.to_k(self.norm_inputs(inputs if key_inputs is None else key_inputs))
         if slots is None:
             slots = self.initial_slots(inputs.shape[0], generator, device=inputs.device, dtype=inputs.dtype)
         init = slots
@@ -189,6 +194,9 @@ class SlotEncoder(nn.Module):
         self.slot_attention = SlotAttention(
             e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon, cfg.init
         )
+        if cfg.fixed_keys:  # drawn from the model's seed, saved with the weights, never trained
+            self.register_buffer("key_codes", torch.randn(vocab_size, cfg.slot_dim))
+            self.register_buffer("key_position_codes", torch.randn(num_tokens, cfg.slot_dim))
         self.mixture_decoder = (
             SlotMixtureDecoder(cfg.slot_dim, num_tokens, vocab_size, cfg.mlp_hidden) if cfg.mixture_decoder else None
         )
@@ -216,5 +224,8 @@ class SlotEncoder(nn.Module):
             slots ``[B, K, D]`` and attention masks ``[B, K, N]``.
         """
         w = self.cfg.key_position
-        keys = None if w == 1 else self.embed(tokens, w)
-        return self.slot_attention(self.embed(tokens), generator=generator, slots=slots, key_inputs=keys)
+        if self.cfg.fixed_keys:
+            keys = self.key_codes[tokens] + w * self.key_position_codes  # [B, N, D]
+            return self.slot_attention(self.embed(tokens), generator=generator, slots=slots, keys=keys)
+        key_inputs = None if w == 1 else self.embed(tokens, w)
+        return self.slot_attention(self.embed(tokens), generator=generator, slots=slots, key_inputs=key_inputs)

@@ -39,6 +39,7 @@ class ModelConfig:
     memory_norm: bool | None = None  # LayerNorm over the decoder's slot + action memory: true [false]
     input_mask: float | None = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
     key_position: float | None = None  # weight of positions in slot attention's keys: 1.0 [1.0]
+    fixed_keys: bool | None = None  # slot attention's keys: fixed random codes of the tokens: false [false]
     mixture_decoder: bool | None = None  # per-slot token decoder mixed by the slot masks: false [false]
     # C-SWM baselines only (None: the env's C-SWM preset, torchrl_compas.baselines.CSWMConfig)
     encoder: str | None = None  # small | medium | large object extractor
@@ -361,6 +362,8 @@ def model_config(cfg: Any) -> COMPASConfig:
         slot_changes["position_std"] = float(m.position_std)
     if m.key_position is not None:
         slot_changes["key_position"] = float(m.key_position)
+    if m.fixed_keys is not None:
+        slot_changes["fixed_keys"] = bool(m.fixed_keys)
     if m.mixture_decoder is not None:
         slot_changes["mixture_decoder"] = bool(m.mixture_decoder)
     decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}

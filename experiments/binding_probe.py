@@ -1,0 +1,40 @@
+"""The binding of a run's current checkpoint (even mid-training), on its eval split:
+
+    python experiments/binding_probe.py RUN [RUN ...] [--pool 200]
+
+Prints the step, FG-ARI, mBO, the own-slot share and per-object shares, and the dVAE's
+foreground token count (``diagnose``), without writing into the run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import torch
+
+from torchrl_compas.metrics import evaluate
+from torchrl_compas.metrics.diagnostics import diagnose
+from torchrl_compas.training.checkpoint import load_checkpoint
+from torchrl_compas.training.runs import load_run
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+")
+    p.add_argument("--pool", type=int, default=200)
+    p.add_argument("--horizons", type=int, nargs="+", default=[1])
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    for run in args.runs:
+        wm, ds, _ = load_run(run)
+        step = int(load_checkpoint(f"{run}/checkpoint.pt")["step"])
+        r = evaluate(wm, ds, horizons=args.horizons, pool_size=args.pool, seed=0)
+        d = diagnose(wm, ds, generate=False)
+        ranks = {h: (round(r["model"][h]["hits_at_1"], 3), round(r["copy"][h]["hits_at_1"], 3)) for h in args.horizons}
+        print(json.dumps({"run": run, "step": step, "binding": r.get("binding"), "hits_at_1_model_copy": ranks,
+                          "fg_tokens_distinct": d["fg_tokens_distinct"], "mask_entropy": d["mask_entropy"]}))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
