@@ -32,8 +32,9 @@ def main() -> None:
         r = evaluate(wm, ds, horizons=args.horizons, pool_size=args.pool, seed=0)
         d = diagnose(wm, ds, generate=False)
         ranks = {h: (round(r["model"][h]["hits_at_1"], 3), round(r["copy"][h]["hits_at_1"], 3)) for h in args.horizons}
-        print(json.dumps({"run": run, "step": step, "binding": r.get("binding"), "hits_at_1_model_copy": ranks,
-                          "fg_tokens_distinct": d["fg_tokens_distinct"], "mask_entropy": d["mask_entropy"]}))  # fmt: skip
+        row = {"run": run, "step": step, "binding": r.get("binding"), "hits_at_1_model_copy": ranks}
+        row.update(fg_tokens_distinct=d["fg_tokens_distinct"], mask_entropy=d["mask_entropy"])
+        print(json.dumps(row))
 
 
 if __name__ == "__main__":

@@ -255,8 +255,8 @@ def test_binding_of_perfect_masks_and_of_data_without_labels(tmp_path):
     r = evaluate(PerfectMasksModel(), ds, horizons=(1,), seed=0)
     b = r["binding"]
     assert b["frames"] == 6 and b["fg_ari"] == pytest.approx(1.0) and b["own_slot_share"] == 1.0
-    assert set(b["own_slot_by_object"]) == {"red square", "green circle", "blue triangle", "yellow cross",
-                                            "magenta diamond"} and all(v == 1.0 for v in b["own_slot_by_object"].values())  # fmt: skip
+    names = {"red square", "green circle", "blue triangle", "yellow cross", "magenta diamond"}
+    assert set(b["own_slot_by_object"]) == names and all(v == 1.0 for v in b["own_slot_by_object"].values())
     masks = Shapes2DEnv(20)._masks  # each object's shape inside its 4x4 cell: IoU = shape area / 16
     assert b["mbo"] == pytest.approx(float(masks.flatten(1).sum(1).float().mean() / 16), abs=1e-5)
     ds.data = ds.data.exclude("labels")  # a dataset collected before the label maps
