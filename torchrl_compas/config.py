@@ -101,6 +101,10 @@ class SlotEncoderConfig:
         mixture_decoder: also build a :class:`~torchrl_compas.models.slot_decoder.SlotMixtureDecoder`
             (not in the paper): each slot predicts the tokens of its own frame on its own, mixed
             by the slot-attention masks; trained by ``COMPASLoss(slot_decoder_coef=...)``.
+        mixture_positions: the mixture decoder reads the token positions (a spatial-broadcast
+            decoder: one slot can describe several objects) or not (each slot predicts one
+            distribution over the vocabulary for all its tokens: a slot pays for holding two
+            kinds of token).
     """
 
     num_slots: int = 5
@@ -114,6 +118,7 @@ class SlotEncoderConfig:
     key_position: float = 1.0
     fixed_keys: bool = False
     mixture_decoder: bool = False
+    mixture_positions: bool = True
 
     def __post_init__(self) -> None:
         _check_positive(self, "num_slots", "slot_dim", "iterations", "embed_dim", "mlp_hidden")

@@ -198,7 +198,9 @@ class SlotEncoder(nn.Module):
             self.register_buffer("key_codes", torch.randn(vocab_size, cfg.slot_dim))
             self.register_buffer("key_position_codes", torch.randn(num_tokens, cfg.slot_dim))
         self.mixture_decoder = (
-            SlotMixtureDecoder(cfg.slot_dim, num_tokens, vocab_size, cfg.mlp_hidden) if cfg.mixture_decoder else None
+            SlotMixtureDecoder(cfg.slot_dim, num_tokens, vocab_size, cfg.mlp_hidden, cfg.mixture_positions)
+            if cfg.mixture_decoder
+            else None
         )
 
     def embed(self, tokens: torch.Tensor, position_weight: float = 1.0) -> torch.Tensor:

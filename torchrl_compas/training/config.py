@@ -41,6 +41,7 @@ class ModelConfig:
     key_position: float | None = None  # weight of positions in slot attention's keys: 1.0 [1.0]
     fixed_keys: bool | None = None  # slot attention's keys: fixed random codes of the tokens: false [false]
     mixture_decoder: bool | None = None  # per-slot token decoder mixed by the slot masks: false [false]
+    mixture_positions: bool | None = None  # the mixture decoder reads token positions: true [-]
     # C-SWM baselines only (None: the env's C-SWM preset, torchrl_compas.baselines.CSWMConfig)
     encoder: str | None = None  # small | medium | large object extractor
     embedding_dim: int | None = None
@@ -364,6 +365,8 @@ def model_config(cfg: Any) -> COMPASConfig:
         slot_changes["key_position"] = float(m.key_position)
     if m.fixed_keys is not None:
         slot_changes["fixed_keys"] = bool(m.fixed_keys)
+    if m.mixture_positions is not None:
+        slot_changes["mixture_positions"] = bool(m.mixture_positions)
     if m.mixture_decoder is not None:
         slot_changes["mixture_decoder"] = bool(m.mixture_decoder)
     decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}
