@@ -275,6 +275,8 @@ def main(cfg: DictConfig) -> None:
                 # objects' codes early, but held on it keeps every code soft and unstable
                 loss_fn.codebook_coef = o.codebook_coef * linear_fade(step, o.codebook_steps)
             warm = step < o.dvae_warmup_steps and not cswm  # a dVAE warm start: the tokenizer alone
+            if not cswm:  # the mixture decoder first learns to read the slots before it shapes them
+                loss_fn.slot_decoder_detached = step < o.dvae_warmup_steps + o.slot_decoder_warmup_steps
             with autocast:
                 out, loss = step_losses(loss_fn, batch, dvae_only=warm)
             finite = torch.isfinite(loss.detach()).float()

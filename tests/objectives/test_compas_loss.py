@@ -320,3 +320,18 @@ def test_slot_decoder_term_trains_the_slot_encoder_only(cfg):
     assert "loss_slot_decoder" not in COMPASLoss(wm).out_keys  # off by default (the paper)
     with pytest.raises(ValueError, match="mixture_decoder=True"):
         COMPASLoss(make_compas_world_model(cfg, OneHot(6)), slot_decoder_coef=1.0)
+
+
+def test_a_detached_slot_decoder_trains_itself_and_not_the_slots(cfg):
+    import dataclasses
+
+    torch.manual_seed(0)
+    with_decoder = dataclasses.replace(cfg, slots=dataclasses.replace(cfg.slots, mixture_decoder=True))
+    wm = make_compas_world_model(with_decoder, OneHot(6))
+    loss_fn = COMPASLoss(wm, slot_decoder_coef=1.0)
+    loss_fn.slot_decoder_detached = True
+    term = loss_fn(make_batch(with_decoder))["loss_slot_decoder"]
+    decoder = list(wm.slot_encoder.encoder.mixture_decoder.parameters())
+    rest = [p for p in wm.slot_encoder.parameters() if all(p is not q for q in decoder)]
+    assert all(g.abs().sum() > 0 for g in _grads(term, decoder))
+    assert all(g.abs().sum() == 0 for g in _grads(term, rest))

@@ -63,7 +63,10 @@ class COMPASLoss(LossModule):
     ``slot_decoder_coef`` x cross-entropy of the tokens of frame t under the slot encoder's
     :class:`~torchrl_compas.models.slot_decoder.SlotMixtureDecoder` (each slot predicts the tokens
     alone, the predictions mixed by the slot-attention masks; needs
-    ``SlotEncoderConfig(mixture_decoder=True)``). It reaches the slot encoder only. The
+    ``SlotEncoderConfig(mixture_decoder=True)``). It reaches the slot encoder only; while
+    :attr:`slot_decoder_detached` is true it trains the mixture decoder alone, on detached slots
+    and masks (the recipe's ``optim.slot_decoder_warmup_steps``: an untrained decoder's first
+    gradients scrambled the slots it was meant to sharpen). The
     autoregressive decoder reads every slot at once, so L_t and L_t+1 never ask a slot to hold one
     object; this term does.
 
@@ -164,6 +167,7 @@ class COMPASLoss(LossModule):
         self._codebook_on = codebook_coef > 0
         self._reweighted = changed_tokens_weight != 1
         self._slot_decoder_on = slot_decoder_coef > 0
+        self.slot_decoder_detached = False
         if self._slot_decoder_on and self._mixture_decoder() is None:
             raise ValueError(
                 f"slot_decoder_coef={slot_decoder_coef} needs a slot encoder with a mixture decoder: build the "
@@ -276,7 +280,10 @@ class COMPASLoss(LossModule):
         slots = get_key(td, wm.keys.slots, "slots written by the slot encoder")
         if self._slot_decoder_on:
             masks = get_key(td, wm.keys.slot_attention, "slot masks [*, K, N] written by the slot encoder")
-            log_p = self._mixture_decoder()(slots.reshape(-1, *slots.shape[-2:]), masks.reshape(-1, *masks.shape[-2:]))
+            s_in, m_in = slots.reshape(-1, *slots.shape[-2:]), masks.reshape(-1, *masks.shape[-2:])
+            if self.slot_decoder_detached:
+                s_in, m_in = s_in.detach(), m_in.detach()
+            log_p = self._mixture_decoder()(s_in, m_in)
             ce_mix = F.nll_loss(log_p.reshape(-1, log_p.shape[-1]), tokens.reshape(-1))
             out.set("loss_slot_decoder", self.slot_decoder_coef * ce_mix)
             out.set("ce_slot_decoder", ce_mix.detach())

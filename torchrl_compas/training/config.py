@@ -71,6 +71,7 @@ class OptimConfig:
     codebook_coef: float = 0.0  # dVAE codebook-usage term (0: off, the paper)
     changed_tokens_weight: float = 1.0  # weight in L_t+1 of the tokens that change from frame t (1: the paper)
     slot_decoder_coef: float = 0.0  # per-slot mixture decoder's loss (needs model.mixture_decoder; 0: off, the paper)
+    slot_decoder_warmup_steps: int = 0  # after the dVAE warm start, the mixture decoder trains alone for these steps
     codebook_steps: int | None = None  # the codebook term fades out linearly over these steps (None: constant)
     dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
     lr_schedule: str = "constant"  # constant after the warmup (the paper) | cosine (decays to 0 at the last step)
