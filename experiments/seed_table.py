@@ -21,7 +21,8 @@ def main() -> None:
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
     rows = []
-    print("| seed | HITS@1 1 / 5 / 10 | copy 1 / 5 / 10 | margin 5 / 10 | FG-ARI | mBO | own slots | per object | fg tokens |")
+    columns = ["seed", "HITS@1 1 / 5 / 10", "copy 1 / 5 / 10", "margin 5 / 10", "FG-ARI", "mBO", "own slots"]
+    print("| " + " | ".join([*columns, "per object", "fg tokens"]) + " |")
     print("|---|---|---|---|---|---|---|---|---|")
     for run in args.runs:
         m = json.loads((run / "metrics.json").read_text())
