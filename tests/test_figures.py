@@ -79,3 +79,16 @@ def test_action_labels():
     assert action_label(torch.eye(20)[0], "shapes") == "obj 0 ↑"
     assert action_label(torch.eye(6)[5].bool(), "pong") == "a=5"
     assert action_label(torch.tensor([3.0, 4.0]), "trifinger_push") == "|a|=5.00"
+
+
+def test_slots_keep_their_index_across_frames_even_when_their_object_moves():
+    from torchrl_compas.figures import match_slots_over_time
+
+    masks = torch.zeros(2, 3, 4)
+    masks[0, 0, 0] = masks[0, 1, 1] = masks[0, 2, 2:] = 1.0  # frame 0: slots 0, 1, 2
+    masks[1, 2, 0] = masks[1, 0, 3] = masks[1, 1, 1:3] = 1.0  # frame 1, in another slot order; objects moved
+    vectors = torch.eye(3).unsqueeze(0).repeat(2, 1, 1)
+    vectors[1] = vectors[1][[2, 0, 1]]  # frame 1's rows are frame 0's slots 2, 0, 1
+    matched = match_slots_over_time(masks, vectors)
+    assert torch.equal(matched[1], masks[1][[1, 2, 0]])  # the slot vectors decide where the masks mislead
+    assert torch.equal(match_slots_over_time(masks)[1], masks[1][[2, 1, 0]])  # masks alone: by overlap

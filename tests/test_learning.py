@@ -72,7 +72,7 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr:
 
 
 @pytest.mark.slow
-def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path):
+def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path, record_property):
     t0 = time.perf_counter()
     two = {"num_objects": 2}
     train = collect_dataset("shapes", tmp_path / "train", episodes=300, steps=30, seed=0, image_size=20,
@@ -86,6 +86,11 @@ def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path):
     diag = diagnose(wm, held_out)
     elapsed = time.perf_counter() - t0
     summary = {h: (result["model"][h]["hits_at_1"], result["copy"][h]["hits_at_1"]) for h in (1, 3)}
+    # the figures of every seed, passing or not (`pytest --junitxml=FILE` keeps them)
+    record_property("seed", SEED)
+    record_property("hits_at_1_model_copy", summary)
+    record_property("binding", result.get("binding"))
+    record_property("seconds", round(elapsed, 1))
     assert result["protocol"]["ties"] == "pessimistic" and result["protocol"]["pool_size"] == 100
     assert summary[3][0] >= summary[3][1] + 0.1, (summary, diag, elapsed)  # beats copy at 3 steps
     assert summary[1][0] > summary[1][1], (summary, diag, elapsed)

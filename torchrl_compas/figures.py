@@ -137,13 +137,15 @@ def rollout_figure(
     return fig
 
 
-def match_slots_over_time(attention: torch.Tensor) -> torch.Tensor:
+def match_slots_over_time(attention: torch.Tensor, slots: torch.Tensor | None = None) -> torch.Tensor:
     """Reorder the slots of every frame after the first so that slot k of frame r is the slot
-    whose mask overlaps most with slot k of frame r - 1 (Hungarian matching on the masks'
-    overlap): a slot then keeps its index, and its colour, along an episode.
+    that best continues slot k of frame r - 1 (Hungarian matching): a slot then keeps its index,
+    and its colour, along an episode. The match maximises the masks' overlap, plus, given the
+    slot vectors, their cosine similarity (which follows an object that moved off its old cells).
 
     Args:
         attention: ``[F, K, N]`` masks of consecutive frames.
+        slots: optional ``[F, K, D]`` slot vectors of the same frames.
 
     Returns:
         the same masks ``[F, K, N]``, slots permuted per frame.
@@ -155,11 +157,19 @@ def match_slots_over_time(attention: torch.Tensor) -> torch.Tensor:
     """
     from scipy.optimize import linear_sum_assignment
 
-    out = [attention[0]]
+    out, previous = [attention[0]], None if slots is None else slots[0]
     for r in range(1, attention.shape[0]):
-        overlap = out[-1].float() @ attention[r].float().T  # [K previous, K now]
-        _, cols = linear_sum_assignment(overlap.cpu().numpy(), maximize=True)
-        out.append(attention[r][torch.as_tensor(cols)])
+        score = out[-1].float() @ attention[r].float().T  # [K previous, K now]: shared mask mass
+        score = score / score.sum().clamp_min(1e-12)
+        if slots is not None:
+            score = score + torch.nn.functional.cosine_similarity(
+                previous.float().unsqueeze(1), slots[r].float().unsqueeze(0), dim=-1
+            )
+        _, cols = linear_sum_assignment(score.cpu().numpy(), maximize=True)
+        order = torch.as_tensor(cols)
+        out.append(attention[r][order])
+        if slots is not None:
+            previous = slots[r][order]
     return torch.stack(out)
 
 
@@ -169,6 +179,7 @@ def slots_figure(
     *,
     labels: torch.Tensor | None = None,
     steps: Sequence[int] | None = None,
+    slots: torch.Tensor | None = None,
     title: str = "",
 ) -> Any:
     """Per frame (a row, labelled with its time step): the frame, the ground-truth segmentation
@@ -182,6 +193,7 @@ def slots_figure(
         attention: ``[F, K, N]`` masks over an ``sqrt(N) x sqrt(N)`` grid (softmax over slots).
         labels: optional ``[F, H, W]`` object label maps (0 background).
         steps: the frames' time steps (default ``0 .. F - 1``).
+        slots: optional ``[F, K, D]`` slot vectors, which help match slots across rows.
         title: figure title; the mean FG-ARI is appended when ``labels`` are given.
     """
     from torchrl_compas.metrics.pixels import fg_ari
@@ -190,7 +202,7 @@ def slots_figure(
     f, k, n = attention.shape
     g = int(round(n**0.5))
     h, w = frames.shape[-2:]
-    attention = match_slots_over_time(attention.float().cpu())
+    attention = match_slots_over_time(attention.float().cpu(), None if slots is None else slots.float().cpu())
     masks = torch.nn.functional.interpolate(attention.reshape(f * k, 1, g, g), size=(h, w), mode="nearest")
     masks = masks.reshape(f, k, h, w)
     segments = masks.argmax(1)  # [F, H, W]

@@ -235,6 +235,7 @@ def episode_pictures(world_model: SlotWorldModel, dataset, steps: int = 10) -> d
     td = world_model.encode(TensorDict({keys.pixels: frames}, batch_size=[len(frames)]))
     if world_model.has_slot_masks:
         out["attention"] = td.get(keys.slot_attention)
+        out["slots"] = td.get(keys.slots)
     if world_model.has_decoder and world_model.predicts_tokens:
         # predicted frames exist only for token dynamics (not C-SWM, not the slot-space head)
         actions = ep[K.ACTION][None, :steps].float()
@@ -277,7 +278,7 @@ def write_evaluation(
                       "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
             if labelled:
                 fig = figures.slots_figure(frames, attn, labels=pictures.get("labels"),
-                                           steps=pictures["frame_steps"].tolist(),
+                                           steps=pictures["frame_steps"].tolist(), slots=pictures["slots"],
                                            title=f"{title}: slots on eval episode 0")  # fmt: skip
                 paths["slots_figure"] = figures.save_figure(fig, run_dir / "slots.png")
                 lines += ["", "Each frame (a row per time step), its ground-truth segmentation when the data "
