@@ -44,7 +44,7 @@ def main() -> None:
         models[name] = (wm, COMPASLoss(wm), torch.optim.Adam(wm.parameters(), lr=1e-4))
     times = {name: [] for name in configs}
     for _ in range(args.rounds):
-        for name, (wm, loss_fn, opt) in models.items():
+        for name, (_wm, loss_fn, opt) in models.items():
             batches = [ds.sample_transitions().reshape(-1) for _ in range(args.steps)]
             t0 = time.perf_counter()
             for batch in batches:
