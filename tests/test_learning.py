@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import replace
 from types import SimpleNamespace
 
 import pytest
@@ -51,7 +50,6 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr:
     out, then the whole model with a linear warmup and a cosine decay."""
     torch.manual_seed(seed)
     cfg = COMPASConfig.small(num_slots=num_slots)
-    cfg.slots = replace(cfg.slots, key_position=0.0, fixed_keys=True)  # the main job's binding settings
     cfg.transformer = TransformerConfig(layers=2, heads=4, width=128)
     wm = make_compas_world_model(cfg, action_spec_of(train))
     loss_fn = COMPASLoss(wm, codebook_coef=0.01)
