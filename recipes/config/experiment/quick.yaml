@@ -5,14 +5,10 @@
 # temperature annealing sized to the run. Other envs/models: override env=... model=...
 defaults:
   - override /env: shapes
-  - override /model: small
+  - override /model: small_binding   # small.yaml with binding slot attention (model=small: without)
 env:
   train_episodes: 1000
   eval_episodes: 200
-model:
-  num_slots: 7           # five objects, the background and a spare (README, "Where we differ": binding)
-  key_position: 0.0      # slot attention's keys see what a token is, not where (the values still do)
-  fixed_keys: true       # ... as fixed random codes, which training cannot merge
 optim:
   batch_size: 64
   max_steps: 2800        # 3400 took 16.6 minutes on a 2-vCPU AMD EPYC (11.3 on a Xeon with AMX)
