@@ -142,11 +142,12 @@ class SlotAttention(nn.Module):
         Returns:
             slots ``[B, K, D]`` and attention ``[B, K, N]`` of the last iteration.
         """
-        v = self.to_v(self.norm_inputs(inputs))
+        normed = self.norm_inputs(inputs)
+        v = self.to_v(normed)
         if keys is not None:
             k = keys.to(v.dtype)
-        else:
-            k = self.to_k(self.norm_inputs(inputs if key_inputs is None else key_inputs))
+        else:  # one LayerNorm for keys and values unless asked otherwise: the paper's graph, bit for bit
+            k = self.to_k(normed if key_inputs is None else self.norm_inputs(key_inputs))
         if slots is None:
             slots = self.initial_slots(inputs.shape[0], generator, device=inputs.device, dtype=inputs.dtype)
         init = slots
