@@ -19,6 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from scipy.optimize import linear_sum_assignment
+
+from torchrl_compas.metrics.pixels import fg_ari, mse
 
 SLOT_COLOURS = [
     (0.90, 0.10, 0.29), (0.24, 0.71, 0.29), (0.26, 0.39, 0.85), (1.00, 0.88, 0.10), (0.57, 0.12, 0.71),
@@ -100,8 +103,6 @@ def rollout_figure(
     cols = t + (start is not None)
     fig = plt.figure(figsize=(1.2 * cols + 0.6, 4.2))
     grid = fig.add_gridspec(3, cols, height_ratios=[1, 1, 0.9], hspace=0.35)
-    from torchrl_compas.metrics.pixels import mse
-
     offset = 0
     if start is not None:
         ax = fig.add_subplot(grid[0, 0])
@@ -155,8 +156,6 @@ def match_slots_over_time(attention: torch.Tensor, slots: torch.Tensor | None = 
         >>> match_slots_over_time(a)[1].tolist()
         [[1.0, 0.0], [0.0, 1.0]]
     """
-    from scipy.optimize import linear_sum_assignment
-
     out, previous = [attention[0]], None if slots is None else slots[0]
     for r in range(1, attention.shape[0]):
         score = out[-1].float() @ attention[r].float().T  # [K previous, K now]: shared mask mass
@@ -196,8 +195,6 @@ def slots_figure(
         slots: optional ``[F, K, D]`` slot vectors, which help match slots across rows.
         title: figure title; the mean FG-ARI is appended when ``labels`` are given.
     """
-    from torchrl_compas.metrics.pixels import fg_ari
-
     plt = _plt()
     f, k, n = attention.shape
     g = int(round(n**0.5))
