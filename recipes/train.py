@@ -391,7 +391,7 @@ def main(cfg: DictConfig) -> None:
         say(f"done: {step} steps; run folder {run_dir} (config.yaml, train.log, logs/, {ckpt.LATEST})")
         v = cfg.validation
         if v.final_eval and val_ds is not None:
-            # Multi-step prediction ranked by HITS@1 / MRR against the copy baseline (DESIGN 5).
+            # Multi-step prediction ranked by HITS@1 / MRR against the copy baseline (docs/design.md).
             result = evaluate(world_model, val_ds, horizons=list(v.horizons), pool_size=v.pool_size, ties=v.ties,
                               distance=v.distance, seed=cfg.seed, device=device)  # fmt: skip
             result["checkpoint"] = checkpoint_identity(run_dir)  # the report belongs to this checkpoint

@@ -1,30 +1,35 @@
-"""COMPAS learns dynamics: a small model trained for three minutes on 2D Shapes with two objects
+"""COMPAS learns dynamics: a small model trained for a few minutes on 2D Shapes with two objects
 beats the copy baseline at 3 steps under pessimistic ties on every held-out episode, keeps each
 object in its own token, and has a decoder that depends on its slots (issue 11, point 5).
 
-Two objects, because with five the copy baseline is too strong for a minute's training: there
+Two objects, because with five the copy baseline is too strong for a few minutes' training: there
 (850 steps, 95 s on the 2-core machine) HITS@1 was 0.93 / 0.60 at 1 / 3 steps against copy's
-0.92 / 0.73; the main job (11 minutes) beats copy at 5 and 10 steps with five (README,
-"Results"). Four slots: the two objects, the background and a spare one.
+0.92 / 0.73; the main job beats copy at 5 and 10 steps with five (README, "Results"). Five slots:
+the two objects, the background and two spare ones (the background sometimes takes two).
 
-This protocol in fp32 at 2 threads (as CI runs it; 2-vCPU AMD EPYC, 160-177 s per seed),
-3-step HITS@1 against copy's, K = 4:
+1700 steps after the dVAE warm start, because 850 were at the edge: with K = 4 they failed at
+seeds 0 and 1 on the 2-vCPU AMD EPYC (3-step HITS@1 0.13 / 0.10 against copy 0.19 / 0.17), where
+earlier runs of the same code had passed at seed 0: float rounding decided. HITS@1 at 1 / 3 steps,
+model against copy, fp32, 1 thread beside another run (``results/learning-test/``):
 
-| seed | fp32 (this test) | bf16 autocast, Xeon with AMX (earlier, about 90 s) |
+| seed | K = 4, 1700 steps | K = 5, 1700 steps (this test) |
 |---|---|---|
-| 0 | 0.33 vs 0.17 | 0.28 vs 0.11 |
-| 1 | 0.08 vs 0.13 | 0.40 vs 0.18 |
-| 2 | 0.24 vs 0.13 | 0.16 vs 0.14 |
+| 0 | 0.68 / 0.49 vs 0.36 / 0.15 | K5_0 |
+| 1 | 0.57 / 0.44 vs 0.38 / 0.17 | K5_1 |
+| 2 | 0.34 / 0.34 vs 0.37 / 0.14 (fails at 1 step) | 0.75 / 0.71 vs 0.37 / 0.16 |
+| 3 | 0.77 / 0.69 vs 0.35 / 0.15 | K5_3 |
+| 4 | 0.73 / 0.53 vs 0.35 / 0.16 | K5_4 |
 
+About 500-580 s per seed at one thread beside another run. ``experiments/learning_seeds.py``
+reruns the protocol at any seeds and slot settings; ``LEARNING_TEST_SEED`` picks the seed here.
 bf16 is opt-in (``LEARNING_TEST_BF16=1``): on a CPU without AVX512-BF16 or AMX oneDNN emulates it
 and the training steps run 13x slower (``native_bf16``), which made one CI run take 46 minutes.
-Three minutes are enough for most seeds, not for all. The test pins seed 0; ``LEARNING_TEST_SEED``
-picks another (the seeds' numbers: ``results/learning-test/seeds-fp32.jsonl``). With the paper's
-settings where we differ (position std 0.02, no memory norm, no codebook term, no dVAE warm start;
-K = 3) it gave 0.08 against 0.19 (bf16, Xeon)."""
+With the paper's settings where we differ (position std 0.02, no memory norm, no codebook term, no
+dVAE warm start; K = 3, 850 steps) it gave 0.08 against 0.19 (bf16, Xeon)."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from types import SimpleNamespace
@@ -41,15 +46,18 @@ from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_g
 from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 BF16 = os.environ.get("LEARNING_TEST_BF16", "0") == "1"  # fp32 unless asked: the same numbers on every CPU
-STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
+STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "1700"))  # after the dVAE warm start
 SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the module docstring
+SLOTS = {"num_slots": 5}  # two objects, the background, two spare
 
 
-def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr: float = 5e-4, num_slots: int = 6):
+def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr: float = 5e-4, slots=None):
     """The CPU main job's recipe in miniature: a dVAE warm start with the codebook term fading
-    out, then the whole model with a linear warmup and a cosine decay."""
+    out, then the whole model with a linear warmup and a cosine decay. ``slots``: fields of
+    :class:`SlotEncoderConfig` over ``SLOTS``."""
     torch.manual_seed(seed)
-    cfg = COMPASConfig.small(num_slots=num_slots)
+    cfg = COMPASConfig.small()
+    cfg.slots = dataclasses.replace(cfg.slots, **{**SLOTS, **(slots or {})})
     cfg.transformer = TransformerConfig(layers=2, heads=4, width=128)
     wm = make_compas_world_model(cfg, action_spec_of(train))
     loss_fn = COMPASLoss(wm, codebook_coef=0.01)
@@ -79,7 +87,7 @@ def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path, record_pr
                                progress=False, env_kwargs=two)  # fmt: skip
     train = load_dataset(train, horizon=1, batch_size=64, env="shapes")
     held_out = load_dataset(held_out, horizon=1, batch_size=64, env="shapes")
-    wm = train_small_compas(train, STEPS, seed=SEED, num_slots=4)  # two objects, the background, a spare
+    wm = train_small_compas(train, STEPS, seed=SEED)
     result = evaluate(wm, held_out, horizons=[1, 3], seed=0)  # every episode, pessimistic ties
     diag = diagnose(wm, held_out)
     elapsed = time.perf_counter() - t0

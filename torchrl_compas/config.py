@@ -98,6 +98,9 @@ class SlotEncoderConfig:
             never trained, instead of a learned projection of the embedded tokens. Which slot a
             token joins then depends on what the token is, and training cannot merge the keys of
             two kinds of token (learned keys merged two 2D Shapes objects with the background).
+        attention_grad: the loss's gradient reaches slot attention's weights (the paper's). False:
+            the weights are detached (which tokens a slot takes is left to the iterations, never
+            pushed by the loss), the slots' content still trains.
         mixture_decoder: also build a :class:`~torchrl_compas.models.slot_decoder.SlotMixtureDecoder`
             (not in the paper): each slot predicts the tokens of its own frame on its own, mixed
             by the slot-attention masks; trained by ``COMPASLoss(slot_decoder_coef=...)``.
@@ -117,6 +120,7 @@ class SlotEncoderConfig:
     position_std: float = 1.0
     key_position: float = 1.0
     fixed_keys: bool = False
+    attention_grad: bool = True
     mixture_decoder: bool = False
     mixture_positions: bool = True
 

@@ -143,3 +143,18 @@ def test_fixed_keys_are_buffers_that_no_gradient_reaches():
     assert enc.slot_attention.to_k.weight.grad is None  # the learned key projection is not used
     # same token, same key: every background token's mask over the slots is the same
     assert torch.allclose(attn[0][:, tokens[0] == 0], attn[0][:, :1].expand(-1, 15), atol=1e-5)
+
+
+def test_detached_attention_changes_no_value_and_no_gradient_reaches_queries_or_keys():
+    torch.manual_seed(0)
+    x, init = torch.randn(2, 10, 8), torch.randn(2, 4, 16)
+    sa = SlotAttention(8, 16, 4, iterations=3)
+    detached = SlotAttention(8, 16, 4, iterations=3, attention_grad=False)
+    detached.load_state_dict(sa.state_dict())
+    a, attn_a = sa(x, slots=init)
+    b, attn_b = detached(x, slots=init)
+    assert torch.equal(a, b) and torch.equal(attn_a, attn_b)  # the same forward pass
+    b.pow(2).sum().backward()
+    # which inputs a slot takes gets no gradient: queries and keys stay as they are
+    assert detached.to_q.weight.grad is None and detached.to_k.weight.grad is None
+    assert detached.to_v.weight.grad.abs().sum() > 0 and detached.gru.weight_ih.grad.abs().sum() > 0

@@ -1,4 +1,4 @@
-"""Atari Pong with the COMPAS paper's preprocessing (DESIGN section 4)."""
+"""Atari Pong with the COMPAS paper's preprocessing (docs/design.md, "Environments")."""
 
 from __future__ import annotations
 

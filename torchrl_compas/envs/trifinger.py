@@ -1,4 +1,4 @@
-"""TriFinger Push / Stack: our own MuJoCo stand-ins for CausalWorld's tasks (DESIGN section 4).
+"""TriFinger Push / Stack: our own MuJoCo stand-ins for CausalWorld's tasks (docs/design.md, "Environments").
 
 A round walled arena, 6.5 cm cubes (Push: one; Stack: two, often starting stacked) and three
 position-controlled fingertips, seen by a fixed camera at 96x96. Only ``mujoco`` is needed;

@@ -1,4 +1,4 @@
-"""Evaluation metrics, defined once (DESIGN section 5): matched slot distances, ranking, pixels."""
+"""Evaluation metrics, defined once (docs/design.md, "Evaluation protocol"): matched slot distances, ranking, pixels."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The evaluation protocol of DESIGN section 5, implemented once.
+"""The evaluation protocol of docs/design.md ("Evaluation protocol"), implemented once.
 
 For a pool of P eval episodes: a seeded start step s_e per episode; target slots
 ``encode(x[s_e + k])``; predicted slots ``rollout(encode(x[s_e]), a[s_e .. s_e + k - 1])``

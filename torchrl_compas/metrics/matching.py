@@ -1,4 +1,4 @@
-"""Hungarian-matched slot distances (DESIGN section 5).
+"""Hungarian-matched slot distances (docs/design.md, "Evaluation protocol").
 
 Dimensions: P pool (episodes), B batch, K slots, D slot width.
 

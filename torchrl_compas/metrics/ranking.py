@@ -1,4 +1,4 @@
-"""HITS@k and MRR over a target x prediction distance matrix (DESIGN section 5)."""
+"""HITS@k and MRR over a target x prediction distance matrix (docs/design.md, "Evaluation protocol")."""
 
 from __future__ import annotations
 

@@ -33,6 +33,9 @@ class SlotAttention(nn.Module):
         epsilon: added to the attention before renormalising over inputs.
         init: ``"gaussian"`` (slots drawn from ``N(mu, diag(sigma^2))``) or ``"learned"`` (K
             learned starting slots, deterministic).
+        attention_grad: let the loss's gradient reach the attention weights (the paper). False:
+            the weights are detached, so training shapes what a slot says about its inputs but
+            never which inputs it takes.
     """
 
     def __init__(
@@ -44,9 +47,11 @@ class SlotAttention(nn.Module):
         mlp_hidden: int = 128,
         epsilon: float = 1e-8,
         init: str = "gaussian",
+        attention_grad: bool = True,
     ) -> None:
         super().__init__()
         self.init = init
+        self.attention_grad = attention_grad
         self.num_slots = num_slots
         self.slot_dim = slot_dim
         self.iterations = iterations
@@ -113,6 +118,8 @@ class SlotAttention(nn.Module):
         q = self.to_q(self.norm_slots(slots)) * self.scale  # [B, K, D]
         logits = torch.bmm(q, k.transpose(1, 2))  # [B, K, N]
         attn = logits.softmax(dim=1)  # compete over slots
+        if not self.attention_grad:
+            attn = attn.detach()
         weights = attn + self.epsilon
         weights = weights / weights.sum(dim=-1, keepdim=True)  # weighted mean over inputs
         updates = torch.bmm(weights, v)  # [B, K, D]
@@ -193,7 +200,7 @@ class SlotEncoder(nn.Module):
         )
         self.mlp = nn.Sequential(nn.LayerNorm(e), nn.Linear(e, cfg.mlp_hidden), nn.ReLU(), nn.Linear(cfg.mlp_hidden, e))
         self.slot_attention = SlotAttention(
-            e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon, cfg.init
+            e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon, cfg.init, cfg.attention_grad
         )
         if cfg.fixed_keys:  # drawn from the model's seed, saved with the weights, never trained
             self.register_buffer("key_codes", torch.randn(vocab_size, cfg.slot_dim))

@@ -40,6 +40,7 @@ class ModelConfig:
     input_mask: float | None = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
     key_position: float | None = None  # weight of positions in slot attention's keys: 1.0 [1.0]
     fixed_keys: bool | None = None  # slot attention's keys: fixed random codes of the tokens: false [false]
+    attention_grad: bool | None = None  # the loss's gradient reaches slot attention's weights: true [true]
     mixture_decoder: bool | None = None  # per-slot token decoder mixed by the slot masks: false [false]
     mixture_positions: bool | None = None  # the mixture decoder reads token positions: true [-]
     # C-SWM baselines only (None: the env's C-SWM preset, torchrl_compas.baselines.CSWMConfig)
@@ -366,6 +367,8 @@ def model_config(cfg: Any) -> COMPASConfig:
         slot_changes["key_position"] = float(m.key_position)
     if m.fixed_keys is not None:
         slot_changes["fixed_keys"] = bool(m.fixed_keys)
+    if m.attention_grad is not None:
+        slot_changes["attention_grad"] = bool(m.attention_grad)
     if m.mixture_positions is not None:
         slot_changes["mixture_positions"] = bool(m.mixture_positions)
     if m.mixture_decoder is not None:

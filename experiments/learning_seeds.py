@@ -1,0 +1,75 @@
+"""The learning test's protocol (tests/test_learning.py) at several seeds, one JSON line each:
+model and copy HITS@1 at 1 and 3 steps (pool 100, pessimistic ties), binding, the collapse
+diagnostics and the seconds. Slot-encoder fields can be changed to compare variants.
+
+    python experiments/learning_seeds.py 0 1 2 3 4 > results/learning-test/seeds-fp32.jsonl
+    python experiments/learning_seeds.py 0 1 --slots num_slots=5 fixed_keys=true --steps 850
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import test_learning as T  # noqa: E402
+
+from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
+from torchrl_compas.metrics import evaluate  # noqa: E402
+from torchrl_compas.metrics.diagnostics import diagnose  # noqa: E402
+
+
+def _value(text: str):
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("seeds", type=int, nargs="+")
+    parser.add_argument("--steps", type=int, default=T.STEPS, help="steps after the dVAE warm start")
+    parser.add_argument("--slots", nargs="*", default=[], metavar="FIELD=VALUE", help="SlotEncoderConfig fields")
+    args = parser.parse_args()
+    slots = dict(item.split("=", 1) for item in args.slots)
+    slots = {k: _value(v) for k, v in slots.items()}
+
+    root = tempfile.mkdtemp()
+    two = {"num_objects": 2}
+    train = collect_dataset("shapes", root + "/train", episodes=300, steps=30, seed=0, image_size=20,
+                            progress=False, env_kwargs=two)  # fmt: skip
+    held = collect_dataset("shapes", root + "/eval", episodes=100, steps=10, seed=1, image_size=20,
+                           progress=False, env_kwargs=two)  # fmt: skip
+    train = load_dataset(train, horizon=1, batch_size=64, env="shapes")
+    held = load_dataset(held, horizon=1, batch_size=64, env="shapes")
+    for seed in args.seeds:
+        t0 = time.perf_counter()
+        wm = T.train_small_compas(train, args.steps, seed=seed, slots=slots)
+        result, diag = evaluate(wm, held, horizons=[1, 3], seed=0), diagnose(wm, held)
+        binding = result.get("binding", {})
+        line = {
+            "seed": seed,
+            "steps": args.steps,
+            "slots": slots,
+            "s": round(time.perf_counter() - t0, 1),
+            "model": [round(result["model"][h]["hits_at_1"], 3) for h in (1, 3)],
+            "copy": [round(result["copy"][h]["hits_at_1"], 3) for h in (1, 3)],
+            "binding": {k: round(binding[k], 3) for k in ("fg_ari", "mbo", "own_slot_share") if k in binding},
+            "diag": {
+                k: (round(v, 3) if isinstance(v, float) else v) for k, v in diag.items() if isinstance(v, (int, float))
+            },  # fmt: skip
+        }
+        print(json.dumps(line), flush=True)
+
+
+if __name__ == "__main__":
+    main()
