@@ -3,7 +3,8 @@ model and copy HITS@1 at 1 and 3 steps (pool 100, pessimistic ties), binding, th
 diagnostics and the seconds. Slot-encoder fields can be changed to compare variants.
 
     python experiments/learning_seeds.py 0 1 2 3 4 > results/learning-test/seeds-fp32.jsonl
-    python experiments/learning_seeds.py 0 1 --slots num_slots=5 fixed_keys=true --steps 850
+    python experiments/learning_seeds.py 0 1 --slots num_slots=4 fixed_keys=true --steps 850
+    python experiments/learning_seeds.py 0 --out results/learning-test/k5-1700  # + report and figures
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import test_learning as T  # noqa: E402
 from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
 from torchrl_compas.metrics import evaluate  # noqa: E402
 from torchrl_compas.metrics.diagnostics import diagnose  # noqa: E402
+from torchrl_compas.metrics.report import write_evaluation  # noqa: E402
 
 
 def _value(text: str):
@@ -39,6 +41,7 @@ def main() -> None:
     parser.add_argument("seeds", type=int, nargs="+")
     parser.add_argument("--steps", type=int, default=T.STEPS, help="steps after the dVAE warm start")
     parser.add_argument("--slots", nargs="*", default=[], metavar="FIELD=VALUE", help="SlotEncoderConfig fields")
+    parser.add_argument("--out", type=Path, default=None, help="write each seed's report and figures to OUT/seedS")
     args = parser.parse_args()
     slots = dict(item.split("=", 1) for item in args.slots)
     slots = {k: _value(v) for k, v in slots.items()}
@@ -69,6 +72,9 @@ def main() -> None:
             },  # fmt: skip
         }
         print(json.dumps(line), flush=True)
+        if args.out is not None:
+            result["diagnostics"] = diag
+            write_evaluation(args.out / f"seed{seed}", result, wm, held, title=f"learning test, seed {seed}")
 
 
 if __name__ == "__main__":

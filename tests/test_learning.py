@@ -14,11 +14,11 @@ model against copy, fp32, 1 thread beside another run (``results/learning-test/`
 
 | seed | K = 4, 1700 steps | K = 5, 1700 steps (this test) |
 |---|---|---|
-| 0 | 0.68 / 0.49 vs 0.36 / 0.15 | K5_0 |
-| 1 | 0.57 / 0.44 vs 0.38 / 0.17 | K5_1 |
+| 0 | 0.68 / 0.49 vs 0.36 / 0.15 | 0.75 / 0.62 vs 0.35 / 0.15 |
+| 1 | 0.57 / 0.44 vs 0.38 / 0.17 | 0.78 / 0.59 vs 0.33 / 0.14 |
 | 2 | 0.34 / 0.34 vs 0.37 / 0.14 (fails at 1 step) | 0.75 / 0.71 vs 0.37 / 0.16 |
-| 3 | 0.77 / 0.69 vs 0.35 / 0.15 | K5_3 |
-| 4 | 0.73 / 0.53 vs 0.35 / 0.16 | K5_4 |
+| 3 | 0.77 / 0.69 vs 0.35 / 0.15 | 0.75 / 0.61 vs 0.35 / 0.15 |
+| 4 | 0.73 / 0.53 vs 0.35 / 0.16 | 0.84 / 0.65 vs 0.34 / 0.14 |
 
 About 500-580 s per seed at one thread beside another run. ``experiments/learning_seeds.py``
 reruns the protocol at any seeds and slot settings; ``LEARNING_TEST_SEED`` picks the seed here.
