@@ -4,7 +4,7 @@ in one process (so that both see the same machine load):
     python experiments/step_cost.py [--steps 30] [--rounds 3]
 
 Prints the median seconds per full-model step (batch 64, 20 px Shapes) of K = 6 with learned keys
-and of K = 7 with fixed identity keys, and their ratio.
+and of K = 7 and K = 8 with fixed identity keys, and each one's ratio to the first.
 """
 
 from __future__ import annotations
@@ -33,9 +33,12 @@ def main() -> None:
     base = COMPASConfig.small(image_size=20)
     configs = {
         "K=6, learned keys": base,
-        "K=7, fixed keys": dataclasses.replace(
-            base, slots=dataclasses.replace(base.slots, num_slots=7, key_position=0.0, fixed_keys=True)
-        ),
+        **{
+            f"K={k}, fixed keys": dataclasses.replace(
+                base, slots=dataclasses.replace(base.slots, num_slots=k, key_position=0.0, fixed_keys=True)
+            )
+            for k in (7, 8)
+        },
     }
     models = {}
     for name, cfg in configs.items():
@@ -57,8 +60,9 @@ def main() -> None:
     med = {name: statistics.median(t) for name, t in times.items()}
     for name, t in med.items():
         print(f"{name}: {t * 1000:.1f} ms per step (rounds: {[round(x * 1000, 1) for x in times[name]]})")
-    a, b = med.values()
-    print(f"ratio new / old: {b / a:.3f}")
+    first, *others = med
+    for name in others:
+        print(f"ratio {name} / {first}: {med[name] / med[first]:.3f}")
 
 
 if __name__ == "__main__":
