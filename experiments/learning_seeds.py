@@ -19,7 +19,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import test_learning as T  # noqa: E402
 
-from torchrl_compas.data import collect_dataset, load_dataset  # noqa: E402
 from torchrl_compas.metrics import evaluate  # noqa: E402
 from torchrl_compas.metrics.diagnostics import diagnose  # noqa: E402
 from torchrl_compas.metrics.report import write_evaluation  # noqa: E402
@@ -46,14 +45,7 @@ def main() -> None:
     slots = dict(item.split("=", 1) for item in args.slots)
     slots = {k: _value(v) for k, v in slots.items()}
 
-    root = tempfile.mkdtemp()
-    two = {"num_objects": 2}
-    train = collect_dataset("shapes", root + "/train", episodes=300, steps=30, seed=0, image_size=20,
-                            progress=False, env_kwargs=two)  # fmt: skip
-    held = collect_dataset("shapes", root + "/eval", episodes=100, steps=10, seed=1, image_size=20,
-                           progress=False, env_kwargs=two)  # fmt: skip
-    train = load_dataset(train, horizon=1, batch_size=64, env="shapes")
-    held = load_dataset(held, horizon=1, batch_size=64, env="shapes")
+    train, held = T.two_object_splits(Path(tempfile.mkdtemp()))
     for seed in args.seeds:
         t0 = time.perf_counter()
         wm = T.train_small_compas(train, args.steps, seed=seed, slots=slots)
@@ -69,7 +61,7 @@ def main() -> None:
             "binding": {k: round(binding[k], 3) for k in ("fg_ari", "mbo", "own_slot_share") if k in binding},
             "diag": {
                 k: (round(v, 3) if isinstance(v, float) else v) for k, v in diag.items() if isinstance(v, (int, float))
-            },  # fmt: skip
+            },
         }
         print(json.dumps(line), flush=True)
         if args.out is not None:

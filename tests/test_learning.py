@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -49,6 +50,18 @@ BF16 = os.environ.get("LEARNING_TEST_BF16", "0") == "1"  # fp32 unless asked: th
 STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "1700"))  # after the dVAE warm start
 SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the module docstring
 SLOTS = {"num_slots": 5}  # two objects, the background, two spare
+
+
+def two_object_splits(root: Path):
+    """The test's data under ``root``: 2D Shapes with two objects at 20 px, 300 x 30 train and
+    100 x 10 held-out episodes, loaded as one-step transitions in batches of 64."""
+    two = {"num_objects": 2}
+    train = collect_dataset("shapes", root / "train", episodes=300, steps=30, seed=0, image_size=20,
+                            progress=False, env_kwargs=two)  # fmt: skip
+    held_out = collect_dataset("shapes", root / "eval", episodes=100, steps=10, seed=1, image_size=20,
+                               progress=False, env_kwargs=two)  # fmt: skip
+    return (load_dataset(train, horizon=1, batch_size=64, env="shapes"),
+            load_dataset(held_out, horizon=1, batch_size=64, env="shapes"))  # fmt: skip
 
 
 def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr: float = 5e-4, slots=None):
@@ -80,13 +93,7 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr:
 @pytest.mark.slow
 def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path, record_property):
     t0 = time.perf_counter()
-    two = {"num_objects": 2}
-    train = collect_dataset("shapes", tmp_path / "train", episodes=300, steps=30, seed=0, image_size=20,
-                            progress=False, env_kwargs=two)  # fmt: skip
-    held_out = collect_dataset("shapes", tmp_path / "eval", episodes=100, steps=10, seed=1, image_size=20,
-                               progress=False, env_kwargs=two)  # fmt: skip
-    train = load_dataset(train, horizon=1, batch_size=64, env="shapes")
-    held_out = load_dataset(held_out, horizon=1, batch_size=64, env="shapes")
+    train, held_out = two_object_splits(tmp_path)
     wm = train_small_compas(train, STEPS, seed=SEED)
     result = evaluate(wm, held_out, horizons=[1, 3], seed=0)  # every episode, pessimistic ties
     diag = diagnose(wm, held_out)

@@ -343,6 +343,18 @@ def reward_coef(cfg: Any) -> float:
     return 1.0 if cfg["env"]["name"].startswith("trifinger") else 0.0
 
 
+SLOT_OVERRIDES = {
+    "position_std": float,
+    "key_position": float,
+    "fixed_keys": bool,
+    "attention_grad": bool,
+    "mixture_positions": bool,
+    "mixture_decoder": bool,
+}
+"""The ``model.*`` fields that, when set (not None), override the preset's SlotEncoderConfig field
+of the same name, with the type each is converted to."""
+
+
 def model_config(cfg: Any) -> COMPASConfig:
     """The :class:`COMPASConfig` of a training config: the preset, then the model overrides,
     each applied with ``dataclasses.replace`` so that every component checks itself again."""
@@ -361,18 +373,7 @@ def model_config(cfg: Any) -> COMPASConfig:
         "num_slots": base.slots.num_slots if m.num_slots is None else m.num_slots,
         "init": m.slot_init,
     }
-    if m.position_std is not None:
-        slot_changes["position_std"] = float(m.position_std)
-    if m.key_position is not None:
-        slot_changes["key_position"] = float(m.key_position)
-    if m.fixed_keys is not None:
-        slot_changes["fixed_keys"] = bool(m.fixed_keys)
-    if m.attention_grad is not None:
-        slot_changes["attention_grad"] = bool(m.attention_grad)
-    if m.mixture_positions is not None:
-        slot_changes["mixture_positions"] = bool(m.mixture_positions)
-    if m.mixture_decoder is not None:
-        slot_changes["mixture_decoder"] = bool(m.mixture_decoder)
+    slot_changes.update({k: kind(m[k]) for k, kind in SLOT_OVERRIDES.items() if m[k] is not None})
     decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}
     return replace(
         base,
