@@ -48,10 +48,10 @@ def test_fixed_choices_are_literals_checked_at_construction():
 
     from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS, DynamicsConfig
 
-    assert get_args(get_type_hints(SlotEncoderConfig)["init"]) == SLOT_INITS == ("gaussian", "learned")
+    assert get_args(get_type_hints(SlotEncoderConfig)["init"]) == SLOT_INITS == ("gaussian", "learned", "farthest")
     assert get_args(get_type_hints(DynamicsConfig)["kind"]) == DYNAMICS_KINDS == ("tokens", "slots")
     with pytest.raises(
-        ValueError, match=r"SlotEncoderConfig.init must be one of \('gaussian', 'learned'\); got 'uniform'"
+        ValueError, match=r"SlotEncoderConfig.init must be one of \('gaussian', 'learned', 'farthest'\); got 'uniform'"
     ):
         SlotEncoderConfig(init="uniform")
 
@@ -62,3 +62,13 @@ def test_configs_saved_with_the_old_temperature_fields_still_load():
     old["tokenizer"].update(tau_start=1.0, tau_end=0.1, tau_steps=30_000)
     assert COMPASConfig.from_dict(old) == COMPASConfig.tiny()
     assert "tau_start" not in COMPASConfig.tiny().to_dict()["tokenizer"]
+
+
+def test_farthest_slot_init_refuses_slot_space_dynamics():
+    from dataclasses import replace
+
+    from torchrl_compas.config import COMPASConfig, DynamicsConfig
+
+    base = COMPASConfig.tiny()
+    with pytest.raises(ValueError, match="farthest"):
+        replace(base, slots=replace(base.slots, init="farthest"), dynamics=DynamicsConfig(kind="slots"))

@@ -15,7 +15,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal, get_args
 
-SlotInit = Literal["gaussian", "learned"]
+SlotInit = Literal["gaussian", "learned", "farthest"]
 """How slot attention starts: the paper's learned Gaussian, or K learned slots."""
 DynamicsKind = Literal["tokens", "slots"]
 """What the world model steps in: token space (the paper) or slot space (our head)."""
@@ -82,8 +82,11 @@ class SlotEncoderConfig:
         embed_dim: width of the token embedding fed to slot attention.
         mlp_hidden: hidden width of the input MLP and of the slot update MLP.
         epsilon: added to the attention before the weighted mean over inputs.
-        init: ``"gaussian"`` (the paper: slots drawn from a learned diagonal Gaussian) or
-            ``"learned"`` (K learned starting slots, no randomness, as BO-QSA).
+        init: ``"gaussian"`` (the paper: slots drawn from a learned diagonal Gaussian),
+            ``"learned"`` (K learned starting slots, no randomness, as BO-QSA) or ``"farthest"``
+            (not in the paper: slots start at K tokens far apart in key space and take tokens by
+            key distance, soft k-means; with ``fixed_keys`` every distinct token then has a slot of
+            its own while there are at most K of them, and training cannot merge two).
         position_std: standard deviation of the learned position embedding at initialisation
             (the public code's 1.0, the scale of the token embedding). At 0.02 (the GPT-2
             init) the slot-attention inputs hardly depend on where a token is: on 2D Shapes the
@@ -265,6 +268,12 @@ class COMPASConfig:
                 raise ValueError(
                     f"COMPASConfig.{f} must be a {cls.__name__} or a dict of its fields; got {type(value).__name__}."
                 )
+        if self.slots.init == "farthest" and self.dynamics.kind == "slots":
+            raise ValueError(
+                "COMPASConfig: slots.init='farthest' encodes each frame from its own tokens, but "
+                "dynamics.kind='slots' encodes frame t+1 from frame t's slots; use slots.init='gaussian' "
+                "with dynamics 'slots', or dynamics.kind='tokens'."
+            )
 
     @property
     def num_tokens(self) -> int:

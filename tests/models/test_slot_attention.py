@@ -158,3 +158,72 @@ def test_detached_attention_changes_no_value_and_no_gradient_reaches_queries_or_
     # which inputs a slot takes gets no gradient: queries and keys stay as they are
     assert detached.to_q.weight.grad is None and detached.to_k.weight.grad is None
     assert detached.to_v.weight.grad.abs().sum() > 0 and detached.gru.weight_ih.grad.abs().sum() > 0
+
+
+def test_farthest_points_picks_every_distinct_point_then_the_most_common():
+    from torchrl_compas.models.slot_attention import farthest_points
+
+    torch.manual_seed(0)
+    codes = torch.randn(6, 16)  # six kinds of point: kind 0 is the common one
+    kinds = torch.tensor([0] * 19 + [1, 2, 3, 4, 5] + [0])
+    picks = farthest_points(codes[kinds].unsqueeze(0), 8)[0]
+    assert set(kinds[picks[:6]].tolist()) == {0, 1, 2, 3, 4, 5}  # each kind once
+    assert kinds[picks[6:]].tolist() == [0, 0]  # the spares repeat the most common kind
+
+
+def _scene(batch: int = 4, n: int = 25) -> torch.Tensor:
+    """Background token 0 and five object tokens 1-5 at random places, ``[B, N]``."""
+    g = torch.Generator().manual_seed(1)
+    tokens = torch.zeros(batch, n, dtype=torch.long)
+    for b in range(batch):
+        tokens[b, torch.randperm(n, generator=g)[:5]] = torch.arange(1, 6)
+    return tokens
+
+
+def test_farthest_init_with_fixed_keys_gives_every_object_a_slot_of_its_own():
+    """Known answer: fixed keys, no positions in the keys, K = 8 for six kinds of token: each
+    object token is the only token of its argmax slot, the background has the three others, and
+    no learned weight changes which tokens a slot takes."""
+    cfg = SlotEncoderConfig(
+        num_slots=8, slot_dim=32, embed_dim=32, mlp_hidden=32, iterations=3,
+        init="farthest", fixed_keys=True, key_position=0.0,
+    )  # fmt: skip
+    torch.manual_seed(0)
+    enc = SlotEncoder(cfg, vocab_size=16, num_tokens=25)
+    tokens = _scene()
+    _, attn = enc(tokens)
+    owner = attn.argmax(1)  # [B, N]
+    for b in range(tokens.shape[0]):
+        for obj in range(1, 6):
+            (at,) = (tokens[b] == obj).nonzero()[0]
+            assert (owner[b] == owner[b, at]).sum() == 1, (b, obj)
+        assert len(set(owner[b][tokens[b] == 0].tolist())) == 1  # argmax: one background slot
+    with torch.no_grad():
+        for p in enc.parameters():
+            p.add_(torch.randn_like(p))
+    _, attn_after = enc(tokens)
+    assert torch.allclose(attn, attn_after, atol=1e-5)
+
+
+def test_farthest_init_is_deterministic_input_permutation_invariant_and_trains_the_values():
+    sa = SlotAttention(8, 16, 4, iterations=3, init="farthest")
+    x = torch.randn(2, 10, 8)
+    a, attn = sa(x, generator=1)
+    b, _ = sa(x, generator=2)  # no random draw: the generator does not matter
+    assert torch.equal(a, b)
+    perm = torch.randperm(10)
+    c, attn_c = sa(x[:, perm])
+    assert torch.allclose(a, c, atol=1e-5) and torch.allclose(attn[:, :, perm], attn_c, atol=1e-5)
+    a.pow(2).sum().backward()
+    for name in ("to_k.weight", "to_v.weight", "gru.weight_ih", "mlp.0.weight"):
+        assert sa.get_parameter(name).grad.abs().sum() > 0, name
+
+
+def test_farthest_init_refuses_what_it_cannot_do():
+    sa = SlotAttention(8, 16, 4, iterations=2, init="farthest")
+    with pytest.raises(ValueError, match="initial slots"):
+        sa(torch.randn(2, 10, 8), slots=torch.randn(2, 4, 16))
+    with pytest.raises(ValueError, match="at most 3 slots"):
+        sa(torch.randn(2, 3, 8))
+    with pytest.raises(ValueError, match="no initial slots"):
+        sa.initial_slots(2)

@@ -334,7 +334,7 @@ def test_cswm_model_files_carry_their_own_optimisation():
         ("model.image_size=20 model.preset=small model.num_slots=-2", r"model.num_slots must be >= 1"),
         # before: passed every check and failed at step tau_steps (set_tau(0.0))
         ("optim.tau_end=0", r"temperature schedule needs optim.tau_start > 0, optim.tau_end > 0"),
-        ("model.slot_init=uniform", r"model.slot_init='uniform' is not one of \('gaussian', 'learned'\)"),
+        ("model.slot_init=uniform", r"model.slot_init='uniform' is not one of \('gaussian', 'learned', 'farthest'\)"),
         ("model.position_std=-1", r"SlotEncoderConfig.position_std must be >= 0"),  # replace() re-checks
         ("env.action_repeat=4", r"env.action_repeat=4 is TriFinger's"),
         ("env.name=trifinger_push env.action_repeat=0", r"env.action_repeat must be >= 1; got 0"),

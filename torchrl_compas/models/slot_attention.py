@@ -24,6 +24,18 @@ class SlotAttention(nn.Module):
     The output is invariant to a permutation of the inputs, and equivariant to a permutation of the
     initial slots.
 
+    With ``init="farthest"`` (not in the paper) the slots start from the data and take their
+    inputs by what the inputs are, not by a learned query: slot ``k`` starts at the value of the
+    ``k``-th input picked by farthest-point sampling in key space (the first is the input farthest
+    from the mean key, each next one the farthest from all picked so far), and each iteration is a
+    step of soft k-means on the keys (a token's logit for a slot is minus half its squared
+    distance to the slot's key centroid, times ``D ** -0.5``; the centroid moves to the
+    attention-weighted mean of the keys) while the GRU and MLP update the slot's content from the
+    values as in the paper. Every distinct kind of input (a distinct key) then has a slot of its
+    own as long as there are at least ``K`` of them; the spare slots repeat a kind. The encoding is
+    deterministic (no random draw), and invariant to a permutation of the inputs up to ties
+    between equally far inputs.
+
     Args:
         input_dim: input width ``E``.
         slot_dim: slot width ``D``.
@@ -31,8 +43,9 @@ class SlotAttention(nn.Module):
         iterations: number of attention iterations.
         mlp_hidden: hidden width of the residual update MLP.
         epsilon: added to the attention before renormalising over inputs.
-        init: ``"gaussian"`` (slots drawn from ``N(mu, diag(sigma^2))``) or ``"learned"`` (K
-            learned starting slots, deterministic).
+        init: ``"gaussian"`` (slots drawn from ``N(mu, diag(sigma^2))``), ``"learned"`` (K
+            learned starting slots, deterministic) or ``"farthest"`` (slots start at K inputs
+            far apart in key space and group inputs by their keys: soft k-means, see above).
         attention_grad: let the loss's gradient reach the attention weights (the paper). False:
             the weights are detached, so training shapes what a slot says about its inputs but
             never which inputs it takes.
@@ -95,6 +108,11 @@ class SlotAttention(nn.Module):
         dtype = dtype or self.slots_mu.dtype
         if self.init == "learned":
             return self.slots_init.expand(batch, -1, -1).to(dtype)
+        if self.init == "farthest":
+            raise ValueError(
+                "SlotAttention(init='farthest') starts its slots from the inputs, so it has no initial "
+                "slots without them; call it on the inputs (forward), or build it with init='gaussian'."
+            )
         if isinstance(generator, int) and not isinstance(generator, bool):
             generator = torch.Generator(device=device).manual_seed(generator)
         rows = 1 if shared else batch
@@ -103,20 +121,31 @@ class SlotAttention(nn.Module):
         ).expand(batch, -1, -1)
         return self.slots_mu + self.slots_log_sigma.exp() * noise
 
-    def step(self, slots: torch.Tensor, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def step(
+        self, slots: torch.Tensor, k: torch.Tensor, v: torch.Tensor, centroids: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """One iteration.
 
         Args:
             slots: ``[B, K, D]``.
             k: ``[B, N, D]`` keys of the inputs.
             v: ``[B, N, D]`` values of the inputs.
+            centroids: ``[B, K, D]`` the slots' key centroids (``init="farthest"``); when given,
+                a token's logit for a slot is ``-|k - centroid|^2 / 2`` times the scale instead
+                of the query-key product, and the step returns the new centroids too.
 
         Returns:
-            new slots ``[B, K, D]`` and attention ``[B, K, N]`` (softmax over slots).
+            new slots ``[B, K, D]`` and attention ``[B, K, N]`` (softmax over slots), then the
+            new centroids ``[B, K, D]`` when ``centroids`` was given.
         """
         b, k_slots, d = slots.shape
-        q = self.to_q(self.norm_slots(slots)) * self.scale  # [B, K, D]
-        logits = torch.bmm(q, k.transpose(1, 2))  # [B, K, N]
+        if centroids is None:
+            q = self.to_q(self.norm_slots(slots)) * self.scale  # [B, K, D]
+            logits = torch.bmm(q, k.transpose(1, 2))  # [B, K, N]
+        else:  # -|c - k|^2 / 2 up to the |k|^2 term, which is the same for every slot
+            logits = (
+                torch.bmm(centroids, k.transpose(1, 2)) - 0.5 * centroids.pow(2).sum(-1, keepdim=True)
+            ) * self.scale
         attn = logits.softmax(dim=1)  # compete over slots
         if not self.attention_grad:
             attn = attn.detach()
@@ -125,6 +154,8 @@ class SlotAttention(nn.Module):
         updates = torch.bmm(weights, v)  # [B, K, D]
         slots = self.gru(updates.reshape(-1, d), slots.reshape(-1, d)).reshape(b, k_slots, d)
         slots = slots + self.mlp(self.norm_mlp(slots))
+        if centroids is not None:
+            return slots, attn, torch.bmm(weights.detach(), k.detach())
         return slots, attn
 
     def forward(
@@ -155,6 +186,13 @@ class SlotAttention(nn.Module):
             k = keys.to(v.dtype)
         else:  # one LayerNorm for keys and values unless asked otherwise: the paper's graph, bit for bit
             k = self.to_k(normed if key_inputs is None else self.norm_inputs(key_inputs))
+        if self.init == "farthest":
+            if slots is not None:
+                raise ValueError(
+                    "SlotAttention(init='farthest') starts from its inputs and cannot take initial slots "
+                    "(e.g. the previous frame's, as model.dynamics='slots' does); use init='gaussian' there."
+                )
+            return self._farthest(k, v)
         if slots is None:
             slots = self.initial_slots(inputs.shape[0], generator, device=inputs.device, dtype=inputs.dtype)
         init = slots
@@ -166,6 +204,56 @@ class SlotAttention(nn.Module):
         # the identity.
         slots = slots.detach() + init - init.detach()
         return self.step(slots, k, v)
+
+    def _farthest(self, k: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``init="farthest"``: seeds by farthest-point sampling of the keys ``[B, N, D]``, then
+        soft k-means on the keys while the slots' content updates from the values ``[B, N, D]``."""
+        n = k.shape[1]
+        if self.num_slots > n:
+            raise ValueError(
+                f"SlotAttention(init='farthest') picks its {self.num_slots} slots among the {n} inputs; "
+                f"use at most {n} slots, or init='gaussian'."
+            )
+        seeds = farthest_points(k.detach(), self.num_slots)  # [B, K]
+        index = seeds.unsqueeze(-1).expand(-1, -1, k.shape[-1])
+        centroids = k.detach().gather(1, index)  # [B, K, D]
+        slots = v.gather(1, index)  # [B, K, D]: a slot starts as what its seed says
+        with torch.no_grad():
+            s = slots.detach()
+            for _ in range(self.iterations - 1):
+                s, _, centroids = self.step(s, k, v, centroids)
+        slots = s + slots - slots.detach()  # the seeds' values get gradient as in the straight-through above
+        slots, attn, _ = self.step(slots, k, v, centroids)
+        return slots, attn
+
+
+def farthest_points(points: torch.Tensor, num: int) -> torch.Tensor:
+    """Farthest-point sampling: ``num`` indices into ``points [B, N, D]`` per row, ``[B, num]``.
+
+    The first is the point farthest from the row's mean, each next one the point farthest from all
+    picked so far (ties go to the lowest index). Among ``M >= num`` distinct points every pick is a
+    different one; with fewer, the picks after the ``M``-th repeat the point nearest the mean (the
+    most common kind, such as a background).
+
+    Examples:
+        >>> pts = torch.tensor([[[0.0], [0.0], [5.0], [0.0], [-3.0]]])
+        >>> farthest_points(pts, 3).tolist(), farthest_points(pts, 4).tolist()
+        ([[2, 4, 0]], [[2, 4, 0, 0]])
+    """
+    to_mean = (points - points.mean(1, keepdim=True)).pow(2).sum(-1)  # [B, N]
+    typical = to_mean.argmin(dim=1)  # [B]
+    tol = 1e-6 * to_mean.amax(dim=1)  # [B]: nearer than this counts as the same point
+    score = to_mean
+    nearest = torch.full_like(to_mean, float("inf"))
+    picks = []
+    for _ in range(num):
+        best, far = score.max(dim=1)
+        i = torch.where(best > tol, far, typical)  # [B]
+        picks.append(i)
+        chosen = points.gather(1, i.view(-1, 1, 1).expand(-1, 1, points.shape[-1]))  # [B, 1, D]
+        nearest = torch.minimum(nearest, (points - chosen).pow(2).sum(-1))
+        score = nearest
+    return torch.stack(picks, dim=1)
 
 
 class SlotEncoder(nn.Module):

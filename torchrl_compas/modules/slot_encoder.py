@@ -84,8 +84,8 @@ class SlotEncoderModule(TensorDictModuleBase):
         tokens = check_tokens(tokens, self.encoder.num_tokens, self.encoder.vocab_size)
         flat, lead = fold(tokens, 1)
         init = fold(slots, 2)[0] if slots is not None else None
-        if init is None and self.fixed_init_seed is not None:
-            sa = self.encoder.slot_attention
+        sa = self.encoder.slot_attention
+        if init is None and self.fixed_init_seed is not None and sa.init != "farthest":  # farthest: no draw
             dtype = sa.slots_mu.dtype
             init = sa.initial_slots(
                 flat.shape[0], int(self.fixed_init_seed), device=flat.device, dtype=dtype, shared=True

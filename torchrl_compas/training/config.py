@@ -32,7 +32,7 @@ class ModelConfig:
     num_slots: int | None = (
         None  # None: the preset's (Pong 5, TriFinger 6; C-SWM objects: Shapes 5, Pong 3, TriFinger 6)
     )
-    slot_init: str = "gaussian"  # gaussian (paper) | learned (deterministic)
+    slot_init: str = "gaussian"  # gaussian (paper) | learned | farthest (seeds from the tokens)
     dynamics: str = "tokens"  # tokens (the paper's transition) | slots (adds and steps with the slot-space head)
     # Where we differ from the paper (README); None: the preset's (ours), the paper's value in brackets
     position_std: float | None = None  # slot-encoder position embedding init std: 1.0 (the public code's) [0.02 before]

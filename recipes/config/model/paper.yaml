@@ -2,7 +2,7 @@
 preset: paper
 image_size: null      # null: the env's paper size (Pong/Shapes 64, TriFinger 96)
 num_slots: null       # null: Pong/Shapes 5, TriFinger 6
-slot_init: gaussian   # gaussian (paper) | learned (deterministic starting slots)
+slot_init: gaussian   # gaussian (paper) | learned (deterministic starting slots) | farthest (seeds from the tokens, k-means on keys)
 dynamics: tokens      # tokens (the paper's transition) | slots (adds and steps with the slot-space dynamics head)
 position_std: null    # null: 1.0 (the public code's); 0.02: GPT-2 init
 memory_norm: null     # null: true; false: the memory enters cross-attention un-normalised

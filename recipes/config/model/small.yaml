@@ -3,7 +3,7 @@
 preset: small
 image_size: null      # null: 20 on shapes, else the env's paper size
 num_slots: null       # null: 6 (five objects and the background)
-slot_init: gaussian   # gaussian (paper) | learned (deterministic starting slots)
+slot_init: gaussian   # gaussian (paper) | learned (deterministic starting slots) | farthest (seeds from the tokens, k-means on keys)
 dynamics: tokens      # tokens (the paper's transition) | slots (adds and steps with the slot-space dynamics head)
 position_std: null    # null: 1.0 (the public code's); 0.02: GPT-2 init
 memory_norm: null     # null: true; false: the memory enters cross-attention un-normalised
