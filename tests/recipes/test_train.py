@@ -270,10 +270,11 @@ def test_every_yaml_composes():
         assert paper.optim.batch_size == 128 and paper.optim.epochs == 150 and paper.env.train_episodes == 1200
         quick = compose("train")  # the README's main job: COMPAS (small) on 2D Shapes at 20 px
         assert (quick.env.name, quick.model.preset, quick.optim.max_steps) == ("shapes", "small", 2800)
-        assert (quick.model.num_slots, quick.model.key_position, quick.model.fixed_keys) == (8, 0.0, True)
+        binding = (quick.model.num_slots, quick.model.key_position, quick.model.fixed_keys, quick.model.slot_init)
+        assert binding == (8, 0.0, True, "farthest")
         # the main job's binding settings belong to its model file: another model takes none of them
         cswm = compose("train", overrides=["model=cswm"])
-        assert cswm.model.num_slots is None and cswm.model.fixed_keys is None
+        assert cswm.model.num_slots is None and cswm.model.fixed_keys is None and cswm.model.slot_init == "gaussian"
         assert (
             quick.env.eval_episodes >= 200
             and quick.validation.pool_size is None
