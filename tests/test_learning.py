@@ -1,26 +1,30 @@
 """COMPAS learns dynamics: a small model trained for a few minutes on 2D Shapes with two objects
 beats the copy baseline at 3 steps under pessimistic ties on every held-out episode, keeps each
-object in its own token, and has a decoder that depends on its slots (issue 11, point 5).
+object in its own token and in a slot of its own, and has a decoder that depends on its slots
+(issue 11, point 5).
 
 Two objects, because with five the copy baseline is too strong for a few minutes' training: there
 (850 steps, 95 s on the 2-core machine) HITS@1 was 0.93 / 0.60 at 1 / 3 steps against copy's
-0.92 / 0.73; the main job beats copy at 5 and 10 steps with five (README, "Results"). Five slots:
-the two objects, the background and two spare ones (the background sometimes takes two).
+0.92 / 0.73; the main job beats copy at 5 and 10 steps with five (README, "Results"). The main
+job's slot attention: fixed keys of the token ids, farthest-point starting slots, K = 4 (the two
+objects, the background and a spare that splits the background).
 
-1700 steps after the dVAE warm start, because 850 were at the edge: with K = 4 they failed at
-seeds 0 and 1 on the 2-vCPU AMD EPYC (3-step HITS@1 0.13 / 0.10 against copy 0.19 / 0.17), where
-earlier runs of the same code had passed at seed 0: float rounding decided. HITS@1 at 1 / 3 steps,
-model against copy, fp32, 1 thread beside another run (``results/learning-test/``):
+HITS@1 at 1 / 3 steps, model against copy, fp32, 1 thread beside another run on the 2-vCPU AMD
+EPYC (``results/learning-test/``), with the former slot attention (learned keys with positions,
+Gaussian starting slots) and with this test's:
 
-| seed | K = 4, 1700 steps | K = 5, 1700 steps (this test) |
+| seed | former, K = 5, 1700 steps | this test: farthest, K = 4, 850 steps |
 |---|---|---|
-| 0 | 0.68 / 0.49 vs 0.36 / 0.15 | 0.75 / 0.62 vs 0.35 / 0.15 |
-| 1 | 0.57 / 0.44 vs 0.38 / 0.17 | 0.78 / 0.59 vs 0.33 / 0.14 |
-| 2 | 0.34 / 0.34 vs 0.37 / 0.14 (fails at 1 step) | 0.75 / 0.71 vs 0.37 / 0.16 |
-| 3 | 0.77 / 0.69 vs 0.35 / 0.15 | 0.75 / 0.61 vs 0.35 / 0.15 |
-| 4 | 0.73 / 0.53 vs 0.35 / 0.16 | 0.84 / 0.65 vs 0.34 / 0.14 |
+| 0 | 0.75 / 0.62 vs 0.35 / 0.15 | 0.78 / 0.57 vs 0.39 / 0.18 |
+| 1 | 0.78 / 0.59 vs 0.33 / 0.14 | 0.71 / 0.58 vs 0.38 / 0.18 |
+| 2 | 0.75 / 0.71 vs 0.37 / 0.16 | 0.80 / 0.58 vs 0.38 / 0.16 |
+| 3 | 0.75 / 0.61 vs 0.35 / 0.15 | 0.80 / 0.70 vs 0.34 / 0.18 |
+| 4 | 0.84 / 0.65 vs 0.34 / 0.14 | 0.68 / 0.48 vs 0.35 / 0.16 |
 
-About 500-580 s per seed at one thread beside another run. ``experiments/learning_seeds.py``
+With the former slot attention 850 steps were at the edge (K = 4: 3-step HITS@1 0.13 / 0.10
+against copy 0.19 / 0.17 at seeds 0 and 1) and its slots bound the two objects in 71-99% of the
+frames; with this one every object has a slot of its own in every held-out start frame at every
+seed. About 390-450 s per seed at one thread beside another run. ``experiments/learning_seeds.py``
 reruns the protocol at any seeds and slot settings; ``LEARNING_TEST_SEED`` picks the seed here.
 bf16 is opt-in (``LEARNING_TEST_BF16=1``): on a CPU without AVX512-BF16 or AMX oneDNN emulates it
 and the training steps run 13x slower (``native_bf16``), which made one CI run take 46 minutes.
@@ -47,9 +51,9 @@ from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_g
 from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 BF16 = os.environ.get("LEARNING_TEST_BF16", "0") == "1"  # fp32 unless asked: the same numbers on every CPU
-STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "1700"))  # after the dVAE warm start
+STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
 SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the module docstring
-SLOTS = {"num_slots": 5}  # two objects, the background, two spare
+SLOTS = {"num_slots": 4, "fixed_keys": True, "key_position": 0.0, "init": "farthest"}  # the main job's
 
 
 def two_object_splits(root: Path):
@@ -110,3 +114,5 @@ def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path, record_pr
     assert diag["slot_gap_next"] > 0.5, (summary, diag)  # the decoder reads the slots
     assert diag["tokens_distinct"] >= 3, (summary, diag)  # background and two objects, not merged
     assert diag["mask_entropy"] < 0.9, (summary, diag)  # slot masks are not uniform
+    binding = result["binding"]
+    assert binding["fg_ari"] > 0.9 and binding["own_slot_share"] > 0.9, binding  # one slot per object
