@@ -32,7 +32,7 @@ class SlotAttention(nn.Module):
     distance to the slot's key centroid, times ``D ** -0.5``; the centroid moves to the
     attention-weighted mean of the keys) while the GRU and MLP update the slot's content from the
     values as in the paper. Every distinct kind of input (a distinct key) then has a slot of its
-    own as long as there are at least ``K`` of them; the spare slots repeat a kind. The encoding is
+    own as long as there are at most ``K`` kinds; the spare slots repeat the commonest. The encoding is
     deterministic (no random draw), and invariant to a permutation of the inputs up to ties
     between equally far inputs.
 
@@ -123,7 +123,7 @@ class SlotAttention(nn.Module):
 
     def step(
         self, slots: torch.Tensor, k: torch.Tensor, v: torch.Tensor, centroids: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    ) -> tuple[torch.Tensor, ...]:
         """One iteration.
 
         Args:
