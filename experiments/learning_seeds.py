@@ -2,9 +2,11 @@
 model and copy HITS@1 at 1 and 3 steps (pool 100, pessimistic ties), binding, the collapse
 diagnostics and the seconds. Slot-encoder fields can be changed to compare variants.
 
-    python experiments/learning_seeds.py 0 1 2 3 4 > results/learning-test/seeds-fp32.jsonl
-    python experiments/learning_seeds.py 0 1 --slots num_slots=4 fixed_keys=true --steps 850
-    python experiments/learning_seeds.py 0 --out results/learning-test/k5-1700  # + report and figures
+    python experiments/learning_seeds.py 0 1 2 3 4 > results/learning-test/seeds-farthest-k4-850.jsonl
+    # the former test's slot attention (learned keys with positions, Gaussian starting slots)
+    python experiments/learning_seeds.py 0 1 --slots num_slots=5 fixed_keys=false key_position=1.0 \
+        init=gaussian --steps 1700
+    python experiments/learning_seeds.py 0 --out OUT  # + each seed's report and figures in OUT/seed0
 """
 
 from __future__ import annotations

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from torchrl_compas import COMPASConfig, TokenizerConfig, TransformerConfig
-from torchrl_compas.config import SlotEncoderConfig
+from torchrl_compas.config import DynamicsConfig, SlotEncoderConfig
 
 
 def test_paper_pong_matches_tables():
@@ -46,7 +48,7 @@ def test_dict_round_trip_and_unknown_field():
 def test_fixed_choices_are_literals_checked_at_construction():
     from typing import get_args, get_type_hints
 
-    from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS, DynamicsConfig
+    from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS
 
     assert get_args(get_type_hints(SlotEncoderConfig)["init"]) == SLOT_INITS == ("gaussian", "learned", "farthest")
     assert get_args(get_type_hints(DynamicsConfig)["kind"]) == DYNAMICS_KINDS == ("tokens", "slots")
@@ -65,10 +67,6 @@ def test_configs_saved_with_the_old_temperature_fields_still_load():
 
 
 def test_farthest_slot_init_refuses_slot_space_dynamics():
-    from dataclasses import replace
-
-    from torchrl_compas.config import COMPASConfig, DynamicsConfig
-
     base = COMPASConfig.tiny()
     with pytest.raises(ValueError, match="farthest"):
         replace(base, slots=replace(base.slots, init="farthest"), dynamics=DynamicsConfig(kind="slots"))

@@ -16,7 +16,8 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal, get_args
 
 SlotInit = Literal["gaussian", "learned", "farthest"]
-"""How slot attention starts: the paper's learned Gaussian, or K learned slots."""
+"""How slot attention starts: the paper's learned Gaussian, K learned slots, or K tokens far apart
+(farthest-point seeds, then soft k-means on the keys)."""
 DynamicsKind = Literal["tokens", "slots"]
 """What the world model steps in: token space (the paper) or slot space (our head)."""
 SLOT_INITS: tuple[str, ...] = get_args(SlotInit)

@@ -5,6 +5,7 @@ import torch
 
 from torchrl_compas.config import SlotEncoderConfig
 from torchrl_compas.models import SlotAttention, SlotEncoder
+from torchrl_compas.models.slot_attention import farthest_points
 
 
 def test_shapes_and_attention_normalised_over_slots():
@@ -161,8 +162,6 @@ def test_detached_attention_changes_no_value_and_no_gradient_reaches_queries_or_
 
 
 def test_farthest_points_picks_every_distinct_point_then_the_most_common():
-    from torchrl_compas.models.slot_attention import farthest_points
-
     torch.manual_seed(0)
     codes = torch.randn(6, 16)  # six kinds of point: kind 0 is the common one
     kinds = torch.tensor([0] * 19 + [1, 2, 3, 4, 5] + [0])
