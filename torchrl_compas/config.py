@@ -22,6 +22,13 @@ DynamicsKind = Literal["tokens", "slots"]
 """What the world model steps in: token space (the paper) or slot space (our head)."""
 SLOT_INITS: tuple[str, ...] = get_args(SlotInit)
 DYNAMICS_KINDS: tuple[str, ...] = get_args(DynamicsKind)
+APPEARANCE_SCALE = 10.0
+"""Pixel values to appearance keys (``SlotEncoderConfig.appearance_keys``). With the farthest
+init's logit ``-|k - c|^2 / 2 * D^-0.5`` (``D = 64``), a token one full-contrast pixel away from a
+slot's centroid (three channels at 1) scores 19 lower: a small object's token (Pong's ball, a
+few pixels in a background patch) still leaves the background's slot."""
+APPEARANCE_MOMENTUM = 0.1
+"""Weight of a training batch in each token's running-mean patch (appearance keys)."""
 
 
 def _check_positive(obj: Any, *names: str) -> None:
@@ -102,6 +109,16 @@ class SlotEncoderConfig:
             never trained, instead of a learned projection of the embedded tokens. Which slot a
             token joins then depends on what the token is, and training cannot merge the keys of
             two kinds of token (learned keys merged two 2D Shapes objects with the background).
+        appearance_keys: with ``fixed_keys`` and ``init="farthest"`` (not in the paper): a token's
+            key is what it looks like in the data (the mean of the ``p x p`` pixel patches the dVAE
+            gave that token in training, ``[C * p * p]`` values in ``[0, 1]`` times
+            :data:`APPEARANCE_SCALE`, a running mean) instead of a random code, so that tokens
+            that look alike have nearby keys and k-means groups the several tokens of one object
+            (its inside and its edges) into one slot, where random codes give every token id a
+            slot of its own. With ``key_position > 0`` the key also holds the token's grid
+            coordinates in ``[0, 1]`` at that weight (same scale), which splits look-alike
+            objects that lie apart. ``COMPASLoss`` updates the means at every training step
+            (:meth:`~torchrl_compas.modules.world_model.COMPASWorldModel.observe_appearance`).
         attention_grad: the loss's gradient reaches slot attention's weights (the paper's). False:
             the weights are detached (which tokens a slot takes is left to the iterations, never
             pushed by the loss), the slots' content still trains.
@@ -124,6 +141,7 @@ class SlotEncoderConfig:
     position_std: float = 1.0
     key_position: float = 1.0
     fixed_keys: bool = False
+    appearance_keys: bool = False
     attention_grad: bool = True
     mixture_decoder: bool = False
     mixture_positions: bool = True
@@ -138,6 +156,11 @@ class SlotEncoderConfig:
             raise ValueError(f"SlotEncoderConfig.epsilon must be a small positive number (1e-8); got {self.epsilon}.")
         if self.init not in SLOT_INITS:
             raise ValueError(f"SlotEncoderConfig.init must be one of {SLOT_INITS}; got {self.init!r}.")
+        if self.appearance_keys and not (self.fixed_keys and self.init == "farthest"):
+            raise ValueError(
+                "SlotEncoderConfig.appearance_keys groups tokens by k-means on what they look like, which "
+                f"needs fixed_keys=True and init='farthest'; got fixed_keys={self.fixed_keys}, init={self.init!r}."
+            )
 
 
 @dataclass

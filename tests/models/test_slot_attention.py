@@ -226,3 +226,85 @@ def test_farthest_init_refuses_what_it_cannot_do():
         sa(torch.randn(2, 3, 8))
     with pytest.raises(ValueError, match="no initial slots"):
         sa.initial_slots(2)
+
+
+def _appearance_encoder(num_slots: int, key_position: float = 0.0, vocab: int = 4, n: int = 16) -> SlotEncoder:
+    cfg = SlotEncoderConfig(
+        num_slots=num_slots, slot_dim=16, embed_dim=16, mlp_hidden=16, iterations=3,
+        init="farthest", fixed_keys=True, appearance_keys=True, key_position=key_position,
+    )  # fmt: skip
+    torch.manual_seed(0)
+    return SlotEncoder(cfg, vocab_size=vocab, num_tokens=n, patch_dim=3 * 2 * 2)
+
+
+def _show(enc: SlotEncoder, *colours: tuple[float, float, float]) -> None:
+    """Let the encoder see each token id once, as one flat-coloured 2x2 patch."""
+    patches = torch.tensor(colours).view(-1, 3, 1).expand(-1, 3, 4).reshape(1, len(colours), 12)
+    enc.observe(torch.arange(len(colours)).unsqueeze(0), patches)
+
+
+def test_appearance_keys_put_look_alike_tokens_in_one_slot():
+    """Known answer: four token ids, two dark (the background, drawn two ways) and two yellow
+    (an object's inside and its edge). With K = 2, random codes would pair ids at random;
+    appearance keys give the object's two ids one slot and the background's two the other."""
+    enc = _appearance_encoder(num_slots=2)
+    _show(enc, (0.0, 0.0, 0.0), (0.1, 0.1, 0.1), (1.0, 1.0, 0.0), (0.8, 0.8, 0.1))
+    tokens = torch.tensor([[0, 1, 0, 1, 0, 2, 3, 0, 1, 3, 2, 0, 0, 1, 0, 1]])
+    _, attn = enc(tokens)
+    owner = attn.argmax(1)[0]
+    obj = tokens[0] >= 2
+    assert len(set(owner[obj].tolist())) == 1 and len(set(owner[~obj].tolist())) == 1
+    assert owner[obj][0] != owner[~obj][0]
+    assert attn[0, :, obj].max(0).values.min() > 0.99  # hard: the yellow ids are far from the dark ones
+
+
+def test_appearance_keys_with_positions_split_look_alike_objects_that_lie_apart():
+    """Two yellow objects in opposite corners of a 4x4 grid: with key_position 0 they look the
+    same and share a slot; with key_position 1 each has a slot of its own."""
+    tokens = torch.zeros(1, 16, dtype=torch.long)
+    tokens[0, [0, 1, 4]] = 2  # top-left
+    tokens[0, [11, 14, 15]] = 2  # bottom-right
+    owners = {}
+    for w in (0.0, 1.0):
+        enc = _appearance_encoder(num_slots=3, key_position=w)
+        _show(enc, (0.0, 0.0, 0.0), (0.1, 0.1, 0.1), (1.0, 1.0, 0.0), (0.8, 0.8, 0.1))
+        owners[w] = enc(tokens)[1].argmax(1)[0]
+    assert owners[0.0][0] == owners[0.0][15]
+    a, b = owners[1.0][[0, 1, 4]], owners[1.0][[11, 14, 15]]
+    assert len(set(a.tolist())) == 1 and len(set(b.tolist())) == 1 and a[0] != b[0]
+    assert not set(owners[1.0][tokens[0] == 0].tolist()) & {int(a[0]), int(b[0])}
+
+
+def test_appearance_keys_refuse_bad_settings():
+    with pytest.raises(ValueError, match="fixed_keys=True and init='farthest'"):
+        SlotEncoderConfig(appearance_keys=True, fixed_keys=True, init="gaussian")
+    with pytest.raises(ValueError, match="fixed_keys=True"):
+        SlotEncoderConfig(appearance_keys=True, init="farthest")
+    cfg = SlotEncoderConfig(num_slots=2, init="farthest", fixed_keys=True, appearance_keys=True)
+    with pytest.raises(ValueError, match="patch_dim"):
+        SlotEncoder(cfg, vocab_size=4, num_tokens=16)
+    enc = _appearance_encoder(num_slots=2)
+    with pytest.raises(ValueError, match=r"\[B, N, 12\]"):
+        enc.observe(torch.zeros(1, 16, dtype=torch.long), torch.rand(1, 16, 48))
+    plain = SlotEncoder(SlotEncoderConfig(num_slots=2, slot_dim=16, embed_dim=16), 4, 16)
+    with pytest.raises(ValueError, match="appearance_keys=True"):
+        plain.observe(torch.zeros(1, 16, dtype=torch.long), torch.rand(1, 16, 12))
+
+
+def test_appearance_keys_are_running_means_of_each_tokens_patches():
+    """Known answer: a token's first batch sets its key to the mean of its patches; later
+    batches move it by the momentum; unseen tokens keep theirs."""
+    from torchrl_compas.config import APPEARANCE_MOMENTUM, APPEARANCE_SCALE
+
+    enc = _appearance_encoder(num_slots=2)
+    tokens = torch.tensor([[1, 1, 2] + [0] * 13])
+    patches = torch.zeros(1, 16, 12)
+    patches[0, 0], patches[0, 1], patches[0, 2] = 0.2, 0.6, 1.0
+    enc.observe(tokens, patches)
+    assert torch.allclose(enc.key_codes[1], torch.full((12,), 0.4)) and torch.allclose(enc.key_codes[2], torch.ones(12))
+    assert enc.key_seen.tolist() == [True, True, True, False]
+    enc.observe(torch.tensor([[1] * 16]), torch.zeros(1, 16, 12))
+    assert torch.allclose(enc.key_codes[1], torch.full((12,), 0.4 * (1 - APPEARANCE_MOMENTUM)))
+    assert torch.allclose(enc.key_codes[2], torch.ones(12))
+    keys = enc.keys(torch.tensor([[2] * 16]))
+    assert keys.shape == (1, 16, 12) and torch.allclose(keys, torch.full_like(keys, APPEARANCE_SCALE))

@@ -246,3 +246,28 @@ def test_world_models_implement_the_protocol():
         cswm.decode(torch.zeros(1, 25, dtype=torch.long))
     with pytest.raises(ValueError, match="keys must be a COMPASKeys"):
         make_compas_world_model(COMPASConfig.tiny(), OneHot(6), keys={"pixels": "obs"})
+
+
+def test_appearance_keys_learn_from_training_batches_only():
+    """The loss shows each training batch's patches to the slot encoder (a token's first batch
+    sets its key to the mean colour of its patches: the batch's patches are flat colours), and
+    leaves the keys alone in eval mode."""
+    from dataclasses import replace
+
+    base = COMPASConfig.tiny()
+    cfg = replace(base, slots=replace(base.slots, num_slots=3, init="farthest", fixed_keys=True, appearance_keys=True))
+    wm = make_compas_world_model(cfg, OneHot(6))
+    encoder, loss = wm.slot_encoder.encoder, COMPASLoss(wm)
+    td = make_batch(cfg)
+    wm.eval()
+    loss(td)
+    assert not encoder.key_seen.any()
+    wm.train()
+    loss(td)["loss_next_tokens"].backward()
+    tokens = wm.tokenizer.encode(td["pixels"]).reshape(-1)  # [B * N]; frames are flat 4x4 patches
+    colours = td["pixels"][..., ::4, ::4].float().div(255).permute(0, 2, 3, 1).reshape(-1, 3)  # [B * N, 3]
+    for v in tokens.unique()[:3]:
+        mean = colours[tokens == v].mean(0)  # [3]
+        assert torch.allclose(encoder.key_codes[v].view(3, 16), mean.unsqueeze(1).expand(3, 16), atol=1e-5)
+    assert encoder.key_seen.sum() == tokens.unique().numel()
+    assert encoder.slot_attention.to_v.weight.grad.abs().sum() > 0  # the slots' content trains

@@ -335,3 +335,51 @@ def test_a_detached_slot_decoder_trains_itself_and_not_the_slots(cfg):
     rest = [p for p in wm.slot_encoder.parameters() if all(p is not q for q in decoder)]
     assert all(g.abs().sum() > 0 for g in _grads(term, decoder))
     assert all(g.abs().sum() == 0 for g in _grads(term, rest))
+
+
+def test_reward_term_with_slots_that_start_from_the_frame():
+    """With the farthest init the encoder cannot start frame t+1 from frame t's slots; the reward
+    term encodes frame t+1 on its own, and its gradient reaches the reward head only."""
+    from dataclasses import replace
+
+    base = COMPASConfig.tiny()
+    cfg = replace(base, slots=replace(base.slots, num_slots=3, init="farthest", fixed_keys=True, key_position=0.0))
+    wm = make_compas_world_model(cfg, OneHot(6))
+    assert not wm.slot_encoder.takes_initial_slots
+    td = make_batch(cfg, (4,))
+    td.set(("next", "reward"), torch.randn(4, 1))
+    out = COMPASLoss(wm, reward_coef=1.0)(td)
+    out["loss_reward"].backward()
+    head = [p.grad for p in wm.reward_model.parameters()]
+    assert all(g is not None for g in head) and sum(g.abs().sum() for g in head) > 0
+    assert all(p.grad is None for p in wm.slot_encoder.parameters())
+
+
+def test_foreground_is_what_differs_from_the_frames_median_colour():
+    from torchrl_compas.objectives.compas_loss import foreground
+
+    frames = torch.full((2, 3, 4, 4), 0.5)  # grey backgrounds
+    frames[0, 0, 1, 2] = 0.9  # a red-ish pixel in frame 0
+    frames[1, :, 3, 3] = 0.55  # within the threshold: background
+    frames[1, :, 0, :2] = 0.0  # a black bar in frame 1
+    fg = foreground(frames)
+    assert fg.shape == (2, 1, 4, 4)
+    assert fg[0, 0].nonzero().tolist() == [[1, 2]] and fg[1, 0].nonzero().tolist() == [[0, 0], [0, 1]]
+
+
+def test_foreground_weight_is_the_weighted_squared_error(world_model, cfg):
+    from torchrl_compas.objectives.compas_loss import foreground
+
+    world_model.eval()  # hard codes: the reconstruction is deterministic
+    td = make_batch(cfg, (3,))
+    recon, _, target = world_model.tokenizer.reconstruct(td["pixels"])
+    error = (recon - target).pow(2)
+    plain = COMPASLoss(world_model)(td)
+    weighted = COMPASLoss(world_model, foreground_weight=20.0)(td)
+    expected = (error * (1 + 19 * foreground(target))).mean()
+    torch.testing.assert_close(weighted["loss_reconstruction"], expected, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(plain["loss_reconstruction"], error.mean(), rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(
+        weighted["reconstruction_mse"], plain["reconstruction_mse"]
+    )  # the diagnostic stays plain
+    assert weighted["loss_reconstruction"] > plain["loss_reconstruction"]

@@ -5,10 +5,12 @@ Dimensions: B batch, N inputs (tokens), E input width, K slots, D slot width, V 
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
-from torchrl_compas.config import SlotEncoderConfig
+from torchrl_compas.config import APPEARANCE_MOMENTUM, APPEARANCE_SCALE, SlotEncoderConfig
 from torchrl_compas.models.slot_decoder import SlotMixtureDecoder
 
 
@@ -85,6 +87,12 @@ class SlotAttention(nn.Module):
         self.gru = nn.GRUCell(slot_dim, slot_dim)
         self.norm_mlp = nn.LayerNorm(slot_dim)
         self.mlp = nn.Sequential(nn.Linear(slot_dim, mlp_hidden), nn.ReLU(), nn.Linear(mlp_hidden, slot_dim))
+
+    @property
+    def takes_initial_slots(self) -> bool:
+        """Whether :meth:`forward` can start from given slots (e.g. the previous frame's): not
+        with ``init="farthest"``, which starts from the inputs."""
+        return self.init != "farthest"
 
     def initial_slots(
         self,
@@ -215,9 +223,9 @@ class SlotAttention(nn.Module):
                 f"use at most {n} slots, or init='gaussian'."
             )
         seeds = farthest_points(k.detach(), self.num_slots)  # [B, K]
-        index = seeds.unsqueeze(-1).expand(-1, -1, k.shape[-1])
-        centroids = k.detach().gather(1, index)  # [B, K, D]
-        slots = v.gather(1, index)  # [B, K, D]: a slot starts as what its seed says
+        index = seeds.unsqueeze(-1)
+        centroids = k.detach().gather(1, index.expand(-1, -1, k.shape[-1]))  # [B, K, D_k]
+        slots = v.gather(1, index.expand(-1, -1, v.shape[-1]))  # [B, K, D]: a slot starts as what its seed says
         with torch.no_grad():
             s = slots.detach()
             for _ in range(self.iterations - 1):
@@ -266,7 +274,9 @@ class SlotEncoder(nn.Module):
     Args:
         cfg: the slot encoder configuration.
         vocab_size: ``V``.
-        num_tokens: ``N``.
+        num_tokens: ``N`` (a square grid).
+        patch_dim: ``C * p * p``, the width of a token's pixel patch: needed with
+            ``cfg.appearance_keys``, whose keys :meth:`observe` learns from the data.
 
     Examples:
         >>> enc = SlotEncoder(SlotEncoderConfig(num_slots=3, slot_dim=16, embed_dim=16), 32, 16)
@@ -275,7 +285,7 @@ class SlotEncoder(nn.Module):
         ((2, 3, 16), (2, 3, 16))
     """
 
-    def __init__(self, cfg: SlotEncoderConfig, vocab_size: int, num_tokens: int) -> None:
+    def __init__(self, cfg: SlotEncoderConfig, vocab_size: int, num_tokens: int, patch_dim: int | None = None) -> None:
         super().__init__()
         self.cfg = cfg
         self.vocab_size = vocab_size
@@ -290,7 +300,21 @@ class SlotEncoder(nn.Module):
         self.slot_attention = SlotAttention(
             e, cfg.slot_dim, cfg.num_slots, cfg.iterations, cfg.mlp_hidden, cfg.epsilon, cfg.init, cfg.attention_grad
         )
-        if cfg.fixed_keys:  # drawn from the model's seed, saved with the weights, never trained
+        if cfg.appearance_keys:  # running means of each token's patches (observe), saved with the weights
+            if not (isinstance(patch_dim, int) and patch_dim > 0):
+                raise ValueError(
+                    "SlotEncoder with cfg.appearance_keys needs patch_dim = C * p * p, the width of a "
+                    f"token's pixel patch (48 for RGB 4x4 patches); got patch_dim={patch_dim!r}."
+                )
+            g = math.isqrt(num_tokens)
+            if g * g != num_tokens:
+                raise ValueError(f"appearance keys need a square token grid; got num_tokens={num_tokens}.")
+            rows, cols = torch.meshgrid(torch.arange(g), torch.arange(g), indexing="ij")
+            coordinates = torch.stack([rows, cols], -1).reshape(num_tokens, 2).float() / max(g - 1, 1)
+            self.register_buffer("key_codes", torch.zeros(vocab_size, patch_dim))  # [V, P], in [0, 1]
+            self.register_buffer("key_seen", torch.zeros(vocab_size, dtype=torch.bool))  # [V]
+            self.register_buffer("key_coordinates", coordinates)  # [N, 2] in [0, 1]
+        elif cfg.fixed_keys:  # drawn from the model's seed, saved with the weights, never trained
             self.register_buffer("key_codes", torch.randn(vocab_size, cfg.slot_dim))
             self.register_buffer("key_position_codes", torch.randn(num_tokens, cfg.slot_dim))
         self.mixture_decoder = (
@@ -298,6 +322,44 @@ class SlotEncoder(nn.Module):
             if cfg.mixture_decoder
             else None
         )
+
+    @torch.no_grad()
+    def observe(self, tokens: torch.Tensor, patches: torch.Tensor) -> None:
+        """Update the appearance keys (``cfg.appearance_keys``) from one batch: each token id's
+        key moves to the mean of its patches by :data:`APPEARANCE_MOMENTUM` (set outright the
+        first time it is seen).
+
+        Args:
+            tokens: ``int64 [B, N]``.
+            patches: ``[B, N, P]`` the pixel patch of each token, values in ``[0, 1]``.
+        """
+        if not self.cfg.appearance_keys:
+            raise ValueError("observe learns appearance keys; build the encoder with cfg.appearance_keys=True.")
+        v, p = self.key_codes.shape
+        if patches.shape != (*tokens.shape, p):
+            raise ValueError(f"patches must be [B, N, {p}] for tokens {list(tokens.shape)}; got {list(patches.shape)}.")
+        ids = tokens.reshape(-1)
+        sums = torch.zeros(v, p, device=ids.device).index_add_(0, ids, patches.reshape(-1, p).float())
+        counts = torch.bincount(ids, minlength=v)
+        here = counts > 0
+        means = sums[here] / counts[here].unsqueeze(1)
+        rate = torch.where(self.key_seen[here], APPEARANCE_MOMENTUM, 1.0).unsqueeze(1)
+        self.key_codes[here] += rate * (means - self.key_codes[here])
+        self.key_seen |= here
+
+    def keys(self, tokens: torch.Tensor) -> torch.Tensor | None:
+        """Fixed keys of ``tokens [B, N]`` (``[B, N, D]``, or ``[B, N, C * p * p (+ 2)]`` with
+        appearance keys); None when the keys are learned."""
+        w = self.cfg.key_position
+        if self.cfg.appearance_keys:
+            keys = APPEARANCE_SCALE * self.key_codes[tokens]  # [B, N, C * p * p]
+            if w > 0:
+                where = (APPEARANCE_SCALE * w) * self.key_coordinates.expand(tokens.shape[0], -1, -1)
+                keys = torch.cat([keys, where], dim=-1)
+            return keys
+        if self.cfg.fixed_keys:
+            return self.key_codes[tokens] + w * self.key_position_codes  # [B, N, D]
+        return None
 
     def embed(self, tokens: torch.Tensor, position_weight: float = 1.0) -> torch.Tensor:
         """``[B, N]`` token indices to slot-attention inputs ``[B, N, E]``, the position
@@ -321,9 +383,9 @@ class SlotEncoder(nn.Module):
         Returns:
             slots ``[B, K, D]`` and attention masks ``[B, K, N]``.
         """
-        w = self.cfg.key_position
-        if self.cfg.fixed_keys:
-            keys = self.key_codes[tokens] + w * self.key_position_codes  # [B, N, D]
+        keys = self.keys(tokens)
+        if keys is not None:
             return self.slot_attention(self.embed(tokens), generator=generator, slots=slots, keys=keys)
+        w = self.cfg.key_position
         key_inputs = None if w == 1 else self.embed(tokens, w)
         return self.slot_attention(self.embed(tokens), generator=generator, slots=slots, key_inputs=key_inputs)

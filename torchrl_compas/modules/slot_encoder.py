@@ -67,6 +67,11 @@ class SlotEncoderModule(TensorDictModuleBase):
         self.in_keys = [tokens_key]
         self.out_keys = [slots_key] + ([attention_key] if attention_key is not None else [])
 
+    @property
+    def takes_initial_slots(self) -> bool:
+        """Whether :meth:`encode` accepts ``slots=`` (not with ``init="farthest"``)."""
+        return self.encoder.slot_attention.takes_initial_slots
+
     def encode(
         self,
         tokens: torch.Tensor,
@@ -85,7 +90,7 @@ class SlotEncoderModule(TensorDictModuleBase):
         flat, lead = fold(tokens, 1)
         init = fold(slots, 2)[0] if slots is not None else None
         sa = self.encoder.slot_attention
-        if init is None and self.fixed_init_seed is not None and sa.init != "farthest":  # farthest: no draw
+        if init is None and self.fixed_init_seed is not None and sa.takes_initial_slots:
             dtype = sa.slots_mu.dtype
             init = sa.initial_slots(
                 flat.shape[0], int(self.fixed_init_seed), device=flat.device, dtype=dtype, shared=True

@@ -119,6 +119,19 @@ class COMPASWorldModel(WorldModelWrapper):
 
         return load_pretrained(path, device=device, expect=cls)
 
+    def observe_appearance(self, pixels: torch.Tensor, tokens: torch.Tensor) -> None:
+        """Update the slot encoder's appearance keys from frames ``[*, 3, H, W]`` (float in
+        ``[0, 1]``) and their tokens ``[*, N]`` (when its config has ``appearance_keys``; else
+        nothing). ``COMPASLoss`` calls it at every training step."""
+        encoder = getattr(self.slot_encoder, "encoder", None)
+        if not (isinstance(encoder, SlotEncoder) and encoder.cfg.appearance_keys):
+            return
+        g = self.config.tokenizer.grid_size
+        x = pixels.reshape(-1, *pixels.shape[-3:])
+        c, p = x.shape[1], x.shape[-1] // g
+        patches = x.unfold(2, p, p).unfold(3, p, p).permute(0, 2, 3, 1, 4, 5).reshape(x.shape[0], g * g, c * p * p)
+        encoder.observe(tokens.reshape(-1, g * g), patches)
+
     @property
     def transition(self) -> TensorDictModuleBase:
         """The transition the world model steps with (``(slots, action) -> ("next", slots)``)."""
@@ -310,7 +323,9 @@ def make_compas_world_model(
     )
     if slot_encoder is None:
         slot_encoder = SlotEncoderModule(
-            SlotEncoder(cfg.slots, t.vocab_size, t.num_tokens),
+            SlotEncoder(
+                cfg.slots, t.vocab_size, t.num_tokens, patch_dim=t.channels * (t.image_size // t.grid_size) ** 2
+            ),
             tokens_key=tokens_key,
             slots_key=slots_key,
             attention_key=keys.slot_attention,

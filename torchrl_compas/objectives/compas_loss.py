@@ -16,6 +16,26 @@ from torchrl_compas._checks import check_action, get_key
 from torchrl_compas.keys import next_key
 from torchrl_compas.modules.world_model import COMPASWorldModel
 
+FOREGROUND_THRESHOLD = 0.1
+"""A pixel is foreground (``COMPASLoss(foreground_weight=...)``) when some channel differs from
+its frame's median by more than this (pixel values in ``[0, 1]``)."""
+
+
+def foreground(frames: torch.Tensor) -> torch.Tensor:
+    """``[*, 1, H, W]`` 1.0 where a pixel of ``frames [*, C, H, W]`` (in ``[0, 1]``) differs from
+    its frame's background colour (the per-channel median) by more than
+    :data:`FOREGROUND_THRESHOLD` in some channel, else 0.0.
+
+    Examples:
+        >>> frame = torch.zeros(1, 3, 4, 4)
+        >>> frame[0, :, 1, 2] = 1.0
+        >>> foreground(frame)[0, 0].nonzero().tolist()
+        [[1, 2]]
+    """
+    flat = frames.flatten(-2)  # [*, C, H * W]
+    background = flat.median(dim=-1, keepdim=True).values.unsqueeze(-1)  # [*, C, 1, 1]
+    return ((frames - background).abs().amax(dim=-3, keepdim=True) > FOREGROUND_THRESHOLD).to(frames.dtype)
+
 
 class COMPASLoss(LossModule):
     """``L_rec + 0.2 L_t + 0.8 L_t+1`` (paper eq. 12) over a batch of transitions.
@@ -42,6 +62,13 @@ class COMPASLoss(LossModule):
       at ``0.01`` then 200 without, in none of 8, and the background stayed one token. Under
       data parallelism each rank averages the usage over its own shard (like BatchNorm
       statistics), so a DDP run with this term differs slightly from a single-process one.
+
+    An optional reweighting of L_rec (not in the paper; off by default): with
+    ``foreground_weight`` w > 1, each pixel whose colour differs from its frame's background (the
+    per-channel median of the frame) by more than :data:`FOREGROUND_THRESHOLD` in some channel
+    counts w times in the squared error (the background keeps weight 1). A Pong ball is 3 of 4096
+    pixels at 64 px: in the plain mean it weighs so little that the dVAE drew frames without it
+    (fg reconstruction error 0.043 against 0.053 for painting the background, 500 steps in).
 
     An optional reweighting of L_t+1 (not in the paper; off by default): with
     ``changed_tokens_weight`` w > 1, each token of frame t+1 that differs from the token at its
@@ -84,6 +111,7 @@ class COMPASLoss(LossModule):
         slot_dynamics_coef: weight of the slot-space head's loss (used when the head exists).
         codebook_coef: weight of the codebook-usage term (0: off, the paper).
         changed_tokens_weight: weight in L_t+1 of the tokens that change from frame t (1: the paper).
+        foreground_weight: weight in L_rec of the pixels unlike their frame's background (1: the paper).
         slot_decoder_coef: weight of the per-slot mixture decoder's cross-entropy (0: off, the paper).
 
     Input keys (defaults; change with :meth:`set_keys`, which the constructor first aligns with the
@@ -132,6 +160,7 @@ class COMPASLoss(LossModule):
         "codebook_coef",
         "changed_tokens_weight",
         "slot_decoder_coef",
+        "foreground_weight",
     )
     """The weights, in the constructor's order; each is a buffer."""
     _schedulable_buffers = frozenset(COEFFICIENTS)
@@ -148,6 +177,7 @@ class COMPASLoss(LossModule):
         codebook_coef: float = 0.0,
         changed_tokens_weight: float = 1.0,
         slot_decoder_coef: float = 0.0,
+        foreground_weight: float = 1.0,
     ) -> None:
         if not isinstance(world_model, COMPASWorldModel):
             raise ValueError(
@@ -156,7 +186,7 @@ class COMPASLoss(LossModule):
         super().__init__()
         self.world_model = world_model
         values = (reconstruction_coef, current_tokens_coef, next_tokens_coef, reward_coef, slot_dynamics_coef,
-                  codebook_coef, changed_tokens_weight, slot_decoder_coef)  # fmt: skip
+                  codebook_coef, changed_tokens_weight, slot_decoder_coef, foreground_weight)  # fmt: skip
         for name, value in zip(self.COEFFICIENTS, values, strict=True):
             if isinstance(value, bool) or not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0; got {value}.")
@@ -166,6 +196,7 @@ class COMPASLoss(LossModule):
         self._reward_on = reward_coef > 0
         self._codebook_on = codebook_coef > 0
         self._reweighted = changed_tokens_weight != 1
+        self._foreground_on = foreground_weight != 1
         self._slot_decoder_on = slot_decoder_coef > 0
         self.slot_decoder_detached = False
         if self._slot_decoder_on and self._mixture_decoder() is None:
@@ -233,10 +264,14 @@ class COMPASLoss(LossModule):
             raise ValueError(f"COMPASLoss got an empty batch (pixels {list(pixels.shape)}): every loss would be NaN.")
         tokenizer = self.world_model.tokenizer
         recon, tokens, target, log_probs = tokenizer.reconstruct(pixels, return_log_probs=True)
-        mse = F.mse_loss(recon.float(), target.float())
+        error = (recon.float() - target.float()).pow(2)  # [*, C, H, W]
+        mse = error.mean()
+        rec = mse
+        if self._foreground_on:
+            rec = (error * (1 + (self.foreground_weight - 1) * foreground(target.float()))).mean()
         out = TensorDict(
             {
-                "loss_reconstruction": self.reconstruction_coef * mse,
+                "loss_reconstruction": self.reconstruction_coef * rec,
                 "reconstruction_mse": mse.detach(),
                 "tau": tokenizer.tau.detach().clone(),
             },
@@ -265,6 +300,9 @@ class COMPASLoss(LossModule):
 
         # dVAE: reconstruction of frame t, hard tokens of frames t and t+1.
         out, tokens = self._tokenizer_terms(pixels)
+        observe = getattr(wm, "observe_appearance", None)
+        if observe is not None and wm.training:  # appearance keys: what each token looks like in the data
+            observe(wm.tokenizer.to_float(pixels), tokens)
         next_tokens = wm.tokenizer.encode(next_pixels)
         if next_tokens.shape != tokens.shape:
             raise ValueError(
@@ -327,8 +365,9 @@ class COMPASLoss(LossModule):
                 f"need a slot encoder with encode(tokens, slots=...); {type(encoder).__name__} has none."
             )
         slots_t = slots.detach()
-        with torch.no_grad():
-            next_slots = encoder.encode(next_tokens, slots=slots_t)[0]  # [*, K, D], aligned with slots_t
+        with torch.no_grad():  # [*, K, D], aligned with slots_t when started from them
+            start = slots_t if getattr(encoder, "takes_initial_slots", True) else None
+            next_slots = encoder.encode(next_tokens, slots=start)[0]
         if self._reward_on:
             target = get_key(tensordict, next_key(keys.reward), "reward r_t [*, 1]").float()
             ck = wm.keys

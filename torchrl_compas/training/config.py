@@ -40,6 +40,7 @@ class ModelConfig:
     input_mask: float | None = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
     key_position: float | None = None  # weight of positions in slot attention's keys: 1.0 [1.0]
     fixed_keys: bool | None = None  # slot attention's keys: fixed random codes of the tokens: false [false]
+    appearance_keys: bool | None = None  # fixed keys from what each token looks like (dVAE patches): false [-]
     attention_grad: bool | None = None  # the loss's gradient reaches slot attention's weights: true [true]
     mixture_decoder: bool | None = None  # per-slot token decoder mixed by the slot masks: false [false]
     mixture_positions: bool | None = None  # the mixture decoder reads token positions: true [-]
@@ -71,6 +72,7 @@ class OptimConfig:
     slot_dynamics_coef: float = 1.0  # slot-space head (model.dynamics=slots)
     codebook_coef: float = 0.0  # dVAE codebook-usage term (0: off, the paper)
     changed_tokens_weight: float = 1.0  # weight in L_t+1 of the tokens that change from frame t (1: the paper)
+    foreground_weight: float = 1.0  # weight in L_rec of pixels unlike their frame's median colour (1: the paper)
     slot_decoder_coef: float = 0.0  # per-slot mixture decoder's loss (needs model.mixture_decoder; 0: off, the paper)
     slot_decoder_warmup_steps: int = 0  # after the dVAE warm start, the mixture decoder trains alone for these steps
     codebook_steps: int | None = None  # the codebook term fades out linearly over these steps (None: constant)
@@ -347,6 +349,7 @@ SLOT_OVERRIDES = {
     "position_std": float,
     "key_position": float,
     "fixed_keys": bool,
+    "appearance_keys": bool,
     "attention_grad": bool,
     "mixture_positions": bool,
     "mixture_decoder": bool,

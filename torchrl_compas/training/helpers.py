@@ -55,6 +55,7 @@ def build_model(cfg: Any, action_spec) -> tuple[SlotWorldModel, Any, Any]:
         codebook_coef=o.codebook_coef,
         changed_tokens_weight=o.changed_tokens_weight,
         slot_decoder_coef=o.slot_decoder_coef,
+        foreground_weight=o.foreground_weight,
     )
     return world_model, loss_fn, model_cfg
 

@@ -10,6 +10,7 @@ memory_norm: null     # null: true; false: the memory enters cross-attention un-
 input_mask: null      # null: 0.0; share of teacher-forced decoder inputs hidden in training
 key_position: null    # null: 1.0 (the paper's: one input for keys and values); below 1, slot attention's keys see less of where a token is
 fixed_keys: null      # null: false; true: slot attention's keys are fixed random codes of the tokens (never trained)
+appearance_keys: null # null: false; true (with fixed_keys, slot_init farthest): a token's key is its decoded patch, so look-alike tokens share a slot
 attention_grad: null  # null: true; false: the attention weights are detached (the loss never moves which tokens a slot takes)
 mixture_decoder: null # null: false; true adds the per-slot mixture decoder (trained with optim.slot_decoder_coef > 0)
 mixture_positions: null # null: true (a spatial-broadcast mixture decoder); false: each slot predicts one token distribution for all its tokens
