@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import torch
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.data import load_dataset
 from torchrl_compas.envs import LABEL_NAMES
-from torchrl_compas.metrics.binding import binding_metrics, summarize
+from torchrl_compas.metrics.binding import binding_metrics, cell_labels, summarize
 from torchrl_compas.training.checkpoint import load_checkpoint
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.helpers import action_spec_of
@@ -32,6 +34,7 @@ def main() -> None:
     parser.add_argument("--settings", nargs="+", default=["random:8:0", "appearance:8:0"],
                         help="KEYS:K:KEY_POSITION, KEYS random or appearance")  # fmt: skip
     parser.add_argument("--data-root", default=None)
+    parser.add_argument("--out", default=None, help="also write the rows as JSON here")
     args = parser.parse_args()
     torch.set_num_threads(1)
     saved = load_checkpoint(f"{args.run_dir}/checkpoint.pt")
@@ -52,6 +55,15 @@ def main() -> None:
     with torch.no_grad():
         tokens = wm.tokenizer.encode(pixels)
     names = LABEL_NAMES.get(cfg["env"]["name"])
+    cells = cell_labels(labels.long(), int(round(tokens.shape[1] ** 0.5))).flatten(1)  # [F, N]
+    token_use = {}  # which token ids each label's cells get: shared ids cannot be parted by token keys
+    for label in cells.unique().tolist():
+        ids, counts = tokens[cells == label].unique(return_counts=True)
+        top = counts.argsort(descending=True)[:5]
+        name = "background" if label == 0 else (names or {}).get(label, str(label))
+        token_use[name] = {int(i): int(c) for i, c in zip(ids[top], counts[top], strict=True)}
+    distinct = sum(row.unique().numel() for row in tokens) / tokens.shape[0]
+    print(json.dumps({"distinct_tokens_per_frame": distinct, "top_tokens_by_label": token_use}))
     rows = []
     for setting in args.settings:
         keys, k, w = setting.split(":")
@@ -67,6 +79,19 @@ def main() -> None:
         summary = summarize([binding_metrics(attn, labels)], names)
         rows.append({"setting": setting, **summary})
         print(json.dumps(rows[-1]))
+    if args.out is not None:
+        record = {
+            "command": "python experiments/binding_sweep.py " + " ".join(sys.argv[1:]),
+            "run_dir": args.run_dir,
+            "step": int(saved["step"]),
+            "frames": args.frames,
+            "protocol": "eval split, frames evenly spaced; appearance keys from 2000 train frames",
+            "distinct_tokens_per_frame": distinct,
+            "top_tokens_by_label": token_use,
+            "rows": rows,
+        }
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -48,6 +48,12 @@ class TokenizerConfig:
         channels: image channels (3 for RGB).
         vocab_size: number of discrete tokens ``V``.
         hidden: width of the encoder and decoder convolutions.
+        local_decoder: each token decodes to its own ``4 x 4`` patch (not in the paper: 1x1
+            convolutions in place of Table 6's two 3x3 ones). A token must then say on its own
+            what its patch shows, so two objects that look different get different tokens; with
+            3x3 kernels the decoder tells them apart by their neighbours, and on Pong the ball
+            and the agent's paddle shared one token (the slots, which see tokens, could not
+            part them).
 
     The Gumbel-softmax temperature is not part of the model: it starts at 1 and follows the
     training schedule (``recipes/train.py``'s ``optim.tau_start/tau_end/tau_steps``,
@@ -58,6 +64,7 @@ class TokenizerConfig:
     channels: int = 3
     vocab_size: int = 512
     hidden: int = 64
+    local_decoder: bool = False
 
     def __post_init__(self) -> None:
         _check_positive(self, "image_size", "channels", "vocab_size", "hidden")

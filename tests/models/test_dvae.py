@@ -48,3 +48,21 @@ def test_decode_tokens_clamped():
     dvae = _dvae()
     out = dvae.decode_tokens(torch.randint(0, 32, (3, 16)))
     assert out.shape == (3, 3, 16, 16) and out.min() >= 0 and out.max() <= 1
+
+
+def test_local_decoder_draws_each_token_on_its_own_patch():
+    """Changing one token of a 4x4 grid changes only its 4x4 patch with the local decoder, and
+    its neighbours' patches too with Table 6's 3x3 kernels."""
+    torch.manual_seed(0)
+    changed = {}
+    for local in (True, False):
+        dvae = DVAE(TokenizerConfig(image_size=16, vocab_size=32, hidden=16, local_decoder=local))
+        tokens = torch.zeros(1, 16, dtype=torch.long)
+        other = tokens.clone()
+        other[0, 5] = 7  # grid cell (1, 1): pixels 4:8, 4:8
+        diff = (dvae.decode_tokens(tokens) - dvae.decode_tokens(other)).abs().sum(1)[0] > 1e-6  # [16, 16]
+        changed[local] = diff
+    outside = changed[True].clone()
+    outside[4:8, 4:8] = False
+    assert changed[True][4:8, 4:8].any() and not outside.any()
+    assert changed[False][:4].any() or changed[False][8:].any() or changed[False][:, :4].any()

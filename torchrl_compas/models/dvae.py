@@ -34,7 +34,8 @@ class DVAE(nn.Module):
     table lists a ReLU after the logit layer; we leave the logits linear (as SLATE does), since a
     ReLU there only clips the negative half of every logit.
     Decoder (Table 6): [Conv 3x3, 1x1, 1x1, 1x1 to 4C (ReLU), PixelShuffle x2] twice, then 1x1 to
-    RGB.
+    RGB; with ``cfg.local_decoder`` the two 3x3 convolutions are 1x1, so that each token decodes
+    to its own patch.
 
     Args:
         cfg: the tokenizer configuration.
@@ -52,6 +53,7 @@ class DVAE(nn.Module):
         super().__init__()
         self.cfg = cfg
         c, v, hid = cfg.hidden, cfg.vocab_size, cfg.hidden
+        k = 1 if cfg.local_decoder else 3
         self.encoder = nn.Sequential(
             nn.Conv2d(cfg.channels, c, 4, 4),
             nn.ReLU(),
@@ -59,10 +61,10 @@ class DVAE(nn.Module):
             nn.Conv2d(c, v, 1),
         )
         self.decoder = nn.Sequential(
-            *_conv_stack(v, hid, hid * 4, 3),
+            *_conv_stack(v, hid, hid * 4, k),
             nn.ReLU(),
             nn.PixelShuffle(2),
-            *_conv_stack(hid, hid, hid * 4, 3),
+            *_conv_stack(hid, hid, hid * 4, k),
             nn.ReLU(),
             nn.PixelShuffle(2),
             nn.Conv2d(hid, cfg.channels, 1),

@@ -39,6 +39,7 @@ class ModelConfig:
     memory_norm: bool | None = None  # LayerNorm over the decoder's slot + action memory: true [false]
     input_mask: float | None = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
     key_position: float | None = None  # weight of positions in slot attention's keys: 1.0 [1.0]
+    local_decoder: bool | None = None  # dVAE decoder with 1x1 kernels: each token draws its own patch: false [false]
     fixed_keys: bool | None = None  # slot attention's keys: fixed random codes of the tokens: false [false]
     appearance_keys: bool | None = None  # fixed keys from what each token looks like (dVAE patches): false [-]
     attention_grad: bool | None = None  # the loss's gradient reaches slot attention's weights: true [true]
@@ -378,9 +379,10 @@ def model_config(cfg: Any) -> COMPASConfig:
     }
     slot_changes.update({k: kind(m[k]) for k, kind in SLOT_OVERRIDES.items() if m[k] is not None})
     decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}
+    tokenizer_changes = {} if m.local_decoder is None else {"local_decoder": bool(m.local_decoder)}
     return replace(
         base,
-        tokenizer=replace(base.tokenizer, image_size=size),
+        tokenizer=replace(base.tokenizer, image_size=size, **tokenizer_changes),
         slots=replace(base.slots, **slot_changes),
         transformer=replace(base.transformer, **decoder_changes),
         dynamics=replace(base.dynamics, kind=m.dynamics),
