@@ -19,3 +19,22 @@ def test_the_recipe_choices_are_the_library_definitions():
     assert tuple(DISTANCES) == get_args(Distance)  # every distance rule is described
     assert ATTENTIONS == get_args(ActionAttention)
     assert {p.removeprefix("cswm_") for p in MODEL_NAMES if p.startswith("cswm_")} == set(ATTENTIONS) - {"none"}
+
+
+def test_model_overrides_reach_the_model_config():
+    """The recipe's binding and tokenizer flags land in the COMPASConfig, and unset ones keep the
+    preset's values."""
+    from omegaconf import OmegaConf
+
+    from torchrl_compas.training.config import TrainConfig, model_config
+
+    base = OmegaConf.structured(TrainConfig)
+    base.env.name, base.model.preset, base.model.image_size = "pong", "small", 64
+    plain = model_config(base)
+    assert not plain.tokenizer.local_decoder and not plain.slots.appearance_keys
+    cfg = base.copy()
+    cfg.model.local_decoder, cfg.model.fixed_keys, cfg.model.appearance_keys = True, True, True
+    cfg.model.slot_init, cfg.model.key_position = "farthest", 0.0
+    changed = model_config(cfg)
+    assert changed.tokenizer.local_decoder and changed.tokenizer.image_size == 64
+    assert changed.slots.appearance_keys and changed.slots.fixed_keys and changed.slots.init == "farthest"
