@@ -355,20 +355,8 @@ def test_reward_term_with_slots_that_start_from_the_frame():
     assert all(p.grad is None for p in wm.slot_encoder.parameters())
 
 
-def test_foreground_is_what_differs_from_the_frames_median_colour():
-    from torchrl_compas.objectives.compas_loss import foreground
-
-    frames = torch.full((2, 3, 4, 4), 0.5)  # grey backgrounds
-    frames[0, 0, 1, 2] = 0.9  # a red-ish pixel in frame 0
-    frames[1, :, 3, 3] = 0.55  # within the threshold: background
-    frames[1, :, 0, :2] = 0.0  # a black bar in frame 1
-    fg = foreground(frames)
-    assert fg.shape == (2, 1, 4, 4)
-    assert fg[0, 0].nonzero().tolist() == [[1, 2]] and fg[1, 0].nonzero().tolist() == [[0, 0], [0, 1]]
-
-
 def test_foreground_weight_is_the_weighted_squared_error(world_model, cfg):
-    from torchrl_compas.objectives.compas_loss import foreground
+    from torchrl_compas.foreground import foreground_pixels
 
     world_model.eval()  # hard codes: the reconstruction is deterministic
     td = make_batch(cfg, (3,))
@@ -376,7 +364,8 @@ def test_foreground_weight_is_the_weighted_squared_error(world_model, cfg):
     error = (recon - target).pow(2)
     plain = COMPASLoss(world_model)(td)
     weighted = COMPASLoss(world_model, foreground_weight=20.0)(td)
-    expected = (error * (1 + 19 * foreground(target))).mean()
+    fg = foreground_pixels(td["pixels"]).unsqueeze(1).float()  # [B, 1, H, W]
+    expected = (error * (1 + 19 * fg)).mean()
     torch.testing.assert_close(weighted["loss_reconstruction"], expected, rtol=1e-5, atol=1e-7)
     torch.testing.assert_close(plain["loss_reconstruction"], error.mean(), rtol=1e-5, atol=1e-7)
     torch.testing.assert_close(

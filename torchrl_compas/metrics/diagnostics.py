@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from torchrl_compas import keys as K
+from torchrl_compas.foreground import background_colour, foreground_pixels
 
 if TYPE_CHECKING:
     from torchrl_compas.modules import COMPASWorldModel
@@ -35,24 +36,6 @@ THRESHOLDS = {
     "object_recall": 0.5,
 }
 """Limits below (above, for ``mask_entropy``) which :func:`collapse_warnings` warns."""
-
-
-def _background(pixels: torch.Tensor) -> torch.Tensor:
-    """The most common colour of each frame ``uint8 [B, 3, H, W]`` as ``int64 [B, 3, 1, 1]``."""
-    px = pixels.to(torch.int64)
-    code = (px[:, 0] << 16) | (px[:, 1] << 8) | px[:, 2]  # [B, H, W]
-    mode = code.flatten(1).mode(dim=1).values  # [B]
-    return torch.stack([(mode >> 16) & 255, (mode >> 8) & 255, mode & 255], dim=1).view(-1, 3, 1, 1)
-
-
-def foreground_pixels(
-    pixels: torch.Tensor, threshold: float = 0.1, background: torch.Tensor | None = None
-) -> torch.Tensor:
-    """``bool [B, H, W]``: pixels that differ from their frame's most common colour (or the given
-    ``background [B, 3, 1, 1]``) by more than ``threshold`` (in [0, 1] units) in some channel."""
-    background = _background(pixels) if background is None else background
-    diff = (pixels.to(torch.int64) - background).abs().amax(dim=1).float() / 255.0
-    return diff > threshold
 
 
 def _patches(foreground: torch.Tensor, patch: int) -> torch.Tensor:
@@ -151,7 +134,7 @@ def diagnose(
             tokens, next_tokens = tokenizer.encode(pixels), tokenizer.encode(next_pixels)
             n = tokens.shape[-1]
             patch = pixels.shape[-1] // int(round(math.sqrt(n)))
-            background = _background(pixels)
+            background = background_colour(pixels)
             fg_px = foreground_pixels(pixels, background=background)  # [B, H, W]
             fg, next_fg = _patches(fg_px, patch), foreground_patches(next_pixels, patch)
             slots, attn = encoder.encode(tokens)

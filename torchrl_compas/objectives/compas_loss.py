@@ -13,28 +13,9 @@ from torchrl.objectives import LossModule
 
 from torchrl_compas import keys as K
 from torchrl_compas._checks import check_action, get_key
+from torchrl_compas.foreground import foreground_pixels
 from torchrl_compas.keys import next_key
 from torchrl_compas.modules.world_model import COMPASWorldModel
-
-FOREGROUND_THRESHOLD = 0.1
-"""A pixel is foreground (``COMPASLoss(foreground_weight=...)``) when some channel differs from
-its frame's median by more than this (pixel values in ``[0, 1]``)."""
-
-
-def foreground(frames: torch.Tensor) -> torch.Tensor:
-    """``[*, 1, H, W]`` 1.0 where a pixel of ``frames [*, C, H, W]`` (in ``[0, 1]``) differs from
-    its frame's background colour (the per-channel median) by more than
-    :data:`FOREGROUND_THRESHOLD` in some channel, else 0.0.
-
-    Examples:
-        >>> frame = torch.zeros(1, 3, 4, 4)
-        >>> frame[0, :, 1, 2] = 1.0
-        >>> foreground(frame)[0, 0].nonzero().tolist()
-        [[1, 2]]
-    """
-    flat = frames.flatten(-2)  # [*, C, H * W]
-    background = flat.median(dim=-1, keepdim=True).values.unsqueeze(-1)  # [*, C, 1, 1]
-    return ((frames - background).abs().amax(dim=-3, keepdim=True) > FOREGROUND_THRESHOLD).to(frames.dtype)
 
 
 class COMPASLoss(LossModule):
@@ -64,8 +45,8 @@ class COMPASLoss(LossModule):
       statistics), so a DDP run with this term differs slightly from a single-process one.
 
     An optional reweighting of L_rec (not in the paper; off by default): with
-    ``foreground_weight`` w > 1, each pixel whose colour differs from its frame's background (the
-    per-channel median of the frame) by more than :data:`FOREGROUND_THRESHOLD` in some channel
+    ``foreground_weight`` w > 1, each pixel whose colour differs from its frame's most common
+    colour by more than 0.1 in some channel (:func:`~torchrl_compas.foreground.foreground_pixels`)
     counts w times in the squared error (the background keeps weight 1). A Pong ball is 3 of 4096
     pixels at 64 px: in the plain mean it weighs so little that the dVAE drew frames without it
     (fg reconstruction error 0.043 against 0.053 for painting the background, 500 steps in).
@@ -268,7 +249,9 @@ class COMPASLoss(LossModule):
         mse = error.mean()
         rec = mse
         if self._foreground_on:
-            rec = (error * (1 + (self.foreground_weight - 1) * foreground(target.float()))).mean()
+            frames = (target.float() * 255).round().to(torch.uint8).reshape(-1, *target.shape[-3:])
+            fg = foreground_pixels(frames).reshape(*target.shape[:-3], 1, *target.shape[-2:])  # [*, 1, H, W]
+            rec = (error * (1 + (self.foreground_weight - 1) * fg.float())).mean()
         out = TensorDict(
             {
                 "loss_reconstruction": self.reconstruction_coef * rec,
