@@ -237,10 +237,12 @@ class COMPASLoss(LossModule):
         ``reconstruction_mse``, ``tau``) on frame t: a dVAE warm start trains with these
         before the slot encoder and the transformer see any token."""
         pixels = get_key(tensordict, self.tensor_keys.pixels, "frame t [*, 3, H, W]")
-        out, _ = self._tokenizer_terms(pixels)
+        out, _, _ = self._tokenizer_terms(pixels)
         return out
 
-    def _tokenizer_terms(self, pixels: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor]:
+    def _tokenizer_terms(self, pixels: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor, torch.Tensor]:
+        """The dVAE's terms, the hard tokens ``[*, N]`` and the checked frames ``[*, 3, H, W]``
+        in ``[0, 1]``."""
         if pixels.ndim > 3 and pixels[..., 0, 0, 0].numel() == 0:
             raise ValueError(f"COMPASLoss got an empty batch (pixels {list(pixels.shape)}): every loss would be NaN.")
         tokenizer = self.world_model.tokenizer
@@ -264,7 +266,7 @@ class COMPASLoss(LossModule):
             usage = log_probs.float().exp().mean(dim=(0, 2, 3))  # [V]
             entropy = -(usage * usage.clamp_min(1e-12).log()).sum()
             out.set("loss_codebook", self.codebook_coef * (math.log(usage.numel()) - entropy))
-        return out, tokens
+        return out, tokens, target
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Compute the three weighted losses and the diagnostics.
@@ -282,10 +284,9 @@ class COMPASLoss(LossModule):
         action = get_key(tensordict, keys.action, "action a_t [*, A]")
 
         # dVAE: reconstruction of frame t, hard tokens of frames t and t+1.
-        out, tokens = self._tokenizer_terms(pixels)
-        observe = getattr(wm, "observe_appearance", None)
-        if observe is not None and wm.training:  # appearance keys: what each token looks like in the data
-            observe(wm.tokenizer.to_float(pixels), tokens)
+        out, tokens, frames = self._tokenizer_terms(pixels)
+        if wm.training:  # appearance keys (if the slot encoder has them): what each token looks like in the data
+            wm.observe_appearance(frames, tokens)
         next_tokens = wm.tokenizer.encode(next_pixels)
         if next_tokens.shape != tokens.shape:
             raise ValueError(
