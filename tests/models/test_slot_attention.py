@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from torchrl_compas.config import SlotEncoderConfig
+from torchrl_compas.config import APPEARANCE_MOMENTUM, APPEARANCE_SCALE, SlotEncoderConfig
 from torchrl_compas.models import SlotAttention, SlotEncoder
 from torchrl_compas.models.slot_attention import farthest_points
 
@@ -294,8 +294,6 @@ def test_appearance_keys_refuse_bad_settings():
 def test_appearance_keys_are_running_means_of_each_tokens_patches():
     """Known answer: a token's first batch sets its key to the mean of its patches; later
     batches move it by the momentum; unseen tokens keep theirs."""
-    from torchrl_compas.config import APPEARANCE_MOMENTUM, APPEARANCE_SCALE
-
     enc = _appearance_encoder(num_slots=2)
     tokens = torch.tensor([[1, 1, 2] + [0] * 13])
     patches = torch.zeros(1, 16, 12)

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -252,8 +254,6 @@ def test_appearance_keys_learn_from_training_batches_only():
     """The loss shows each training batch's patches to the slot encoder (a token's first batch
     sets its key to the mean colour of its patches: the batch's patches are flat colours), and
     leaves the keys alone in eval mode."""
-    from dataclasses import replace
-
     base = COMPASConfig.tiny()
     cfg = replace(base, slots=replace(base.slots, num_slots=3, init="farthest", fixed_keys=True, appearance_keys=True))
     wm = make_compas_world_model(cfg, OneHot(6))

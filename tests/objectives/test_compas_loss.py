@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -9,6 +10,7 @@ from torchrl.data import OneHot
 
 from tests.conftest import make_batch, sharpen
 from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
+from torchrl_compas.foreground import foreground_pixels
 
 
 def _grads(loss, params):
@@ -279,8 +281,6 @@ def test_tokenizer_losses_are_the_dvae_terms_of_the_full_loss(world_model, cfg):
 
 
 def test_changed_tokens_weight_is_a_weighted_mean_over_the_changed_tokens(cfg):
-    from dataclasses import replace
-
     cfg.slots = replace(cfg.slots, init="learned")  # no slot noise: every pass sees the same slots
     world_model = make_compas_world_model(cfg, OneHot(6)).eval()  # hard codes, no Gumbel noise
     td = make_batch(cfg)
@@ -340,8 +340,6 @@ def test_a_detached_slot_decoder_trains_itself_and_not_the_slots(cfg):
 def test_reward_term_with_slots_that_start_from_the_frame():
     """With the farthest init the encoder cannot start frame t+1 from frame t's slots; the reward
     term encodes frame t+1 on its own, and its gradient reaches the reward head only."""
-    from dataclasses import replace
-
     base = COMPASConfig.tiny()
     cfg = replace(base, slots=replace(base.slots, num_slots=3, init="farthest", fixed_keys=True, key_position=0.0))
     wm = make_compas_world_model(cfg, OneHot(6))
@@ -356,8 +354,6 @@ def test_reward_term_with_slots_that_start_from_the_frame():
 
 
 def test_foreground_weight_is_the_weighted_squared_error(world_model, cfg):
-    from torchrl_compas.foreground import foreground_pixels
-
     world_model.eval()  # hard codes: the reconstruction is deterministic
     td = make_batch(cfg, (3,))
     recon, _, target = world_model.tokenizer.reconstruct(td["pixels"])

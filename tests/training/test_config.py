@@ -2,12 +2,14 @@ from __future__ import annotations
 
 from typing import get_args
 
+from omegaconf import OmegaConf
+
 from torchrl_compas.baselines.config import ATTENTIONS, ActionAttention
 from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS
 from torchrl_compas.envs import ENV_NAMES
 from torchrl_compas.metrics.evaluate import DISTANCES, Distance
 from torchrl_compas.metrics.ranking import Ties
-from torchrl_compas.training.config import MODEL_NAMES, choices
+from torchrl_compas.training.config import MODEL_NAMES, TrainConfig, choices, model_config
 
 
 def test_the_recipe_choices_are_the_library_definitions():
@@ -24,10 +26,6 @@ def test_the_recipe_choices_are_the_library_definitions():
 def test_model_overrides_reach_the_model_config():
     """The recipe's binding and tokenizer flags land in the COMPASConfig, and unset ones keep the
     preset's values."""
-    from omegaconf import OmegaConf
-
-    from torchrl_compas.training.config import TrainConfig, model_config
-
     base = OmegaConf.structured(TrainConfig)
     base.env.name, base.model.preset, base.model.image_size = "pong", "small", 64
     plain = model_config(base)
