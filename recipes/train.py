@@ -29,6 +29,7 @@ from torchrl_compas.data import collect_dataset, load_dataset, split_seed
 from torchrl_compas.data.collect import collection_setup
 from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
+from torchrl_compas.models.code_split import split_dead_codes
 from torchrl_compas.pretrained import describe
 from torchrl_compas.training import checkpoint as ckpt
 from torchrl_compas.training.config import (
@@ -262,13 +263,15 @@ def main(cfg: DictConfig) -> None:
     world_model.train()
     t_last, samples = time.perf_counter(), 0
     history: list[tuple[int, float]] = []  # (step, total loss) as logged
+    codes_split = 0  # dVAE codes split since this process started (optim.split_codes_every)
     t_clock = time.perf_counter()
     try:
         while step < total_steps:
             if not cswm:
                 world_model.tokenizer.set_tau(cosine_tau(step, o.tau_start, o.tau_end, o.tau_steps))
             torch.manual_seed(step_seed(cfg.seed, step))  # the global batch: the same on every rank
-            batch = shard(train_ds.sample_transitions().reshape(-1), ctx).to(device)
+            transitions = train_ds.sample_transitions().reshape(-1)
+            batch = shard(transitions, ctx).to(device)
             torch.manual_seed(step_seed(cfg.seed, step, stream=1 + ctx.rank))  # this rank's noise
             if not cswm and o.codebook_coef > 0:
                 # the codebook term fades out linearly over its first steps: it separates the
@@ -292,6 +295,12 @@ def main(cfg: DictConfig) -> None:
                 clip_grad_norm_per_group(optimizer, o.grad_clip)
             optimizer.step()
             scheduler.step()
+            if warm and o.split_codes_every > 0 and (step + 1) % o.split_codes_every == 0:
+                # on the global batch, the same on every rank, so that the ranks' weights stay equal
+                frames = world_model.tokenizer.to_float(transitions["pixels"].to(device))
+                codes_split += len(
+                    split_dead_codes(world_model.tokenizer.dvae, frames, o.split_codes_max, o.split_codes_min_error)
+                )
             step += 1
             samples += o.batch_size
 
@@ -301,6 +310,8 @@ def main(cfg: DictConfig) -> None:
                 t_last, samples = now, 0
                 scalars = {f"train/{k}": v.detach().item() for k, v in out.items()}
                 scalars.update({"train/loss": loss.detach().item(), "time/samples_per_s": rate})
+                if o.split_codes_every > 0 and warm:
+                    scalars["train/codes_split"] = float(codes_split)
                 if cswm or step > o.dvae_warmup_steps:  # the summary compares losses of the whole model
                     history.append((step, scalars["train/loss"]))
                 scalars.update({f"train/lr_{g['name']}": g["lr"] for g in optimizer.param_groups})

@@ -87,10 +87,15 @@ class DVAE(nn.Module):
         Returns:
             ``[B, V, h, w]`` log-softmax logits.
         """
+        return F.log_softmax(self.encoder[-1](self.features(pixels)), dim=1)
+
+    def features(self, pixels: torch.Tensor) -> torch.Tensor:
+        """The encoder's last hidden features ``[B, c, h, w]`` (what the logit layer reads) of
+        ``pixels [B, C, H, W]`` in ``[0, 1]``."""
         # Centred input: with [0, 1] input the zero-bias ReLU encoder is positively homogeneous
         # (a frame and a darker copy get the same tokens) and uses few tokens at init.
         x = (pixels * 2.0 - 1.0).contiguous(memory_format=torch.channels_last)
-        return F.log_softmax(self.encoder(x), dim=1)
+        return self.encoder[:-1](x)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """Reconstruct frames from (relaxed) one-hot codes.

@@ -78,6 +78,9 @@ class OptimConfig:
     slot_decoder_warmup_steps: int = 0  # after the dVAE warm start, the mixture decoder trains alone for these steps
     codebook_steps: int | None = None  # the codebook term fades out linearly over these steps (None: constant)
     dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
+    split_codes_every: int = 0  # in the dVAE warm start, unused codes take the worst-drawn cells every this many steps (0: off, the paper)
+    split_codes_max: int = 4  # codes split at most per check
+    split_codes_min_error: float = 0.01  # cells drawn better than this (squared error per value) are not split off
     lr_schedule: str = "constant"  # constant after the warmup (the paper) | cosine (decays to 0 at the last step)
 
 
@@ -186,6 +189,16 @@ def check_config(cfg: Any) -> None:
         raise ValueError(f"threads must be >= 1 (or null for torch's default); got {cfg.threads}.")
     if cfg.optim.dvae_warmup_steps < 0:
         raise ValueError(f"optim.dvae_warmup_steps must be >= 0; got {cfg.optim.dvae_warmup_steps}.")
+    if cfg.optim.split_codes_every < 0 or cfg.optim.split_codes_max < 0 or not cfg.optim.split_codes_min_error >= 0:
+        raise ValueError(
+            "optim.split_codes_every, optim.split_codes_max and optim.split_codes_min_error must be >= 0; got "
+            f"{cfg.optim.split_codes_every}, {cfg.optim.split_codes_max}, {cfg.optim.split_codes_min_error}."
+        )
+    if cfg.optim.split_codes_every > 0 and cfg.optim.dvae_warmup_steps == 0:
+        raise ValueError(
+            f"optim.split_codes_every={cfg.optim.split_codes_every} splits codes in the dVAE warm start, and "
+            "optim.dvae_warmup_steps=0 has none; set optim.dvae_warmup_steps > 0 or optim.split_codes_every=0."
+        )
     if cfg.optim.batch_size < 1:
         raise ValueError(f"optim.batch_size must be >= 1; got {cfg.optim.batch_size}.")
     o = cfg.optim
