@@ -342,7 +342,7 @@ def test_cswm_model_files_carry_their_own_optimisation():
         ("env.policy=expert:0.5", r"Collection policy 'expert:0.5' is the TriFinger Push expert"),
         ("env.name=trifinger_push env.policy=greedy", r"Unknown collection policy 'greedy'"),
         ("env.name=trifinger_push env.policy=expert:2", r"Unknown collection policy 'expert:2'"),
-        ("optim.split_codes_every=25 optim.dvae_warmup_steps=0", r"optim.split_codes_every=25 splits codes in the dVAE"),
+        ("optim.split_codes_every=25 optim.dvae_warmup_steps=0", r"split_codes_every=25 splits codes in the dVAE"),
         ("optim.split_codes_min_error=-1", r"optim.split_codes_min_error must be >= 0"),
     ],
 )

@@ -78,7 +78,7 @@ class OptimConfig:
     slot_decoder_warmup_steps: int = 0  # after the dVAE warm start, the mixture decoder trains alone for these steps
     codebook_steps: int | None = None  # the codebook term fades out linearly over these steps (None: constant)
     dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
-    split_codes_every: int = 0  # in the dVAE warm start, unused codes take the worst-drawn cells every this many steps (0: off, the paper)
+    split_codes_every: int = 0  # dVAE warm start: unused codes take the worst-drawn cells every N steps (0: off)
     split_codes_max: int = 4  # codes split at most per check
     split_codes_min_error: float = 0.01  # cells drawn better than this (squared error per value) are not split off
     lr_schedule: str = "constant"  # constant after the warmup (the paper) | cosine (decays to 0 at the last step)
