@@ -71,4 +71,3 @@ def test_split_limits():
     assert 1 <= len(splits) <= 3 and len(set(news)) == len(news)
     with pytest.raises(ValueError, match="max_splits"):
         split_dead_codes(dvae, frames, max_splits=-1, min_error=0.0)
-
