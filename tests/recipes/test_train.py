@@ -113,12 +113,16 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
 def test_resume_gives_the_same_run(tmp_path):
     # the interruption is simulated by a shorter first run; a cosine schedule depends on the run's
     # length, so this test keeps the rates constant (a real interruption keeps the config)
-    const = "optim.lr_schedule=constant"
-    straight = _run(_args(tmp_path, "straight", const))
+    # Dead-code splits at every step of a 4-step dVAE warm start: the interruption falls among them.
+    const = ("optim.lr_schedule=constant", "optim.dvae_warmup_steps=4", "optim.split_codes_every=1",
+             "optim.split_codes_min_error=0")  # fmt: skip
+    straight = _run(_args(tmp_path, "straight", *const))
     assert straight.returncode == 0, straight.stderr[-3000:]
-    first = _run(_args(tmp_path, "resumed", "optim.max_steps=3", const))
+    splits = (tmp_path / "straight" / "logs" / "scalars" / "train" / "codes_split.csv").read_text().split()
+    assert float(splits[-1].split(",")[1]) > 0  # codes were split
+    first = _run(_args(tmp_path, "resumed", "optim.max_steps=3", *const))
     assert first.returncode == 0, first.stderr[-3000:]
-    second = _run(_args(tmp_path, "resumed", "resume=true", const))
+    second = _run(_args(tmp_path, "resumed", "resume=true", *const))
     assert second.returncode == 0, second.stderr[-3000:]
     a, b = _final_params(tmp_path / "straight"), _final_params(tmp_path / "resumed")
     assert a.keys() == b.keys()

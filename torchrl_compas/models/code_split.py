@@ -9,10 +9,10 @@ codebooks do: an unused code ``v`` is handed the cells nearest the worst-reconst
 
 - the cells it takes are those of ``a`` nearer (in the encoder's features) to ``c*`` than to
   the mean of ``a``'s cells;
-- the encoder's logit row of ``v`` is fitted (L-BFGS on a class-balanced cross-entropy over the
-  batch's cells, every other weight fixed) so that ``v`` wins on those cells and on no other
-  cell, starting from ``a``'s row plus a step towards ``c*`` that ties ``v`` and ``a`` halfway
-  and puts ``v`` :data:`SPLIT_MARGIN` ahead at ``c*``;
+- the encoder's logit row of ``v`` is fitted (20 L-BFGS iterations of a class-balanced
+  logistic loss over the batch's cells, every other weight fixed) so that ``v`` wins on those
+  cells and on no other cell, starting from ``a``'s row plus a step towards ``c*`` that ties
+  ``v`` and ``a`` halfway and puts ``v`` :data:`SPLIT_MARGIN` ahead at ``c*``;
 - the decoder's input weights of ``v`` become ``a``'s, so the cells ``v`` takes are drawn as
   before the split, and the reconstruction loss then teaches ``v`` its own patch.
 
@@ -80,7 +80,7 @@ def split_dead_codes(dvae: DVAE, pixels: torch.Tensor, max_splits: int, min_erro
         midpoint = 0.5 * (centre + flat_feats[worst])
         takes = members & ((flat_feats - midpoint) @ u > 0)
         takes[worst] = True
-        w, b = _fit_logit_row(logit_layer, flat_feats, flat_tokens, takes, new, source, u, midpoint)
+        w, b = _fit_logit_row(logit_layer, flat_feats, takes, new, source, u, midpoint)
         logit_layer.weight[new] = w.view_as(logit_layer.weight[new]).to(logit_layer.weight.dtype)
         logit_layer.bias[new] = b.to(logit_layer.bias.dtype)
         decoder_in[:, new] = decoder_in[:, source]
@@ -90,9 +90,13 @@ def split_dead_codes(dvae: DVAE, pixels: torch.Tensor, max_splits: int, min_erro
     return splits
 
 
-def _fit_logit_row(layer, feats, tokens, takes, new, source, u, midpoint, iterations: int = 20):
+def _fit_logit_row(layer, feats, takes, new, source, u, midpoint, iterations: int = 20):
     """Weights ``[c]`` and bias of logit row ``new`` such that it wins on the cells ``takes [M]``
-    and nowhere else (features ``feats [M, c]``, current tokens ``tokens [M]``)."""
+    and nowhere else (features ``feats [M, c]``).
+
+    Where the cells are separable the logistic loss has no minimum and the row would grow for
+    ever; the fixed iteration count bounds it. (A squared hinge that stops at the margin bound
+    the ball worse on Pong: own slot 0.66 against 0.89, seed 0.)"""
     weight = layer.weight.detach().flatten(1).float()  # [V, c]
     bias = layer.bias.detach().float()
     scale = 2.0 * SPLIT_MARGIN / u.pow(2).sum()
