@@ -32,7 +32,7 @@ def main() -> None:
     parser.add_argument("run_dir")
     parser.add_argument("--frames", type=int, default=400)
     parser.add_argument("--settings", nargs="+", default=["random:8:0", "appearance:8:0"],
-                        help="KEYS:K:KEY_POSITION, KEYS random or appearance")  # fmt: skip
+                        help="KEYS:K:KEY_POSITION; KEYS: random, appearance or hue")  # fmt: skip
     parser.add_argument("--data-root", default=None)
     parser.add_argument("--out", default=None, help="also write the rows as JSON here")
     args = parser.parse_args()
@@ -69,7 +69,7 @@ def main() -> None:
         keys, k, w = setting.split(":")
         slots = replace(
             wm.config.slots, num_slots=int(k), key_position=float(w), init="farthest",
-            fixed_keys=True, appearance_keys=keys == "appearance",
+            fixed_keys=True, appearance_keys=keys in ("appearance", "hue"), appearance_hue=keys == "hue",
         )  # fmt: skip
         probe = make_compas_world_model(replace(wm.config, slots=slots), action_spec_of(dataset))
         probe.tokenizer.load_state_dict(wm.tokenizer.state_dict())

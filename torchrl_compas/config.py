@@ -29,6 +29,13 @@ slot's centroid (three channels at 1) scores 19 lower: a small object's token (P
 few pixels in a background patch) still leaves the background's slot."""
 APPEARANCE_MOMENTUM = 0.1
 """Weight of a training batch in each token's running-mean patch (appearance keys)."""
+HUE_WEIGHTS = (0.1, 2.0, 0.05)
+"""``(brightness, colour, floor)`` of hue appearance keys (``SlotEncoderConfig.appearance_hue``):
+a pixel ``rgb`` with brightness ``l`` (the mean of its channels) becomes
+``0.1 l + 2 (rgb - l) / (l + 0.05)``. Greys of any shade fall together, and an object's lit and
+shaded faces keep one colour. Picked on TriFinger Push 64 px (cube and fingertips against the
+arena's grey shading) from (0.3, 1, 0.1), (0.1, 2, 0.05), and the plain colour excess without
+the division at (0.3, 3), (0.1, 5), (0.5, 4): README, "Where we differ"."""
 
 
 def _check_positive(obj: Any, *names: str) -> None:
@@ -126,6 +133,9 @@ class SlotEncoderConfig:
             coordinates in ``[0, 1]`` at that weight (same scale), which splits look-alike
             objects that lie apart. ``COMPASLoss`` updates the means at every training step
             (:meth:`~torchrl_compas.modules.world_model.COMPASWorldModel.observe_appearance`).
+        appearance_hue: with ``appearance_keys`` (not in the paper): the key sees each pixel of
+            the mean patch by its hue rather than its brightness (:data:`HUE_WEIGHTS`), so that
+            k-means parts coloured objects from a background shaded in greys.
         attention_grad: the loss's gradient reaches slot attention's weights (the paper's). False:
             the weights are detached (which tokens a slot takes is left to the iterations, never
             pushed by the loss), the slots' content still trains.
@@ -149,6 +159,7 @@ class SlotEncoderConfig:
     key_position: float = 1.0
     fixed_keys: bool = False
     appearance_keys: bool = False
+    appearance_hue: bool = False
     attention_grad: bool = True
     mixture_decoder: bool = False
     mixture_positions: bool = True
@@ -167,6 +178,11 @@ class SlotEncoderConfig:
             raise ValueError(
                 "SlotEncoderConfig.appearance_keys groups tokens by k-means on what they look like, which "
                 f"needs fixed_keys=True and init='farthest'; got fixed_keys={self.fixed_keys}, init={self.init!r}."
+            )
+        if self.appearance_hue and not self.appearance_keys:
+            raise ValueError(
+                "SlotEncoderConfig.appearance_hue changes how appearance keys see colour; set appearance_keys=True "
+                "(with fixed_keys=True and init='farthest') too, or appearance_hue=False."
             )
 
 

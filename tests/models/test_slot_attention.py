@@ -228,10 +228,12 @@ def test_farthest_init_refuses_what_it_cannot_do():
         sa.initial_slots(2)
 
 
-def _appearance_encoder(num_slots: int, key_position: float = 0.0, vocab: int = 4, n: int = 16) -> SlotEncoder:
+def _appearance_encoder(
+    num_slots: int, key_position: float = 0.0, vocab: int = 4, n: int = 16, hue: bool = False
+) -> SlotEncoder:
     cfg = SlotEncoderConfig(
         num_slots=num_slots, slot_dim=16, embed_dim=16, mlp_hidden=16, iterations=3,
-        init="farthest", fixed_keys=True, appearance_keys=True, key_position=key_position,
+        init="farthest", fixed_keys=True, appearance_keys=True, key_position=key_position, appearance_hue=hue,
     )  # fmt: skip
     torch.manual_seed(0)
     return SlotEncoder(cfg, vocab_size=vocab, num_tokens=n, patch_dim=3 * 2 * 2)
@@ -273,6 +275,23 @@ def test_appearance_keys_with_positions_split_look_alike_objects_that_lie_apart(
     a, b = owners[1.0][[0, 1, 4]], owners[1.0][[11, 14, 15]]
     assert len(set(a.tolist())) == 1 and len(set(b.tolist())) == 1 and a[0] != b[0]
     assert not set(owners[1.0][tokens[0] == 0].tolist()) & {int(a[0]), int(b[0])}
+
+
+def test_hue_keys_group_by_colour_where_plain_keys_group_by_brightness():
+    """Known answer: a background in a dark and a light grey, a red object lit and in shadow.
+    K = 2: plain appearance keys part light from dark; hue keys part the red
+    object from the grey background."""
+    tokens = torch.tensor([[0, 0, 1, 1, 0, 2, 3, 1, 0, 1, 0, 1, 0, 1, 0, 1]])
+    red = tokens[0] >= 2
+    parts = {}
+    for hue in (False, True):
+        enc = _appearance_encoder(num_slots=2, hue=hue)
+        _show(enc, (0.05, 0.05, 0.05), (0.7, 0.7, 0.7), (0.9, 0.3, 0.3), (0.3, 0.05, 0.05))
+        owner = enc(tokens)[1].argmax(1)[0]
+        parts[hue] = len(set(owner[red].tolist())) == 1 and not set(owner[red].tolist()) & set(owner[~red].tolist())
+    assert parts == {False: False, True: True}
+    with pytest.raises(ValueError, match="appearance_keys=True"):
+        SlotEncoderConfig(init="farthest", fixed_keys=True, appearance_hue=True)
 
 
 def test_appearance_keys_refuse_bad_settings():

@@ -10,7 +10,7 @@ import math
 import torch
 from torch import nn
 
-from torchrl_compas.config import APPEARANCE_MOMENTUM, APPEARANCE_SCALE, SlotEncoderConfig
+from torchrl_compas.config import APPEARANCE_MOMENTUM, APPEARANCE_SCALE, HUE_WEIGHTS, SlotEncoderConfig
 from torchrl_compas.models.slot_decoder import SlotMixtureDecoder
 
 
@@ -264,6 +264,25 @@ def farthest_points(points: torch.Tensor, num: int) -> torch.Tensor:
     return torch.stack(picks, dim=1)
 
 
+def hue(patches: torch.Tensor, channels: int = 3) -> torch.Tensor:
+    """Patches ``[..., C * p * p]`` (channel-major, values in ``[0, 1]``) seen by hue: each pixel
+    ``rgb`` with brightness ``l`` becomes ``a l + b (rgb - l) / (l + c)``, ``(a, b, c) =``
+    :data:`~torchrl_compas.config.HUE_WEIGHTS` (same shape).
+
+    Examples:
+        >>> grey = torch.tensor([0.2, 0.2, 0.2]); light_grey = torch.tensor([0.6, 0.6, 0.6])
+        >>> float((hue(grey) - hue(light_grey)).norm()) < 0.1  # shades of grey fall together
+        True
+        >>> red, dark_red = torch.tensor([0.9, 0.1, 0.1]), torch.tensor([0.45, 0.05, 0.05])
+        >>> float((hue(red) - hue(dark_red)).norm()) < float((hue(red) - hue(grey)).norm()) / 4
+        True
+    """
+    a, b, c = HUE_WEIGHTS
+    pixels = patches.unflatten(-1, (channels, -1))  # [..., C, p * p]
+    light = pixels.mean(-2, keepdim=True)
+    return (a * light + b * (pixels - light) / (light + c)).flatten(-2)
+
+
 class SlotEncoder(nn.Module):
     """Tokens to slots: token embedding + learned positions, LayerNorm + MLP, slot attention.
 
@@ -352,7 +371,8 @@ class SlotEncoder(nn.Module):
         appearance keys); None when the keys are learned."""
         w = self.cfg.key_position
         if self.cfg.appearance_keys:
-            keys = APPEARANCE_SCALE * self.key_codes[tokens]  # [B, N, C * p * p]
+            codes = hue(self.key_codes) if self.cfg.appearance_hue else self.key_codes  # [V, C * p * p]
+            keys = APPEARANCE_SCALE * codes[tokens]  # [B, N, C * p * p]
             if w > 0:
                 where = (APPEARANCE_SCALE * w) * self.key_coordinates.expand(tokens.shape[0], -1, -1)
                 keys = torch.cat([keys, where], dim=-1)

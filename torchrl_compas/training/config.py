@@ -42,6 +42,7 @@ class ModelConfig:
     local_decoder: bool | None = None  # dVAE decoder with 1x1 kernels: each token draws its own patch: false [false]
     fixed_keys: bool | None = None  # slot attention's keys: fixed random codes of the tokens: false [false]
     appearance_keys: bool | None = None  # fixed keys from what each token looks like (dVAE patches): false [-]
+    appearance_hue: bool | None = None  # appearance keys see colour by hue, greys of any shade alike: false [-]
     attention_grad: bool | None = None  # the loss's gradient reaches slot attention's weights: true [true]
     mixture_decoder: bool | None = None  # per-slot token decoder mixed by the slot masks: false [false]
     mixture_positions: bool | None = None  # the mixture decoder reads token positions: true [-]
@@ -364,6 +365,7 @@ SLOT_OVERRIDES = {
     "key_position": float,
     "fixed_keys": bool,
     "appearance_keys": bool,
+    "appearance_hue": bool,
     "attention_grad": bool,
     "mixture_positions": bool,
     "mixture_decoder": bool,

@@ -11,6 +11,7 @@ key_position: null    # null: 1.0 (the paper's: one input for keys and values); 
 local_decoder: null  # null: false; true: the dVAE decoder's 3x3 kernels are 1x1, so each token draws its own 4x4 patch
 fixed_keys: null      # null: false; true: slot attention's keys are fixed random codes of the tokens (never trained)
 appearance_keys: null # null: false; true (with fixed_keys, slot_init farthest): a token's key is its decoded patch, so look-alike tokens share a slot
+appearance_hue: null  # null: false; true (with appearance_keys): the keys see colour by hue, so greys of any shade fall together
 attention_grad: null  # null: true; false: the attention weights are detached (the loss never moves which tokens a slot takes)
 mixture_decoder: null # null: false; true adds the per-slot mixture decoder (trained with optim.slot_decoder_coef > 0)
 mixture_positions: null # null: true (a spatial-broadcast mixture decoder); false: each slot predicts one token distribution for all its tokens
