@@ -30,12 +30,12 @@ few pixels in a background patch) still leaves the background's slot."""
 APPEARANCE_MOMENTUM = 0.1
 """Weight of a training batch in each token's running-mean patch (appearance keys)."""
 HUE_WEIGHTS = (0.1, 2.0, 0.05)
-"""``(brightness, colour, floor)`` of hue appearance keys (``SlotEncoderConfig.appearance_hue``):
-a pixel ``rgb`` with brightness ``l`` (the mean of its channels) becomes
-``0.1 l + 2 (rgb - l) / (l + 0.05)``. Greys of any shade fall together, and an object's lit and
-shaded faces keep one colour. Picked on TriFinger Push 64 px (cube and fingertips against the
-arena's grey shading) from (0.3, 1, 0.1), (0.1, 2, 0.05), and the plain colour excess without
-the division at (0.3, 3), (0.1, 5), (0.5, 4): README, "Where we differ"."""
+"""``(a, b, c)`` of hue appearance keys (``SlotEncoderConfig.appearance_hue``): a pixel ``rgb``
+with brightness ``l`` (the mean of its channels) has the colour ``h = (rgb - l) / (l + c)``, and
+each pixel of a token's mean patch becomes ``a l + b h*``, ``h*`` the colour of the patch's most
+colourful pixel. Greys of any shade fall together, an object's lit and shaded faces keep one
+colour, and a cell that holds a few pixels of an object (its edge) takes the object's colour.
+Picked on TriFinger Push 64 px (README, "Where we differ")."""
 
 
 def _check_positive(obj: Any, *names: str) -> None:
@@ -133,9 +133,10 @@ class SlotEncoderConfig:
             coordinates in ``[0, 1]`` at that weight (same scale), which splits look-alike
             objects that lie apart. ``COMPASLoss`` updates the means at every training step
             (:meth:`~torchrl_compas.modules.world_model.COMPASWorldModel.observe_appearance`).
-        appearance_hue: with ``appearance_keys`` (not in the paper): the key sees each pixel of
-            the mean patch by its hue rather than its brightness (:data:`HUE_WEIGHTS`), so that
-            k-means parts coloured objects from a background shaded in greys.
+        appearance_hue: with ``appearance_keys`` (not in the paper): the key sees a token's mean
+            patch by the hue of its most colourful pixel rather than by its brightness
+            (:data:`HUE_WEIGHTS`), so that k-means parts coloured objects, edges included, from a
+            background shaded in greys.
         attention_grad: the loss's gradient reaches slot attention's weights (the paper's). False:
             the weights are detached (which tokens a slot takes is left to the iterations, never
             pushed by the loss), the slots' content still trains.

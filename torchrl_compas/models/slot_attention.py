@@ -265,22 +265,30 @@ def farthest_points(points: torch.Tensor, num: int) -> torch.Tensor:
 
 
 def hue(patches: torch.Tensor, channels: int = 3) -> torch.Tensor:
-    """Patches ``[..., C * p * p]`` (channel-major, values in ``[0, 1]``) seen by hue: each pixel
-    ``rgb`` with brightness ``l`` becomes ``a l + b (rgb - l) / (l + c)``, ``(a, b, c) =``
-    :data:`~torchrl_compas.config.HUE_WEIGHTS` (same shape).
+    """Patches ``[..., C * p * p]`` (channel-major, values in ``[0, 1]``) seen by hue (same
+    shape): a pixel ``rgb`` with brightness ``l`` (its channels' mean) has the colour
+    ``(rgb - l) / (l + c)``; each pixel becomes ``a l + b h``, with ``h`` the colour of the
+    patch's most colourful pixel and ``(a, b, c) =`` :data:`~torchrl_compas.config.HUE_WEIGHTS`.
 
     Examples:
-        >>> grey = torch.tensor([0.2, 0.2, 0.2]); light_grey = torch.tensor([0.6, 0.6, 0.6])
-        >>> float((hue(grey) - hue(light_grey)).norm()) < 0.1  # shades of grey fall together
+        >>> flat = lambda rgb: torch.tensor(rgb).view(3, 1).expand(3, 4).reshape(12)  # a 2x2 patch
+        >>> grey, light_grey = flat([0.2, 0.2, 0.2]), flat([0.6, 0.6, 0.6])
+        >>> float((hue(grey) - hue(light_grey)).norm()) < 0.2  # shades of grey fall together
         True
-        >>> red, dark_red = torch.tensor([0.9, 0.1, 0.1]), torch.tensor([0.45, 0.05, 0.05])
+        >>> red, dark_red = flat([0.9, 0.1, 0.1]), flat([0.45, 0.05, 0.05])
         >>> float((hue(red) - hue(dark_red)).norm()) < float((hue(red) - hue(grey)).norm()) / 4
+        True
+        >>> edge = flat([0.2, 0.2, 0.2]).view(3, 4); edge[:, 0] = torch.tensor([0.9, 0.1, 0.1])
+        >>> bool((hue(edge.reshape(12)) - hue(red)).norm() < (hue(edge.reshape(12)) - hue(grey)).norm())
         True
     """
     a, b, c = HUE_WEIGHTS
-    pixels = patches.unflatten(-1, (channels, -1))  # [..., C, p * p]
-    light = pixels.mean(-2, keepdim=True)
-    return (a * light + b * (pixels - light) / (light + c)).flatten(-2)
+    pixels = patches.unflatten(-1, (channels, -1))  # [..., C, P]
+    light = pixels.mean(-2, keepdim=True)  # [..., 1, P]
+    colour = (pixels - light) / (light + c)  # [..., C, P]
+    most = colour.norm(dim=-2, keepdim=True).argmax(-1, keepdim=True)  # [..., 1, 1]
+    h = colour.gather(-1, most.expand(*colour.shape[:-1], 1))  # [..., C, 1]
+    return (a * light + b * h).flatten(-2)
 
 
 class SlotEncoder(nn.Module):
