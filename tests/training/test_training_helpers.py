@@ -40,6 +40,25 @@ def test_optimizer_groups_and_warmup():
     assert dvae["lr"] == pytest.approx(3e-4) and rest["lr"] == pytest.approx(1e-4)
 
 
+def test_freeze_dvae_anneals_its_rate_over_the_warm_start_then_stops_it():
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+
+    class Optim:
+        dvae_lr, lr, warmup_steps, dvae_warmup_steps, lr_schedule, freeze_dvae = 1e-3, 1e-4, 0, 4, "cosine", True
+
+    opt, sched = make_optimizer(wm, Optim, total_steps=100)
+    rates = []
+    for _ in range(6):
+        rates.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert rates == pytest.approx([1e-3, 1e-3 * (1 + 2**-0.5) / 2, 5e-4, 1e-3 * (1 - 2**-0.5) / 2, 0.0, 0.0])
+    assert opt.param_groups[1]["lr"] > 0  # the rest trains on
+    Optim.dvae_warmup_steps = 0
+    with pytest.raises(ValueError, match="dvae_warmup_steps > 0"):
+        make_optimizer(wm, Optim, total_steps=100)
+
+
 def test_checkpoint_round_trip_is_weights_only(tmp_path):
     wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
     random.seed(3)

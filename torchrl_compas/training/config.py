@@ -79,6 +79,7 @@ class OptimConfig:
     slot_decoder_warmup_steps: int = 0  # after the dVAE warm start, the mixture decoder trains alone for these steps
     codebook_steps: int | None = None  # the codebook term fades out linearly over these steps (None: constant)
     dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
+    freeze_dvae: bool = False  # the dVAE trains in its warm start only, its lr annealed over it (false: the paper)
     split_codes_every: int = 0  # dVAE warm start: unused codes take the worst-drawn cells every N steps (0: off)
     split_codes_max: int = 4  # codes split at most per check
     split_codes_min_error: float = 0.01  # cells drawn better than this (squared error per value) are not split off
@@ -194,6 +195,11 @@ def check_config(cfg: Any) -> None:
         raise ValueError(
             "optim.split_codes_every, optim.split_codes_max and optim.split_codes_min_error must be >= 0; got "
             f"{cfg.optim.split_codes_every}, {cfg.optim.split_codes_max}, {cfg.optim.split_codes_min_error}."
+        )
+    if cfg.optim.freeze_dvae and cfg.optim.dvae_warmup_steps == 0:
+        raise ValueError(
+            "optim.freeze_dvae=true freezes the dVAE after its warm start, and optim.dvae_warmup_steps=0 has "
+            "none; set optim.dvae_warmup_steps > 0 or optim.freeze_dvae=false."
         )
     if cfg.optim.split_codes_every > 0 and cfg.optim.dvae_warmup_steps == 0:
         raise ValueError(

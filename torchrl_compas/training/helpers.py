@@ -70,7 +70,9 @@ def make_optimizer(
     ``optim_cfg.lr_schedule="cosine"`` (needs ``total_steps``) multiplies every group by a cosine
     decay from 1 at the end of the warmup to 0 at ``total_steps``; ``"constant"`` (the paper,
     and the default when the field is absent) keeps the rates. With ``dvae_warmup_steps`` the
-    warmup of the second group starts after the dVAE warm start."""
+    warmup of the second group starts after the dVAE warm start. ``optim_cfg.freeze_dvae`` (with
+    a warm start) ends the dVAE's training with its warm start: its rate follows the schedule
+    over the warm start alone (a cosine reaches 0 at its end) and is 0 after."""
     warmup = int(optim_cfg.warmup_steps)
     schedule = getattr(optim_cfg, "lr_schedule", "constant")
     if schedule not in LR_SCHEDULES:
@@ -88,6 +90,17 @@ def make_optimizer(
     def rest_factor(step: int) -> float:
         return linear_warmup(step - offset, warmup) * decay(step, offset + warmup)
 
+    frozen = bool(getattr(optim_cfg, "freeze_dvae", False))
+    if frozen and offset < 1:
+        raise ValueError("optim.freeze_dvae freezes the dVAE after its warm start; set optim.dvae_warmup_steps > 0.")
+
+    def dvae_factor(step: int) -> float:
+        if not frozen:
+            return decay(step)
+        if step >= offset:
+            return 0.0
+        return 0.5 * (1.0 + math.cos(math.pi * step / offset)) if schedule == "cosine" else 1.0
+
     if not isinstance(world_model, COMPASWorldModel):
         params = [p for p in world_model.parameters() if p.requires_grad]
         optimizer = torch.optim.Adam([{"params": params, "lr": optim_cfg.lr, "name": "all"}])
@@ -101,7 +114,7 @@ def make_optimizer(
             {"params": rest, "lr": optim_cfg.lr, "name": "rest"},
         ]
     )
-    scheduler = LambdaLR(optimizer, [decay, rest_factor])
+    scheduler = LambdaLR(optimizer, [dvae_factor, rest_factor])
     return optimizer, scheduler
 
 
