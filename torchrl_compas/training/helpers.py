@@ -81,10 +81,11 @@ def make_optimizer(
     if schedule == "cosine" and not total_steps:
         raise ValueError("lr_schedule='cosine' needs total_steps (the run's length in optimiser steps).")
 
-    def decay(step: int, start: int = 0) -> float:
+    def decay(step: int, start: int = 0, end: int | None = None) -> float:
         if schedule != "cosine":
             return 1.0
-        t = min(max(step - start, 0) / max(total_steps - start, 1), 1.0)
+        end = total_steps if end is None else end
+        t = min(max(step - start, 0) / max(end - start, 1), 1.0)
         return 0.5 * (1.0 + math.cos(math.pi * t))
 
     def rest_factor(step: int) -> float:
@@ -97,9 +98,7 @@ def make_optimizer(
     def dvae_factor(step: int) -> float:
         if not frozen:
             return decay(step)
-        if step >= offset:
-            return 0.0
-        return 0.5 * (1.0 + math.cos(math.pi * step / offset)) if schedule == "cosine" else 1.0
+        return 0.0 if step >= offset else decay(step, 0, offset)
 
     if not isinstance(world_model, COMPASWorldModel):
         params = [p for p in world_model.parameters() if p.requires_grad]
