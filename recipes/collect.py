@@ -8,12 +8,12 @@
 Folders follow torchrl_compas.data.split_path, the names recipes/train.py reads (env.data_root =
 --root, env.data_seed = --data-seed), so a split collected here is the one training uses.
 
-Also available as ``python -m torchrl_compas.data.collect``.
+Also available as ``python -m torchrl_compas.data.cli``.
 """
 
 from __future__ import annotations
 
-from torchrl_compas.data.collect import main
+from torchrl_compas.data.cli import main
 
 if __name__ == "__main__":
     main()

@@ -31,7 +31,7 @@ from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
 from torchrl_compas.models.code_split import split_dead_codes
 from torchrl_compas.pretrained import describe
-from torchrl_compas.training import checkpoint as ckpt
+from torchrl_compas.io import checkpoint as ckpt
 from torchrl_compas.training.config import (
     MODEL_NAMES,
     TrainConfig,

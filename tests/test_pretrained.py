@@ -11,7 +11,7 @@ from torchrl_compas import COMPASConfig, COMPASKeys, COMPASWorldModel, make_comp
 from torchrl_compas.baselines import CSWMConfig, CSWMWorldModel, make_cswm_world_model
 from torchrl_compas.config import DynamicsConfig
 from torchrl_compas.pretrained import describe, load_pretrained, save_pretrained
-from torchrl_compas.training.checkpoint import save_checkpoint
+from torchrl_compas.io.checkpoint import save_checkpoint
 
 
 def _perturbed(wm):
@@ -43,7 +43,7 @@ def test_an_export_round_trips_bit_for_bit(tmp_path):
     px = torch.randint(0, 256, (2, 3, 16, 16), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
     a, b = (m.encode_pixels(px, generator=0) for m in (wm, back))
     assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
-    with pytest.raises(ValueError, match="holds a COMPASWorldModel, not a CSWMWorldModel"):
+    with pytest.raises(ValueError, match="holds a 'compas' model, not a 'cswm' one"):
         CSWMWorldModel.from_pretrained(tmp_path / "m")
 
 

@@ -23,8 +23,34 @@ from typing import Any, Protocol, runtime_checkable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Categorical, OneHot, TensorSpec
 
 from torchrl_compas.keys import NEXT, COMPASKeys
+
+
+def action_size_from_spec(action_spec: TensorSpec | int) -> tuple[int, bool]:
+    """``(A, discrete)`` for a one-hot or continuous action spec (or a plain size, continuous): what
+    every world model of the library takes as its action."""
+    if isinstance(action_spec, int) and not isinstance(action_spec, bool):
+        if action_spec <= 0:
+            raise ValueError(f"action size must be a positive int; got {action_spec}.")
+        return action_spec, False
+    if isinstance(action_spec, Categorical) and not isinstance(action_spec, OneHot):
+        raise ValueError(
+            f"COMPAS takes one-hot actions [*, A]; got a Categorical action spec with "
+            f"n={action_spec.space.n}. Build the env with one-hot actions "
+            f"(GymEnv(..., categorical_action_encoding=False), the default) or pass "
+            f"OneHot({action_spec.space.n})."
+        )
+    if not isinstance(action_spec, TensorSpec) or len(action_spec.shape) == 0:
+        raise ValueError(
+            f"action_spec must be a TensorSpec with shape [..., A] (OneHot for discrete actions, "
+            f"Bounded/Unbounded for continuous ones) or an int A; got {action_spec!r}."
+        )
+    size = int(action_spec.shape[-1])
+    if size < 1:
+        raise ValueError(f"action_spec has {size} actions ({action_spec!r}); a world model needs at least one.")
+    return size, isinstance(action_spec, OneHot)
 
 
 @runtime_checkable

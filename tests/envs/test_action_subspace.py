@@ -56,7 +56,7 @@ def test_bad_subspaces_are_refused():
 def test_one_fingertip_subspace_moves_fingertip_0_and_parks_the_others():
     from torchrl_compas.envs import make_env
     from torchrl_compas.envs.trifinger import FINGER_Z
-    from torchrl_compas.planning.scripted import LOW, PARKED, one_fingertip_subspace
+    from torchrl_compas.envs.trifinger_expert import LOW, PARKED, one_fingertip_subspace
 
     t = one_fingertip_subspace()
     assert t.free.tolist() == [0, 1, 2]

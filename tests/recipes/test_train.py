@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from torchrl_compas.training.checkpoint import non_finite
+from torchrl_compas.io.checkpoint import non_finite
 from torchrl_compas.training.runs import quality_curve
 
 pytest.importorskip("hydra")
@@ -252,8 +252,7 @@ def test_every_yaml_composes():
     from hydra.core.config_store import ConfigStore
     from omegaconf import OmegaConf
 
-    from torchrl_compas.training.config import TrainConfig, check_config
-    from torchrl_compas.training.helpers import LOGGER_PACKAGES
+    from torchrl_compas.training.config import LOGGER_PACKAGES, TrainConfig, check_config
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     groups = {p.name: sorted(f.stem for f in p.glob("*.yaml")) for p in CONFIG.iterdir() if p.is_dir()}

@@ -79,7 +79,7 @@ def test_save_refitted_run_keeps_the_run_but_its_optimiser_and_writes_the_new_we
     import torch
     from torch import nn
 
-    from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
+    from torchrl_compas.io.checkpoint import LATEST, load_checkpoint, save_checkpoint
     from torchrl_compas.training.runs import save_refitted_run
 
     run, out = tmp_path / "run", tmp_path / "out"

@@ -10,7 +10,7 @@ import torch
 from torchrl.data import OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
-from torchrl_compas.training import checkpoint as ckpt
+from torchrl_compas.io import checkpoint as ckpt
 from torchrl_compas.training.helpers import make_optimizer, native_bf16
 from torchrl_compas.training.schedules import cosine_tau, linear_warmup
 
@@ -96,7 +96,7 @@ def test_a_full_disk_names_the_file_and_keeps_the_old_checkpoint(tmp_path):
     # the disk fills up: a per-process file-size limit (SIGXFSZ ignored, so writes fail with EFBIG)
     script = f"""
 import resource, signal, torch
-from torchrl_compas.training import checkpoint as ckpt
+from torchrl_compas.io import checkpoint as ckpt
 ckpt.save_checkpoint({str(tmp_path / "c.pt")!r}, {{"step": 1}})
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
@@ -134,7 +134,7 @@ def test_a_missing_logger_package_names_its_extra(monkeypatch):
 
     import pytest
 
-    from torchrl_compas.training.helpers import check_logger_backend
+    from torchrl_compas.training.config import check_logger_backend
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a))

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 from contextlib import AbstractContextManager, nullcontext
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -18,11 +19,11 @@ from torchrl_compas._checks import check_pixels, fold, get_key, unfold
 from torchrl_compas.baselines.config import CSWMConfig
 from torchrl_compas.baselines.encoder import ObjectEncoder
 from torchrl_compas.baselines.transition import CSWMTransition
+from torchrl_compas.io.saved import action_spec_of, check_description, keys_of, load_saved
 from torchrl_compas.keys import COMPASKeys, next_key
 from torchrl_compas.models import SlotRewardHead
 from torchrl_compas.modules.slot_transition import SlotSpaceTransition
-from torchrl_compas.modules.world_model import action_size_from_spec
-from torchrl_compas.protocol import roll_out, step_through
+from torchrl_compas.protocol import action_size_from_spec, roll_out, step_through
 
 
 class ObjectEncoderModule(TensorDictModuleBase):
@@ -92,13 +93,23 @@ class CSWMWorldModel(WorldModelWrapper):
         self.action_size = action_size
         self.discrete = discrete
 
+    kind = "cswm"
+    """The model kind a saved description names (``description["model"]``)."""
+
+    @classmethod
+    def from_description(cls, description: dict[str, Any], *, source: str = "the description") -> CSWMWorldModel:
+        """The untrained baseline a saved description names (``config.json`` of an export, or a
+        checkpoint's ``world_model``; :mod:`torchrl_compas.io.saved`); ``source`` names it in errors."""
+        check_description(description, cls.kind, source=source)
+        config = CSWMConfig.from_dict(description["model_config"])
+        maps = description.get("has_slot_masks", True)
+        return make_cswm_world_model(config, action_spec_of(description), keys=keys_of(description), maps=maps)
+
     @classmethod
     def from_pretrained(cls, path, device: str | torch.device = "cpu") -> CSWMWorldModel:
-        """The trained baseline in an exported folder or a run folder
-        (:func:`~torchrl_compas.pretrained.load_pretrained`), in eval mode."""
-        from torchrl_compas.pretrained import load_pretrained
-
-        return load_pretrained(path, device=device, expect=cls)
+        """The trained baseline in an exported folder or a run folder, in eval mode
+        (:func:`~torchrl_compas.io.saved.load_saved`)."""
+        return load_saved(path, lambda d: cls.from_description(d, source=repr(str(path))), device=device)
 
     @property
     def transition(self) -> SlotSpaceTransition:

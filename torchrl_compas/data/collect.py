@@ -10,10 +10,8 @@ ground truth (TriFinger: ``labels``, ``object_poses``, ``fingertip_positions``; 
 
 from __future__ import annotations
 
-import argparse
 import functools
 import importlib.metadata
-import json
 import logging
 import os
 import shutil
@@ -27,15 +25,11 @@ from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase, StepCounter, TransformedEnv
 
+from torchrl_compas.data.format import FORMAT_VERSION, STORAGE, write_metadata
 from torchrl_compas.data.integrity import checksums
 from torchrl_compas.envs import DEFAULT_IMAGE_SIZE, ENV_NAMES, make_env
 
 logger = logging.getLogger(__name__)
-
-METADATA = "metadata.json"
-STORAGE = "storage"
-FORMAT_VERSION = 1
-
 
 PREPROCESSING = {
     "pong": {
@@ -82,13 +76,6 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def write_metadata(path: Path, metadata: dict[str, Any]) -> None:
-    """Write ``metadata.json`` atomically (temporary file, then rename)."""
-    tmp = path / (METADATA + ".tmp")
-    tmp.write_text(json.dumps(metadata, indent=2))
-    os.replace(tmp, path / METADATA)
-
-
 def _episode_rows(batch: TensorDictBase, steps: int) -> list[TensorDictBase]:
     """Split a collector batch ``[W, T]`` (or ``[T]``) into the rows of each trajectory, in order."""
     if batch.ndim == 1:
@@ -116,13 +103,13 @@ def collection_setup(
     configs (``env.action_repeat``, ``env.policy``) and ``recipes/collect.py`` use.
 
     A policy other than ``"random"`` is built by
-    :func:`~torchrl_compas.planning.scripted.collection_policy` on the env's action spec and
+    :func:`~torchrl_compas.envs.trifinger_expert.collection_policy` on the env's action spec and
     collects in one process, where its random draws come from the seeded generator.
     """
     kwargs = repeat_kwargs(action_repeat)
     if policy == "random":
         return {"env_kwargs": kwargs, "policy": None, "workers": workers}
-    from torchrl_compas.planning.scripted import collection_policy
+    from torchrl_compas.envs.trifinger_expert import collection_policy
 
     probe = make_env(env, image_size, **kwargs)
     try:
@@ -163,7 +150,7 @@ def collect_dataset(
         env_kwargs: extra arguments of the env constructor.
         policy: the collector's policy instead of uniform random actions (the paper's datasets
             are random), e.g. a scripted expert mixed with random actions
-            (:func:`~torchrl_compas.planning.scripted.collection_policy`); its ``name`` (else
+            (:func:`~torchrl_compas.envs.trifinger_expert.collection_policy`); its ``name`` (else
             its class name) goes to the metadata. With ``workers > 1`` it must pickle.
 
     Returns:
@@ -292,59 +279,3 @@ def _clean(ep: TensorDictBase, episode: int, steps: int) -> TensorDictBase:
     out.set("episode", torch.full((steps,), episode, dtype=torch.long))
     out.set("step", torch.arange(steps))
     return out
-
-
-def main(argv: list[str] | None = None) -> None:
-    """``python -m torchrl_compas.data.collect --env pong --split train --root data``: the split
-    goes to :func:`~torchrl_compas.data.splits.split_path`, the folder ``recipes/train.py`` reads."""
-    from torchrl_compas.data.dataset import load_dataset
-    from torchrl_compas.data.splits import SPLITS, split_path, split_seed
-
-    parser = argparse.ArgumentParser(description="Collect the paper's random-policy datasets.")
-    parser.add_argument("--env", choices=ENV_NAMES, required=True)
-    parser.add_argument("--split", choices=("train", "eval", "both"), default="both")
-    where = "datasets go to ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED (train.py's env.data_root)"
-    parser.add_argument("--root", type=Path, default=Path("data"), help=where)
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--episodes", type=int, default=None, help="override the split's episode count")
-    parser.add_argument("--steps", type=int, default=None, help="override the split's episode length")
-    parser.add_argument("--image-size", type=int, default=None)
-    parser.add_argument(
-        "--data-seed", type=int, default=0, help="train seed 2*S, eval seed 2*S+1 (train.py's env.data_seed)"
-    )
-    parser.add_argument("--action-repeat", type=int, default=1,
-                        help="TriFinger: 0.04 s control periods per action (train.py's env.action_repeat)")  # fmt: skip
-    parser.add_argument("--policy", default="random",
-                        help="random, or expert:EPS on TriFinger Push (train.py's env.policy)")  # fmt: skip
-    parser.add_argument("--overwrite", action="store_true", help="replace a folder that already holds data")
-    parser.add_argument("--verify", action="store_true",
-                        help="collect nothing: check the split(s) against their sizes and checksums")  # fmt: skip
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    size = args.image_size or DEFAULT_IMAGE_SIZE[args.env]
-    if args.action_repeat != 1 and not args.env.startswith("trifinger"):
-        parser.error(f"--action-repeat is TriFinger's; {args.env} sets its frame skip itself.")
-    options = {"action_repeat": args.action_repeat, "policy": args.policy}
-    try:
-        setup = collection_setup(args.env, size, workers=args.workers, **options)
-    except ValueError as err:
-        parser.error(str(err))
-    for split in ("train", "eval") if args.split == "both" else (args.split,):
-        spec = SPLITS[args.env][split]
-        episodes, steps = args.episodes or spec["episodes"], args.steps or spec["steps"]
-        seed = split_seed(split, args.data_seed)
-        path = split_path(
-            args.root, args.env, split, image_size=size, episodes=episodes, steps=steps, seed=seed, **options
-        )
-        if args.verify:
-            load_dataset(path, env=args.env, verify=True)
-            logger.info("%s: sizes and checksums match", path)
-            continue
-        collect_dataset(
-            args.env, path, episodes=episodes, steps=steps, seed=seed, image_size=size,
-            overwrite=args.overwrite, **setup,
-        )  # fmt: skip
-
-
-if __name__ == "__main__":
-    main()

@@ -12,7 +12,7 @@ from torchrl.data import ReplayBuffer, SliceSampler, TensorDictReplayBuffer, Ten
 from torchrl.envs.transforms import Transform
 
 from torchrl_compas import keys as K
-from torchrl_compas.data.collect import FORMAT_VERSION, METADATA, STORAGE
+from torchrl_compas.data.format import FORMAT_VERSION, METADATA, STORAGE
 from torchrl_compas.data.integrity import CorruptDataset, check_storage, verify_checksums
 from torchrl_compas.envs import LABEL_NAMES
 

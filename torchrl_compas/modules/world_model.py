@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 from contextlib import AbstractContextManager
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import unravel_key
-from torchrl.data import Categorical, OneHot, TensorSpec
+from torchrl.data import TensorSpec
 from torchrl.modules import WorldModelWrapper
 
 from torchrl_compas._checks import get_key
 from torchrl_compas.config import COMPASConfig
+from torchrl_compas.io.saved import action_spec_of, check_description, keys_of, load_saved
 from torchrl_compas.keys import COMPASKeys, next_key
 from torchrl_compas.models import DVAE, ActionSlotTransformer, SlotDynamics, SlotEncoder, SlotRewardHead
 from torchrl_compas.modules.slot_encoder import SlotEncoderModule, fixed_slot_init
@@ -20,31 +22,7 @@ from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.tokenizer import TokenizerModule
 from torchrl_compas.modules.transformer import ActionSlotTransformerModule
 from torchrl_compas.modules.transition import COMPASTransition
-from torchrl_compas.protocol import roll_out, step_through
-
-
-def action_size_from_spec(action_spec: TensorSpec | int) -> tuple[int, bool]:
-    """``(A, discrete)`` for a one-hot or continuous action spec (or a plain size, continuous)."""
-    if isinstance(action_spec, int) and not isinstance(action_spec, bool):
-        if action_spec <= 0:
-            raise ValueError(f"action size must be a positive int; got {action_spec}.")
-        return action_spec, False
-    if isinstance(action_spec, Categorical) and not isinstance(action_spec, OneHot):
-        raise ValueError(
-            f"COMPAS takes one-hot actions [*, A]; got a Categorical action spec with "
-            f"n={action_spec.space.n}. Build the env with one-hot actions "
-            f"(GymEnv(..., categorical_action_encoding=False), the default) or pass "
-            f"OneHot({action_spec.space.n})."
-        )
-    if not isinstance(action_spec, TensorSpec) or len(action_spec.shape) == 0:
-        raise ValueError(
-            f"action_spec must be a TensorSpec with shape [..., A] (OneHot for discrete actions, "
-            f"Bounded/Unbounded for continuous ones) or an int A; got {action_spec!r}."
-        )
-    size = int(action_spec.shape[-1])
-    if size < 1:
-        raise ValueError(f"action_spec has {size} actions ({action_spec!r}); a world model needs at least one.")
-    return size, isinstance(action_spec, OneHot)
+from torchrl_compas.protocol import action_size_from_spec, roll_out, step_through
 
 
 class COMPASWorldModel(WorldModelWrapper):
@@ -110,14 +88,23 @@ class COMPASWorldModel(WorldModelWrapper):
         self.action_size = action_size
         self.discrete = discrete
 
+    kind = "compas"
+    """The model kind a saved description names (``description["model"]``)."""
+
+    @classmethod
+    def from_description(cls, description: dict[str, Any], *, source: str = "the description") -> COMPASWorldModel:
+        """The untrained model a saved description names (``config.json`` of an export, or a
+        checkpoint's ``world_model``; :mod:`torchrl_compas.io.saved`); ``source`` names it in errors."""
+        check_description(description, cls.kind, source=source)
+        config = COMPASConfig.from_dict(description["model_config"])
+        return make_compas_world_model(config, action_spec_of(description), keys=keys_of(description))
+
     @classmethod
     def from_pretrained(cls, path, device: str | torch.device = "cpu") -> COMPASWorldModel:
         """The trained model in an exported folder (``recipes/export.py``: ``model.safetensors`` +
-        ``config.json``, no pickle, no dataset) or a run folder of ``recipes/train.py``
-        (:func:`~torchrl_compas.pretrained.load_pretrained`), in eval mode."""
-        from torchrl_compas.pretrained import load_pretrained
-
-        return load_pretrained(path, device=device, expect=cls)
+        ``config.json``, no pickle, no dataset) or a run folder of ``recipes/train.py``, in eval
+        mode (:func:`~torchrl_compas.io.saved.load_saved`)."""
+        return load_saved(path, lambda d: cls.from_description(d, source=repr(str(path))), device=device)
 
     def observe_appearance(self, pixels: torch.Tensor, tokens: torch.Tensor) -> None:
         """Update the slot encoder's appearance keys from frames ``[*, 3, H, W]`` (float in

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field, replace
 from typing import Any, get_args
 
+from torchrl_compas.baselines import CSWMConfig
 from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS, COMPASConfig
+from torchrl_compas.data.collect import repeat_kwargs
+from torchrl_compas.data.splits import collect_command, split_path, split_seed
+from torchrl_compas.envs import DEFAULT_IMAGE_SIZE, ENV_NAMES, check_image_size
+from torchrl_compas.envs.trifinger_expert import parse_policy
+from torchrl_compas.metrics.evaluate import Distance
+from torchrl_compas.metrics.ranking import Ties
+from torchrl_compas.training.schedules import LR_SCHEDULES
 
 
 @dataclass
@@ -145,6 +154,20 @@ LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
 PRECISIONS = ("fp32", "bf16")
 
 
+LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
+"""The package each optional logger backend needs (each is an extra of the same name)."""
+
+
+def check_logger_backend(backend: str) -> None:
+    """Raise ``ImportError`` naming the extra to install when ``backend`` needs a missing package."""
+    package = LOGGER_PACKAGES.get(backend)
+    if package is not None and importlib.util.find_spec(package) is None:
+        raise ImportError(
+            f"logger.backend={backend} needs the {package!r} package, which is not installed: "
+            f'pip install -e ".[{backend}]" (or pip install {package}), or pick logger.backend=csv.'
+        )
+
+
 def choices() -> dict[str, tuple[str, ...]]:
     """The allowed values of every fixed-choice setting, from the library's own definitions
     (env names, presets, slot inits, dynamics kinds, schedules, tie rules, distances).
@@ -153,10 +176,6 @@ def choices() -> dict[str, tuple[str, ...]]:
         >>> choices()["validation.ties"], choices()["model.dynamics"]
         (('pessimistic', 'optimistic'), ('tokens', 'slots'))
     """
-    from torchrl_compas.envs import ENV_NAMES
-    from torchrl_compas.metrics.evaluate import Distance
-    from torchrl_compas.metrics.ranking import Ties
-    from torchrl_compas.training.helpers import LR_SCHEDULES
 
     return {
         "env.name": ENV_NAMES,
@@ -184,7 +203,6 @@ def check_config(cfg: Any) -> None:
             value = getattr(value, part)
         if value not in allowed:
             raise ValueError(f"{dotted}={value!r} is not one of {allowed}.")
-    from torchrl_compas.training.helpers import check_logger_backend
 
     check_logger_backend(cfg.logger.backend)  # a missing tensorboard/wandb fails now, not after collection
     if cfg.threads is not None and cfg.threads < 1:
@@ -235,7 +253,6 @@ def check_config(cfg: Any) -> None:
             f"env.action_repeat={cfg.env.action_repeat} is TriFinger's (control periods per action); "
             f"{cfg.env.name!r} sets its frame skip itself: leave env.action_repeat=1."
         )
-    from torchrl_compas.planning.scripted import parse_policy
 
     parse_policy(cfg.env.policy, cfg.env.name)
     if cfg.optim.max_steps is not None and cfg.optim.max_steps < 1:
@@ -258,7 +275,6 @@ def check_config(cfg: Any) -> None:
             f"(or null: every eval episode)."
         )
     # the model's own checks (sizes, slots, widths) and the env's frame size, before collection
-    from torchrl_compas.envs import check_image_size
 
     check_image_size(cfg.env.name, image_size(cfg))
     cswm_config(cfg) if is_cswm(cfg) else model_config(cfg)
@@ -266,7 +282,6 @@ def check_config(cfg: Any) -> None:
 
 def image_size(cfg: Any) -> int:
     """Frame side of this run: the model's, else the env's paper size (tiny: 32)."""
-    from torchrl_compas.envs import DEFAULT_IMAGE_SIZE
 
     model, env = cfg["model"], cfg["env"]
     if model["image_size"] is not None:
@@ -298,7 +313,6 @@ def collection_workers(requested: int, frames: int) -> int:
 def dataset_path(cfg: Any, split: str):
     """The folder of a training config's split: :func:`~torchrl_compas.data.splits.split_path`
     (``DATA_ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED``), the folder recipes/collect.py writes."""
-    from torchrl_compas.data.splits import split_path, split_seed
 
     env = cfg["env"]
     episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
@@ -309,7 +323,6 @@ def dataset_path(cfg: Any, split: str):
 
 def collect_hint(cfg: Any, split: str) -> str:
     """The recipes/collect.py command that writes :func:`dataset_path`'s folder."""
-    from torchrl_compas.data.splits import collect_command
 
     env = cfg["env"]
     episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
@@ -327,7 +340,6 @@ def collection_options(cfg: Any) -> dict[str, Any]:
 def env_kwargs(cfg: Any) -> dict[str, Any]:
     """The env-constructor arguments a config's data was collected with (and its real env needs):
     ``{"action_repeat": N}`` when N is not 1, else none."""
-    from torchrl_compas.data.collect import repeat_kwargs
 
     return repeat_kwargs(collection_options(cfg)["action_repeat"])
 
@@ -336,7 +348,6 @@ def cswm_config(cfg: Any):
     """The :class:`~torchrl_compas.baselines.CSWMConfig` of a training config: the env's C-SWM
     preset (Shapes: small encoder with per-object actions; Pong: medium; TriFinger: medium at
     96 px), the preset's action attention, and the model overrides."""
-    from torchrl_compas.baselines import CSWMConfig
 
     model, env = cfg["model"], cfg["env"]
     name = env["name"]

@@ -7,22 +7,24 @@ from typing import Any
 
 import torch
 from torch.optim.lr_scheduler import LambdaLR
+from torchrl.data import Bounded, OneHot
+from torchrl.record.loggers import get_logger
+from torchrl.record.loggers.csv import CSVLogger
 
+from torchrl_compas.baselines import CSWMLoss, make_cswm_world_model
 from torchrl_compas.data import COMPASDataset
-from torchrl_compas.modules import COMPASWorldModel
+from torchrl_compas.metrics.report import episode_pictures
+from torchrl_compas.modules import COMPASWorldModel, make_compas_world_model
 from torchrl_compas.objectives import COMPASLoss
 from torchrl_compas.protocol import SlotWorldModel
-from torchrl_compas.training.schedules import linear_warmup
-
-LR_SCHEDULES = ("constant", "cosine")
-"""Learning-rate schedules of :func:`make_optimizer` after its warmup."""
+from torchrl_compas.training.config import check_logger_backend, cswm_config, is_cswm, model_config, reward_coef
+from torchrl_compas.training.schedules import LR_SCHEDULES, linear_warmup
+from torchrl_compas.viz import slot_masks_image
 
 
 def action_spec_of(dataset: COMPASDataset):
     """The action spec a dataset's actions were drawn from: ``OneHot(A)`` for discrete envs,
     ``Bounded(-1, 1, [A])`` for continuous ones."""
-    from torchrl.data import Bounded, OneHot
-
     a = dataset.data["action"]
     size = a.shape[-1]
     discrete = not a.is_floating_point() or dataset.env in ("pong", "shapes")
@@ -32,12 +34,7 @@ def action_spec_of(dataset: COMPASDataset):
 def build_model(cfg: Any, action_spec) -> tuple[SlotWorldModel, Any, Any]:
     """``(world_model, loss_fn, model_config)`` of a training config: COMPAS (presets paper,
     tiny) or a C-SWM baseline (cswm, cswm_soft, cswm_hard)."""
-    from torchrl_compas import make_compas_world_model
-    from torchrl_compas.training.config import cswm_config, is_cswm, model_config, reward_coef
-
     if is_cswm(cfg):
-        from torchrl_compas.baselines import CSWMLoss, make_cswm_world_model
-
         model_cfg = cswm_config(cfg)
         world_model = make_cswm_world_model(model_cfg, action_spec)
         return world_model, CSWMLoss(world_model), model_cfg
@@ -148,22 +145,6 @@ def step_seed(seed: int, step: int, stream: int = 0) -> int:
     return (seed * 1_000_003 + step * 7_919 + stream * 104_729) % (2**62)
 
 
-LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
-"""The package each optional logger backend needs (each is an extra of the same name)."""
-
-
-def check_logger_backend(backend: str) -> None:
-    """Raise ``ImportError`` naming the extra to install when ``backend`` needs a missing package."""
-    import importlib.util
-
-    package = LOGGER_PACKAGES.get(backend)
-    if package is not None and importlib.util.find_spec(package) is None:
-        raise ImportError(
-            f"logger.backend={backend} needs the {package!r} package, which is not installed: "
-            f'pip install -e ".[{backend}]" (or pip install {package}), or pick logger.backend=csv.'
-        )
-
-
 def flat_hparams(config: dict, prefix: str = "") -> dict[str, Any]:
     """A nested config as ``{"optim.lr": 1e-4, ...}`` with plain values (lists and None as text),
     what every TorchRL logger's ``log_hparams`` accepts.
@@ -191,11 +172,7 @@ def make_logger(backend: str, run_dir: str, project: str):
     if backend == "none":
         return None
     check_logger_backend(backend)
-    from torchrl.record.loggers import get_logger
-
     if backend == "csv":
-        from torchrl.record.loggers.csv import CSVLogger
-
         return CSVLogger(exp_name="logs", log_dir=run_dir, video_format="pt")
 
     kwargs: dict[str, Any] = {}
@@ -213,9 +190,6 @@ def validation_media(world_model: SlotWorldModel, dataset: COMPASDataset, steps:
       (models that predict frames);
     - ``"val/slot_masks"``: the slot-mask picture of four frames of that episode (models with masks).
     """
-    from torchrl_compas.metrics.report import episode_pictures
-    from torchrl_compas.viz import slot_masks_image
-
     was_training = world_model.training
     world_model.eval()
     try:

@@ -6,8 +6,16 @@ import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from torchrl_compas.training.checkpoint import LATEST, load_checkpoint, save_checkpoint
+from torchrl.data import OneHot
+
+from torchrl_compas.baselines import CSWMWorldModel
+from torchrl_compas.data import load_dataset
+from torchrl_compas.data.integrity import file_sha256
+from torchrl_compas.io.checkpoint import LATEST, PREVIOUS, load_checkpoint, save_checkpoint
+from torchrl_compas.modules import COMPASWorldModel
+from torchrl_compas.pretrained import description, from_checkpoint
 from torchrl_compas.training.config import MODEL_NAMES, collect_hint, dataset_path, is_cswm
+from torchrl_compas.training.helpers import action_spec_of
 
 if TYPE_CHECKING:
     from torchrl_compas.data import COMPASDataset
@@ -23,10 +31,6 @@ def load_run(
     baseline) is rebuilt from its saved configuration. ``data_root`` overrides the run's dataset
     root, which is relative to the folder training ran in.
     """
-    from torchrl_compas import COMPASConfig, make_compas_world_model
-    from torchrl_compas.data import load_dataset
-    from torchrl_compas.training.helpers import action_spec_of
-
     run_dir = Path(run_dir)
     path = run_dir / LATEST
     if not path.exists():
@@ -50,18 +54,12 @@ def load_run(
             f"or collect it: {collect_hint(cfg, 'eval')}"
         )
     dataset = load_dataset(split, env=cfg["env"]["name"])
-    if "world_model" in saved:  # the checkpoint describes its model: no spec from the data
-        from torchrl_compas.pretrained import from_checkpoint
-
-        return from_checkpoint(saved).to(device).eval(), dataset, cfg
-    if is_cswm(cfg):
-        from torchrl_compas.baselines import CSWMConfig, make_cswm_world_model
-
-        world_model = make_cswm_world_model(CSWMConfig.from_dict(saved["model_config"]), action_spec_of(dataset))
-    else:
-        world_model = make_compas_world_model(COMPASConfig.from_dict(saved["model_config"]), action_spec_of(dataset))
-    world_model.load_state_dict(saved["model"])
-    return world_model.to(device).eval(), dataset, cfg
+    if "world_model" not in saved:  # an older checkpoint: the action spec comes from the data
+        spec = action_spec_of(dataset)
+        kind = CSWMWorldModel.kind if is_cswm(cfg) else COMPASWorldModel.kind
+        described = description(kind, saved["model_config"], spec.shape[-1], discrete=isinstance(spec, OneHot))
+        saved = {**saved, "world_model": described}
+    return from_checkpoint(saved).to(device).eval(), dataset, cfg
 
 
 def model_name(cfg: dict) -> str:
@@ -138,7 +136,6 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete:
         FileNotFoundError: ``resume`` without a checkpoint.
         FileExistsError: a run is already there.
     """
-    from torchrl_compas.training.checkpoint import PREVIOUS
 
     run_dir = Path(run_dir)
     if resume and overwrite:
@@ -183,7 +180,6 @@ def truncate_scalar_logs(run_dir: str | Path, step: int) -> int:
 def checkpoint_identity(run_dir: str | Path) -> dict[str, Any]:
     """``{"step", "sha256"}`` of a run's checkpoint: recorded in ``metrics.json`` so that a
     report is reused only for the checkpoint it was computed from."""
-    from torchrl_compas.data.integrity import file_sha256
 
     path = Path(run_dir) / LATEST
     return {"step": int(load_checkpoint(path)["step"]), "sha256": file_sha256(path)}

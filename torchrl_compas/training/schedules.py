@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import math
 
+LR_SCHEDULES = ("constant", "cosine")
+"""Learning-rate schedules after the warmup (:func:`~torchrl_compas.training.helpers.make_optimizer`)."""
+
 
 def cosine_tau(step: int, start: float = 1.0, end: float = 0.1, steps: int = 30_000) -> float:
     """Gumbel temperature cosine-annealed from ``start`` to ``end`` over ``steps`` steps, then ``end``.

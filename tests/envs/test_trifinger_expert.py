@@ -6,7 +6,7 @@ from tensordict import TensorDict
 
 from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL
 from torchrl_compas.planning import control
-from torchrl_compas.planning.scripted import LOW, PushExpert
+from torchrl_compas.envs.trifinger_expert import LOW, PushExpert
 
 
 def _targets(action: torch.Tensor) -> torch.Tensor:
@@ -47,7 +47,7 @@ def test_the_expert_brings_the_cube_closer_to_the_goal_than_random_actions():
 def test_epsilon_policy_keeps_the_experts_action_at_zero_and_draws_from_the_spec_otherwise():
     from torchrl.data import Bounded
 
-    from torchrl_compas.planning.scripted import EpsilonPolicy
+    from torchrl_compas.envs.trifinger_expert import EpsilonPolicy
 
     spec = Bounded(-1.0, 1.0, shape=(9,))
     td = TensorDict({"object_poses": torch.tensor([[[0.0, 0.0, CUBE_HALF, 1, 0, 0, 0]]]).expand(400, 1, 7),
@@ -96,7 +96,7 @@ def test_control_shows_the_policy_the_seeded_initial_state_at_its_first_step():
 
 def test_dense_push_reward_rewards_the_fingertip_behind_the_cube_on_the_line_from_the_goal():
     from torchrl_compas.envs.trifinger import FINGER_RADIUS
-    from torchrl_compas.planning.scripted import dense_push_reward
+    from torchrl_compas.envs.trifinger_expert import dense_push_reward
 
     goal = torch.tensor(DEFAULT_GOAL)
     cube = torch.tensor([goal[0] - 0.1, goal[1], CUBE_HALF])  # 10 cm from the goal, along -x

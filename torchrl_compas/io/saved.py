@@ -1,0 +1,100 @@
+"""Saved world models: the description a file carries, and loading one into the model it builds.
+
+A saved model is either an exported folder:
+
+- ``model.safetensors``: the weights (``safetensors``; shared tensors stored once);
+- ``config.json``: the model's description: its kind (``"compas"``, ``"cswm"``), its configuration
+  dataclass as a dict, the action size and kind, the keys (written by
+  :func:`torchrl_compas.pretrained.describe`);
+- ``README.md``: a model card (``recipes/export.py`` writes one from the run's report);
+
+or a checkpoint of ``recipes/train.py`` (its ``world_model`` entry is the same description, its
+``model`` entry the state dict). This module reads both without pickle and knows no model family:
+the caller passes a ``build(description)`` that returns the untrained model
+(:meth:`COMPASWorldModel.from_description <torchrl_compas.COMPASWorldModel.from_description>`,
+:meth:`CSWMWorldModel.from_description <torchrl_compas.baselines.CSWMWorldModel.from_description>`,
+or :func:`torchrl_compas.pretrained.build` for either).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_model
+from torch import nn
+from torchrl.data import OneHot, TensorSpec
+
+from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
+from torchrl_compas.keys import COMPASKeys
+
+FORMAT = "torchrl_compas.world_model/1"
+"""The version of the description's layout."""
+WEIGHTS, CONFIG, CARD = "model.safetensors", "config.json", "README.md"
+
+Build = Callable[[dict[str, Any]], nn.Module]
+"""``build(description) -> model``: the untrained model a description describes."""
+
+
+def check_description(description: dict[str, Any], kind: str | None = None, *, source: str = "it") -> None:
+    """Refuse a description of an unknown layout or, given ``kind``, of another model kind."""
+    if description.get("format") != FORMAT:
+        raise ValueError(
+            f"Unknown world-model description format {description.get('format')!r}; this version reads {FORMAT!r}."
+        )
+    if kind is not None and description.get("model") != kind:
+        raise ValueError(
+            f"{source} holds a {description.get('model')!r} model, not a {kind!r} one: load it with the "
+            f"from_pretrained of its own class, or torchrl_compas.pretrained.load_pretrained (any kind)."
+        )
+
+
+def keys_of(description: dict[str, Any]) -> COMPASKeys:
+    """The keys a description names (JSON lists back to nested-key tuples)."""
+    return COMPASKeys(**{name: tuple(k) if isinstance(k, list) else k for name, k in description["keys"].items()})
+
+
+def action_spec_of(description: dict[str, Any]) -> TensorSpec | int:
+    """The action spec a description names: ``OneHot(A)`` for discrete actions, else the size A."""
+    size = int(description["action_size"])
+    return OneHot(size) if description["discrete"] else size
+
+
+def from_checkpoint(saved: dict[str, Any], build: Build, *, source: str = "the checkpoint") -> nn.Module:
+    """The trained model of a loaded ``recipes/train.py`` checkpoint (its ``world_model``
+    description and ``model`` weights), in the mode and on the device it is built in."""
+    if "world_model" not in saved:
+        raise ValueError(
+            f"{source} predates checkpoints that describe their model (action size and kind): "
+            "load it with torchrl_compas.training.runs.load_run (it reads them from the eval dataset), or "
+            "export it with recipes/export.py, which does the same."
+        )
+    model = build(saved["world_model"])
+    model.load_state_dict(saved["model"])
+    return model
+
+
+def load_saved(path: str | Path, build: Build, *, device: str | torch.device = "cpu") -> nn.Module:
+    """The trained model (eval mode, on ``device``) in ``path``: an exported folder
+    (``config.json`` + ``model.safetensors``), a run folder of ``recipes/train.py``, or its
+    ``checkpoint.pt``. Exported folders are read without pickle; checkpoints with
+    ``torch.load(weights_only=True)``."""
+    path = Path(path)
+    if (path / CONFIG).is_file():
+        description = json.loads((path / CONFIG).read_text())
+        if not (path / WEIGHTS).is_file():
+            raise FileNotFoundError(f"{str(path)!r} has {CONFIG} but no {WEIGHTS}: export it again.")
+        model = build(description)
+        load_model(model, str(path / WEIGHTS), strict=True)
+        return model.to(device).eval()
+    checkpoint = path / LATEST if path.is_dir() else path
+    if not checkpoint.is_file():
+        raise FileNotFoundError(
+            f"No world model at {str(path)!r}: expected an exported folder ({CONFIG} and {WEIGHTS}), a run "
+            f"folder of recipes/train.py or its {LATEST}."
+        )
+    saved = load_checkpoint(checkpoint, map_location=device)
+    return from_checkpoint(saved, build, source=repr(str(checkpoint))).to(device).eval()
