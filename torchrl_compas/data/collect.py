@@ -22,12 +22,15 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase, StepCounter, TransformedEnv
+from tqdm.auto import tqdm
 
 from torchrl_compas.data.format import FORMAT_VERSION, STORAGE, write_metadata
 from torchrl_compas.data.integrity import checksums
 from torchrl_compas.envs import DEFAULT_IMAGE_SIZE, ENV_NAMES, make_env
+from torchrl_compas.envs.trifinger_expert import collection_policy
 
 logger = logging.getLogger(__name__)
 
@@ -109,8 +112,6 @@ def collection_setup(
     kwargs = repeat_kwargs(action_repeat)
     if policy == "random":
         return {"env_kwargs": kwargs, "policy": None, "workers": workers}
-    from torchrl_compas.envs.trifinger_expert import collection_policy
-
     probe = make_env(env, image_size, **kwargs)
     try:
         module = collection_policy(policy, env, probe.action_spec)
@@ -156,8 +157,6 @@ def collect_dataset(
     Returns:
         the dataset folder.
     """
-    from torchrl.collectors import Collector, MultiSyncCollector
-
     custom = callable(env)
     if not custom and env not in ENV_NAMES:
         raise ValueError(f"Unknown env {env!r}; expected one of {ENV_NAMES} or a function returning an env.")
@@ -216,8 +215,6 @@ def collect_dataset(
         written = dropped = 0
         bar = None
         if progress:
-            from tqdm.auto import tqdm
-
             bar = tqdm(
                 total=episodes * steps, unit="frame", desc=f"collect {name}", dynamic_ncols=True, mininterval=1.0
             )

@@ -8,7 +8,10 @@ from torchrl.envs import EnvBase
 
 from torchrl_compas.envs.action_subspace import ActionSubspace
 from torchrl_compas.envs.compas_env import COMPASEnv
+from torchrl_compas.envs.pong import make_pong_env
+from torchrl_compas.envs.shapes import Shapes2DEnv
 from torchrl_compas.envs.sizes import check_image_size
+from torchrl_compas.envs.trifinger import make_trifinger_env
 
 ENV_NAMES = ("pong", "trifinger_push", "trifinger_stack", "shapes")
 DEFAULT_IMAGE_SIZE = {"pong": 64, "trifinger_push": 96, "trifinger_stack": 96, "shapes": 64}
@@ -36,15 +39,9 @@ def make_env(name: str, image_size: int | None = None, *, seed: int | None = Non
         raise ValueError(f"Unknown env {name!r}; expected one of {ENV_NAMES}.")
     size = DEFAULT_IMAGE_SIZE[name] if image_size is None else image_size
     if name == "pong":
-        from torchrl_compas.envs.pong import make_pong_env
-
         return make_pong_env(size, seed=seed, **kwargs)
     if name == "shapes":
-        from torchrl_compas.envs.shapes import Shapes2DEnv
-
         return Shapes2DEnv(size, seed=seed, **kwargs)
-    from torchrl_compas.envs.trifinger import make_trifinger_env
-
     return make_trifinger_env(name.split("_")[1], size, seed=seed, **kwargs)
 
 

@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 import torch
 from tensordict import TensorDict
+from tqdm.auto import tqdm
 
 from torchrl_compas import keys as K
 from torchrl_compas.data import COMPASDataset
@@ -113,8 +114,6 @@ def evaluate(
     # fingerprint); the default slot encoder draws one fixed initialisation for every frame.
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=p, desc=f"evaluate {p} episodes, horizons {horizons}", unit="ep", dynamic_ncols=True)
     with world_model.fixed_slot_init(seed + 1):
         try:

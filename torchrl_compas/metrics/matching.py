@@ -13,6 +13,7 @@ import itertools
 from functools import lru_cache
 
 import torch
+from scipy.optimize import linear_sum_assignment
 
 ENUMERATE_MAX_K = 7
 """Up to this many slots the exact assignment enumerates all K! permutations in torch (a matmul
@@ -63,8 +64,6 @@ def assignment(cost: torch.Tensor, method: str = "auto") -> tuple[torch.Tensor, 
         totals = cost.reshape(m, k * k) @ indicator.to(cost.dtype)  # [M, K!]
         best = totals.argmin(-1)
         return totals.gather(1, best[:, None])[:, 0], perms[best]
-    from scipy.optimize import linear_sum_assignment
-
     c = cost.detach().cpu().double().numpy()
     perm = torch.stack([torch.as_tensor(linear_sum_assignment(ci)[1]) for ci in c]).to(cost.device)
     return cost.gather(2, perm[:, :, None])[:, :, 0].sum(-1), perm

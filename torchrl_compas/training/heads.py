@@ -22,6 +22,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
+from tqdm.auto import tqdm
 
 from torchrl_compas.data.dataset import COMPASDataset, to_transitions
 
@@ -40,8 +41,6 @@ def encode_transitions(
     out = []
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=eps.shape[0], desc="encode transitions", unit="ep", dynamic_ncols=True)
     try:
         for a in range(0, eps.shape[0], episodes_per_batch):
@@ -140,8 +139,6 @@ def _fit(world_model, batch_loss, *, steps: int, lr: float, seed: int, progress:
         sd.train()
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=steps, desc=desc, unit="step", dynamic_ncols=True, mininterval=1.0)
     losses: dict[str, float] = {}
     with torch.enable_grad():
@@ -178,8 +175,6 @@ def encode_episodes(
     out = []
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=eps.shape[0], desc="encode episodes", unit="ep", dynamic_ncols=True)
     try:
         for a in range(0, eps.shape[0], episodes_per_batch):
