@@ -24,7 +24,8 @@ import torch
 from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
 from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
-from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer, step_losses
+from torchrl_compas.training.helpers import action_spec_of, make_optimizer
+from torchrl_compas.training.loop import train_step
 from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 
@@ -71,13 +72,7 @@ def main() -> None:
         if codebook_steps:
             loss_fn.codebook_coef = 0.01 * linear_fade(step, codebook_steps)
         batch = splits["train"].sample_transitions().reshape(-1).to(device)
-        with autocast:
-            _, loss = step_losses(loss_fn, batch, dvae_only=step < warm)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        clip_grad_norm_per_group(opt, 1.0)
-        opt.step()
-        scheduler.step()
+        _, loss = train_step(loss_fn, batch, opt, scheduler, dvae_only=step < warm, grad_clip=1.0, autocast=autocast)
         step += 1
         samples += args.batch
         if step % args.every == 0 or time.perf_counter() >= end:

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import torch
 
-from torchrl_compas import figures
-from torchrl_compas.metrics import aggregate, comparison_table, evaluate
-from torchrl_compas.metrics.report import read_metrics, same_protocol
+from torchrl_compas.metrics import evaluate
+from torchrl_compas.report import aggregate, comparison_table, figures
+from torchrl_compas.report.evaluation import read_metrics, same_protocol
 from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
 from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
 

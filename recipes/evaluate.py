@@ -19,9 +19,10 @@ from pathlib import Path
 
 import torch
 
-from torchrl_compas.metrics import aggregate, evaluate, markdown_table, write_evaluation
+from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
-from torchrl_compas.metrics.report import protocol_folder, same_protocol
+from torchrl_compas.report import aggregate, markdown_table, write_evaluation
+from torchrl_compas.report.evaluation import protocol_folder, same_protocol
 from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
 
 

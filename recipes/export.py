@@ -20,10 +20,10 @@ import argparse
 import shutil
 from pathlib import Path
 
-from torchrl_compas.metrics import markdown_table
-from torchrl_compas.metrics.report import read_metrics
-from torchrl_compas.pretrained import CARD, from_checkpoint, save_pretrained
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
+from torchrl_compas.pretrained import CARD, from_checkpoint, save_pretrained
+from torchrl_compas.report import markdown_table
+from torchrl_compas.report.evaluation import read_metrics
 from torchrl_compas.training.runs import load_run, model_name
 
 FIGURES = ("slot_masks.png", "rollout.png", "rollout.gif")

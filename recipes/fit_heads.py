@@ -38,8 +38,8 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import load_dataset
-from torchrl_compas.pretrained import build, from_checkpoint
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
+from torchrl_compas.pretrained import build, from_checkpoint
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import (
     encode_episodes,

@@ -1,12 +1,12 @@
-"""Plan with a trained COMPAS world model: closed-loop control of TriFinger Push, and goal images
-on 2D Shapes.
+"""Plan with a trained COMPAS world model, one subcommand per task: ``push``, closed-loop control of
+TriFinger Push, and ``goals``, goal images on 2D Shapes (``python recipes/plan.py TASK --help``).
 
-    python recipes/plan.py --run runs/trifinger_push-small-seed0        # Push: CEM, MPPI (slot head), random, scripted
-    python recipes/plan.py --run RUN --planners cem mppi --dynamics tokens slots --episodes 20
-    python recipes/plan.py --run runs/shapes-small-seed0 --goal-steps 1 2 3 4 5 6   # Shapes goal images
-    python recipes/plan.py --preset tiny --episodes 2 --steps 5          # untrained smoke run (no RUN)
+    python recipes/plan.py push --run runs/trifinger_push-small-seed0   # CEM, MPPI (slot head), references
+    python recipes/plan.py push --run RUN --planners cem mppi --dynamics tokens slots --episodes 20
+    python recipes/plan.py push --preset tiny --episodes 2 --steps 5      # untrained smoke run (no RUN)
+    python recipes/plan.py goals --run runs/shapes-small-seed0 --goal-steps 1 2 3 4 5 6   # Shapes goal images
 
-**TriFinger Push.** A ``CEMPlanner`` (TorchRL's) or ``ReturnMPPIPlanner`` imagines in
+**push.** A ``CEMPlanner`` (TorchRL's) or ``ReturnMPPIPlanner`` imagines in
 :class:`~torchrl_compas.envs.COMPASEnv` and controls the real env through a TorchRL ``Collector``:
 every step encodes the camera frame, plans ``--horizon`` steps ahead with the reward head, and
 applies the first action. ``--warm-start --init-std S`` starts both at their previous plan with
@@ -18,12 +18,12 @@ parked above the arena (the cube stays where it starts) and a scripted expert th
 cube pose: the final cube-to-goal distance (Push's reward is minus
 that distance) and the return, with 95% Student-t intervals, and the planning speed.
 
-**2D Shapes goal images.** For each ``n`` of ``--goal-steps``, ``--episodes`` tasks: a start scene
-and the scene after ``n`` random moves. A beam search in slot space (:class:`GoalBeamPlanner`)
-minimises the Hungarian-matched distance between imagined slots and the goal frame's slots,
-executes the first action and plans again, for at most ``--budget`` steps (default ``2n + 2``).
-Reported: the success rate (the env's true positions equal the goal's; Wilson 95%) and the steps
-used, against random actions and the breadth-first-search optimum on the true simulator.
+**goals.** For each ``n`` of ``--goal-steps``, ``--episodes`` tasks: a start scene and the scene
+after ``n`` random moves. A beam search in slot space (:class:`GoalBeamPlanner`) minimises the
+Hungarian-matched distance between imagined slots and the goal frame's slots, executes the first
+action and plans again, for at most ``--budget`` steps (default ``2n + 2``). Reported: the success
+rate (the env's true positions equal the goal's; Wilson 95%) and the steps used, against random
+actions and the breadth-first-search optimum on the true simulator.
 
 Writes OUT/plan.json and OUT/plan.md (and, with ``--gif``, one episode as OUT/plan_*.gif: the
 real frame, the goal, and the planner's imagined best rollout at each step).
@@ -38,26 +38,28 @@ from functools import partial
 from pathlib import Path
 
 import torch
-from torchrl.data import Bounded
+from torchrl.data import Bounded, OneHot
 from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import step_mdp
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
+from torchrl_compas.config import TokenizerConfig
 from torchrl_compas.data.collect import repeat_kwargs
 from torchrl_compas.envs import COMPASEnv, make_env
-from torchrl_compas.planning import (
-    CEMPlanner,
-    GoalBeamPlanner,
-    ReturnCEMPlanner,
-    ReturnMPPIPlanner,
-    control,
-    goal_planning_policy,
-    planning_policy,
-)
-from torchrl_compas.planning.scripted import LOW, ParkedFingers, PushExpert, one_fingertip_subspace
+from torchrl_compas.envs.shapes import Shapes2DEnv
+from torchrl_compas.envs.trifinger import push_goal_frame
+from torchrl_compas.envs.trifinger_expert import LOW, ParkedFingers, PushExpert, one_fingertip_subspace
+from torchrl_compas.metrics import evaluate
+from torchrl_compas.planning import GoalBeamPlanner, control, goal_planning_policy, make_planner, planning_policy
 from torchrl_compas.planning.shapes_goals import goal_reaching, make_goal_tasks, run_goal_episode
 from torchrl_compas.planning.stats import mean_ci, wilson_ci
+from torchrl_compas.report import write_evaluation
+from torchrl_compas.report.images import frame_strip, save_gif
 from torchrl_compas.training.config import collection_options
 from torchrl_compas.training.runs import load_run
+
+PUSH_POLICIES = ("cem", "mppi", "random", "parked", "scripted")
+GOAL_POLICIES = ("beam", "random")
 
 
 def _ci(values) -> str:
@@ -75,16 +77,9 @@ def _untrained(args) -> tuple:
     cfg = COMPASConfig.tiny() if args.preset == "tiny" else COMPASConfig.paper_trifinger()
     size = 20 if args.env == "shapes" else 32
     if args.preset == "tiny":
-        from torchrl_compas.config import TokenizerConfig
-
         cfg.tokenizer = TokenizerConfig(image_size=size, vocab_size=32, hidden=16)
     cfg.dynamics = dataclasses.replace(cfg.dynamics, kind="slots")
-    if args.env == "shapes":
-        from torchrl.data import OneHot
-
-        spec = OneHot(20)
-    else:
-        spec = Bounded(-1.0, 1.0, shape=(9,))
+    spec = OneHot(20) if args.env == "shapes" else Bounded(-1.0, 1.0, shape=(9,))
     return make_compas_world_model(cfg, spec).to(args.device).eval(), cfg.tokenizer.image_size
 
 
@@ -102,36 +97,25 @@ def _searched(args, env):
     return TransformedEnv(env, one_fingertip_subspace(height=None if args.one_finger == "xyz" else LOW))
 
 
-def push_goal_frame(size: int) -> torch.Tensor:
-    """A Push frame ``uint8 [3, S, S]`` with the cube at the goal (what the task asks for)."""
-    from torchrl_compas.envs.trifinger import TriFingerEnv
-
-    env = TriFingerEnv("push", image_size=size, labels=False)
-    env.reset(seed=0)
-    adr = env._cube_qpos[0]
-    env.data.qpos[adr : adr + 2] = env.goal
-    env._mujoco.mj_forward(env.model, env.data)
-    frame = torch.from_numpy(env._render()[0])
-    env.close()
-    return frame
+def _planner(name: str, args, searched, generator: torch.Generator):
+    """``--planners``' cem or mppi over ``searched`` with the command line's settings: CEM is
+    TorchRL's (mean 0, std 1 at every call), or with ``--warm-start`` :class:`ReturnCEMPlanner`."""
+    return make_planner(name, searched, horizon=args.horizon, optim_steps=args.optim_steps, candidates=args.candidates,
+                        top_k=args.top_k, generator=generator, init_std=args.init_std,
+                        warm_start=args.warm_start)  # fmt: skip
 
 
 def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path:
     """One MPPI episode: real frame | goal | the imagined frames of the refined plan."""
-    from torchrl.envs.utils import step_mdp
-
-    from torchrl_compas.viz import frame_strip, save_gif
-
     stepping = world_model.with_dynamics(head)
     imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
     gen = torch.Generator(device=args.device).manual_seed(args.seed)
-    planner = ReturnMPPIPlanner(_searched(args, imagined), args.horizon, args.optim_steps, args.candidates,
-                                generator=gen, init_std=args.init_std, warm_start=args.warm_start)  # fmt: skip
+    planner = _planner("mppi", args, _searched(args, imagined), gen)
     real = _searched(args, make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args)))
     policy = planning_policy(imagined, planner, action_spec=real.action_spec)
     real.set_seed(args.seed)
     td = real.reset()
-    goal = push_goal_frame(size)
+    goal = torch.from_numpy(push_goal_frame(size))  # uint8 [3, S, S], the cube at the goal
     rows = []
     for _ in range(args.steps):
         td = policy(td)
@@ -157,8 +141,6 @@ def drift(world_model, dataset, horizons, seed: int, out: Path) -> tuple[list[st
     Hungarian-matched distance of each prediction to its own target, :func:`evaluate`'s
     ``distance``), with HITS@1 on the full pool, pessimistic ties. Each head's evaluation (and,
     for the token head, its decoded rollout figures) goes to OUT/eval-HEAD-head/."""
-    from torchrl_compas.metrics import evaluate, write_evaluation
-
     heads = ["tokens"] + (["slots"] if world_model.slot_dynamics is not None else [])
     res = {h: evaluate(world_model.with_dynamics(h), dataset, horizons=horizons, seed=seed, progress=True)
            for h in heads}  # fmt: skip
@@ -205,18 +187,7 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
                 imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
                 searched = _searched(args, imagined)
                 gen = torch.Generator(device=args.device).manual_seed(args.seed)
-                if name == "cem" and args.warm_start:  # TorchRL's CEMPlanner always starts at mean 0, std 1
-                    planner = ReturnCEMPlanner(
-                        searched, args.horizon, args.optim_steps, args.candidates, top_k=args.top_k, generator=gen,
-                        init_std=args.init_std, warm_start=True,
-                    )  # fmt: skip
-                elif name == "cem":
-                    planner = CEMPlanner(searched, args.horizon, args.optim_steps, args.candidates, args.top_k)
-                else:
-                    planner = ReturnMPPIPlanner(
-                        searched, args.horizon, args.optim_steps, args.candidates, generator=gen,
-                        init_std=args.init_std, warm_start=args.warm_start,
-                    )  # fmt: skip
+                planner = _planner(name, args, searched, gen)
                 key, policy = f"{name} ({head} dynamics)", planning_policy(imagined, planner, action_spec=real_spec)
             make = partial(make_real_env, planner=name in ("cem", "mppi"))
             r = control(make, policy, episodes=args.episodes, steps=args.steps, seed=args.seed, progress=True)
@@ -273,9 +244,6 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
 def shapes_gif(args, world_model, task, budget: int, size: int, out: Path, head: str, real_spec) -> Path:
     """One goal episode: real frame | goal | the planner's imagined best sequence (padded). Its
     own planning env decodes every imagined frame (token head), which the timed runs do not."""
-    from torchrl_compas.envs.shapes import Shapes2DEnv
-    from torchrl_compas.viz import frame_strip, save_gif
-
     imagined = COMPASEnv(world_model.with_dynamics(head), seed=args.seed, device=args.device,
                          decode_pixels=head == "tokens")  # fmt: skip
     planner = GoalBeamPlanner(imagined, args.horizon, args.beam)
@@ -360,52 +328,87 @@ def _write(args, out: Path, text: str, results: dict, source: str, gifs: list) -
     print(f"report: {out / 'plan.md'}" + "".join(f"\ngif: {g}" for g in gifs))
 
 
-def main() -> None:
+def _common_options(p: argparse.ArgumentParser, policies: tuple[str, ...], planners_help: str, dynamics_help: str,
+                    episodes_help: str) -> None:  # fmt: skip
+    """The options both tasks take (their help texts, planners and heads are the task's)."""
+    p.add_argument("--run", type=Path, default=None, help="a run folder of recipes/train.py")
+    p.add_argument("--preset", choices=("tiny", "paper"), default="tiny", help="untrained model when no --run")
+    p.add_argument("--planners", nargs="+", choices=policies, default=None, metavar="POLICY", help=planners_help)
+    p.add_argument(
+        "--dynamics",
+        nargs="+",
+        choices=("tokens", "slots"),
+        default=None,
+        metavar="HEAD",
+        help=f"tokens or slots: {dynamics_help}",
+    )
+    p.add_argument("--episodes", type=int, default=20, help=episodes_help)
+    p.add_argument("--horizon", type=int, default=3, help="planning horizon (imagined steps)")
+
+
+def _output_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gif", action="store_true", help="write one episode's GIF")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--data-root", default=None)
+    p.add_argument("--out", type=Path, default=None, help="report folder (default: the run's, else runs/plan)")
+
+
+def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description="Plan with a COMPAS world model: TriFinger Push or Shapes goals.")
-    parser.add_argument("--run", type=Path, default=None, help="a run folder of recipes/train.py")
-    parser.add_argument("--env", choices=("trifinger_push", "shapes"), default=None,
-                        help="without --run (default trifinger_push); with --run, the run's env")  # fmt: skip
-    parser.add_argument("--preset", choices=("tiny", "paper"), default="tiny", help="untrained model when no --run")
-    policies = ("cem", "mppi", "random", "parked", "scripted", "beam")
-    parser.add_argument("--planners", nargs="+", choices=policies, default=None,
-                        help="Push: cem mppi random parked scripted (default all); Shapes: beam random")  # fmt: skip
-    parser.add_argument("--dynamics", nargs="+", choices=("tokens", "slots"), default=None,
-                        help="heads to plan with (Push default: the slot head if trained; Shapes: tokens)")  # fmt: skip
-    parser.add_argument("--episodes", type=int, default=20, help="Push episodes, or Shapes tasks per n")
-    parser.add_argument("--steps", type=int, default=30, help="Push: real env steps per episode")
-    parser.add_argument("--horizon", type=int, default=3)
-    parser.add_argument("--candidates", type=int, default=64, help="Push: CEM / MPPI candidates")
-    parser.add_argument("--optim-steps", type=int, default=3, help="Push: CEM / MPPI refinements")
-    parser.add_argument("--top-k", type=int, default=8, help="CEM elites")
-    parser.add_argument("--init-std", type=float, default=1.0,
-                        help="Push: the initial action std of MPPI (and of CEM with --warm-start)")  # fmt: skip
-    parser.add_argument(
+    tasks = parser.add_subparsers(dest="task", required=True, metavar="{push,goals}")
+
+    push = tasks.add_parser("push", help="closed-loop control of TriFinger Push (a trifinger_push run)",
+                            description="Closed-loop control of TriFinger Push with CEM and MPPI, against random "
+                                        "actions, parked fingertips and a scripted expert.")  # fmt: skip
+    _common_options(push, PUSH_POLICIES, planners_help=f"{' '.join(PUSH_POLICIES)} (default all)",
+                    dynamics_help="the heads to plan with (default: the slot head if trained, else tokens)",
+                    episodes_help="seeded episodes")  # fmt: skip
+    push.add_argument("--steps", type=int, default=30, help="real env steps per episode")
+    push.add_argument("--candidates", type=int, default=64, help="CEM / MPPI candidates")
+    push.add_argument("--optim-steps", type=int, default=3, help="CEM / MPPI refinements")
+    push.add_argument("--top-k", type=int, default=8, help="CEM elites")
+    push.add_argument("--init-std", type=float, default=1.0,
+                      help="the initial action std of MPPI (and of CEM with --warm-start)")  # fmt: skip
+    push.add_argument(
         "--one-finger",
         nargs="?",
         const="xyz",
         choices=["xyz", "xy"],
         default=None,
-        help="Push: CEM and MPPI search fingertip 0's target only, the other two held parked, as the scripted "
+        help="CEM and MPPI search fingertip 0's target only, the other two held parked, as the scripted "
         "expert uses the fingers: xyz (the default; 3 action dimensions instead of 9) or xy (2, at the pushing "
         "height)",
     )
-    parser.add_argument("--warm-start", action="store_true",
-                        help="Push: CEM and MPPI start each step at their previous plan shifted by one step, with "
-                             "std --init-std (CEM is then ReturnCEMPlanner: TorchRL's starts at 0, std 1)")  # fmt: skip
-    parser.add_argument("--goal-steps", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6], help="Shapes: n")
-    parser.add_argument("--budget", type=int, default=None, help="Shapes: steps per goal episode (default 2n + 2)")
-    parser.add_argument("--beam", type=int, default=16, help="Shapes: beam width")
-    parser.add_argument("--gif", action="store_true", help="write one episode's GIF")
-    parser.add_argument("--drift", action="store_true", help="Push: also measure each head's drift at 1/3/5 steps")
-    parser.add_argument("--action-repeat", type=int, default=None,
-                        help="Push: control periods per action of the real env (default: the run's env.action_repeat, "
-                             "else 1)")  # fmt: skip
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="cpu")
-    parser.add_argument("--data-root", default=None)
-    parser.add_argument("--out", type=Path, default=None, help="report folder (default: the run's, else runs/plan)")
-    args = parser.parse_args()
-    for name in ("episodes", "steps", "horizon", "candidates", "optim_steps", "top_k", "beam", "action_repeat"):
+    push.add_argument("--warm-start", action="store_true",
+                      help="CEM and MPPI start each step at their previous plan shifted by one step, with "
+                           "std --init-std (CEM is then ReturnCEMPlanner: TorchRL's starts at 0, std 1)")  # fmt: skip
+    push.add_argument("--drift", action="store_true", help="also measure each head's drift at 1/3/5 steps")
+    push.add_argument("--action-repeat", type=int, default=None,
+                      help="control periods per action of the real env (default: the run's env.action_repeat, "
+                           "else 1)")  # fmt: skip
+    _output_options(push)
+
+    goals = tasks.add_parser("goals", help="goal images on 2D Shapes (a shapes run)",
+                             description="Reach 2D Shapes goal images with a beam search in slot space, against "
+                                         "random actions and the breadth-first-search optimum.")  # fmt: skip
+    _common_options(goals, GOAL_POLICIES, planners_help=f"{' '.join(GOAL_POLICIES)} (default both)",
+                    dynamics_help="the heads to plan with (default: tokens)", episodes_help="tasks per n")  # fmt: skip
+    goals.add_argument("--goal-steps", type=int, nargs="+", default=[1, 2, 3, 4, 5, 6],
+                       help="n: random moves from the start scene to the goal")  # fmt: skip
+    goals.add_argument("--budget", type=int, default=None, help="steps per goal episode (default 2n + 2)")
+    goals.add_argument("--beam", type=int, default=16, help="beam width")
+    _output_options(goals)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = make_parser().parse_args(argv)
+    push = args.task == "push"
+    args.env = "trifinger_push" if push else "shapes"
+    positive = ("episodes", "horizon") + (("steps", "candidates", "optim_steps", "top_k", "action_repeat") if push
+                                          else ("beam",))  # fmt: skip
+    for name in positive:
         if getattr(args, name) is not None and getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1; got {getattr(args, name)}.")
 
@@ -413,46 +416,40 @@ def main() -> None:
     if args.run is not None:
         world_model, dataset, cfg = load_run(args.run, args.device, args.data_root)
         env = cfg["env"]["name"]
-        if env not in ("trifinger_push", "shapes"):
-            raise SystemExit(f"--run must be a trifinger_push or shapes run; {args.run} trained on {env}.")
-        if args.env is not None and args.env != env:
-            raise SystemExit(f"--env {args.env} but {args.run} trained on {env}.")
-        args.env = env
+        if env != args.env:
+            other = {"trifinger_push": "push", "shapes": "goals"}.get(env)
+            fix = f" (plan.py {other} plans with it)" if other else ""
+            raise SystemExit(f"plan.py {args.task} needs a {args.env} run; {args.run} trained on {env}{fix}.")
         trained_repeat = collection_options(cfg)["action_repeat"]
-        if args.action_repeat is not None and args.action_repeat != trained_repeat:
+        if not push and trained_repeat != 1:
+            raise SystemExit(f"{args.run} trained on data with env.action_repeat={trained_repeat}; shapes goals "
+                             f"move one cell per action.")  # fmt: skip
+        if push and args.action_repeat is not None and args.action_repeat != trained_repeat:
             raise SystemExit(
                 f"--action-repeat {args.action_repeat} but {args.run} trained on data with env.action_repeat="
                 f"{trained_repeat}: its model predicts one action's effect over {trained_repeat} periods."
             )
-        args.action_repeat = trained_repeat
+        if push:
+            args.action_repeat = trained_repeat
         frames = dataset.data["pixels"][: min(256, dataset.data.shape[0])]
         size = world_model.config.tokenizer.image_size
         source = str(args.run)
     else:
-        args.env = args.env or "trifinger_push"
-        args.action_repeat = 1 if args.action_repeat is None else args.action_repeat
+        if push:
+            args.action_repeat = 1 if args.action_repeat is None else args.action_repeat
         world_model, size = _untrained(args)
         source = f"untrained {args.preset} model"
-    if not args.init_std > 0:
+    if push and not args.init_std > 0:
         raise SystemExit(f"--init-std must be > 0; got {args.init_std}.")
-    if args.env == "shapes" and args.action_repeat != 1:
-        raise SystemExit(
-            f"--action-repeat is TriFinger's; shapes moves one cell per action (got {args.action_repeat})."
-        )
-    if args.env == "shapes" and any(n < 1 for n in args.goal_steps):
+    if not push and any(n < 1 for n in args.goal_steps):
         raise SystemExit(f"--goal-steps must be >= 1; got {args.goal_steps}.")
     if args.dynamics and "slots" in args.dynamics and world_model.slot_dynamics is None:
         raise SystemExit("--dynamics slots needs a model trained with the slot-space head (model.dynamics=slots).")
     out = args.out or (args.run if args.run is not None else Path("runs/plan"))
-    if args.env == "shapes":
-        bad = [p for p in (args.planners or []) if p not in ("beam", "random")]
-        if bad:
-            raise SystemExit(f"--planners {bad} are Push planners; Shapes goals take beam and random.")
-        shapes_main(args, world_model, size, source, out)
-    else:
-        if args.planners and "beam" in args.planners:
-            raise SystemExit("--planners beam is the Shapes goal planner; Push takes cem mppi random parked scripted.")
+    if push:
         push_main(args, world_model, frames, size, source, out, dataset)
+    else:
+        shapes_main(args, world_model, size, source, out)
 
 
 if __name__ == "__main__":

@@ -24,14 +24,14 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_compas import figures
 from torchrl_compas.data import collect_dataset, load_dataset, split_seed
 from torchrl_compas.data.collect import collection_setup
-from torchrl_compas.metrics import evaluate, markdown_table, write_evaluation
+from torchrl_compas.io import checkpoint as ckpt
+from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
 from torchrl_compas.models.code_split import split_dead_codes
 from torchrl_compas.pretrained import describe
-from torchrl_compas.io import checkpoint as ckpt
+from torchrl_compas.report import figures, markdown_table, write_evaluation
 from torchrl_compas.training.config import (
     MODEL_NAMES,
     TrainConfig,
@@ -53,18 +53,16 @@ from torchrl_compas.training.distributed import (
 from torchrl_compas.training.helpers import (
     action_spec_of,
     build_model,
-    clip_grad_norm_per_group,
     flat_hparams,
     make_logger,
     make_optimizer,
     native_bf16,
-    step_losses,
     step_seed,
     validate,
     validation_media,
 )
+from torchrl_compas.training.loop import schedule_step, train_step
 from torchrl_compas.training.runs import checkpoint_identity, claim_run_dir, truncate_scalar_logs
-from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
 
@@ -260,6 +258,19 @@ def main(cfg: DictConfig) -> None:
         return (f"the checkpoint of step {last_saved} gives this loss (moved to checkpoint.bad.pt); the previous "
                 f"one, step {good}, is restored at {ckpt_path}")  # fmt: skip
 
+    def check_finite(loss: torch.Tensor) -> None:
+        """Stop on a non-finite loss (on every rank at once), naming the last good checkpoint."""
+        finite = torch.isfinite(loss.detach()).float()
+        if ctx.distributed:
+            torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
+        if finite.item() < 1:
+            raise TrainingDiverged(f"Non-finite loss ({loss.item()}) at step {step}; stopping. {last_good(step)}.")
+
+    def sync_gradients() -> None:
+        # in the dVAE warm start only the dVAE has gradients; the rest must not take Adam steps
+        average_gradients(list(world_model.tokenizer.parameters()) if warm else params, ctx)
+
+    warm = False
     world_model.train()
     t_last, samples = time.perf_counter(), 0
     history: list[tuple[int, float]] = []  # (step, total loss) as logged
@@ -267,34 +278,15 @@ def main(cfg: DictConfig) -> None:
     t_clock = time.perf_counter()
     try:
         while step < total_steps:
-            if not cswm:
-                world_model.tokenizer.set_tau(cosine_tau(step, o.tau_start, o.tau_end, o.tau_steps))
             torch.manual_seed(step_seed(cfg.seed, step))  # the global batch: the same on every rank
             transitions = train_ds.sample_transitions().reshape(-1)
             batch = shard(transitions, ctx).to(device)
             torch.manual_seed(step_seed(cfg.seed, step, stream=1 + ctx.rank))  # this rank's noise
-            if not cswm and o.codebook_coef > 0:
-                # the codebook term fades out linearly over its first steps: it separates the
-                # objects' codes early, but held on it keeps every code soft and unstable
-                loss_fn.codebook_coef = o.codebook_coef * linear_fade(step, o.codebook_steps)
-            warm = step < o.dvae_warmup_steps and not cswm  # a dVAE warm start: the tokenizer alone
-            if not cswm:  # the mixture decoder first learns to read the slots before it shapes them
-                loss_fn.slot_decoder_detached = step < o.dvae_warmup_steps + o.slot_decoder_warmup_steps
-            with autocast:
-                out, loss = step_losses(loss_fn, batch, dvae_only=warm)
-            finite = torch.isfinite(loss.detach()).float()
-            if ctx.distributed:
-                torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
-            if finite.item() < 1:
-                raise TrainingDiverged(f"Non-finite loss ({loss.item()}) at step {step}; stopping. {last_good(step)}.")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            # in the dVAE warm start only the dVAE has gradients; the rest must not take Adam steps
-            average_gradients(list(world_model.tokenizer.parameters()) if warm else params, ctx)
-            if o.grad_clip is not None:
-                clip_grad_norm_per_group(optimizer, o.grad_clip)
-            optimizer.step()
-            scheduler.step()
+            warm = not cswm and schedule_step(world_model, loss_fn, step, o)  # a dVAE warm start
+            out, loss = train_step(
+                loss_fn, batch, optimizer, scheduler, dvae_only=warm, grad_clip=o.grad_clip, autocast=autocast,
+                check_loss=check_finite, sync=sync_gradients,
+            )  # fmt: skip
             if warm and o.split_codes_every > 0 and (step + 1) % o.split_codes_every == 0:
                 # on the global batch, the same on every rank, so that the ranks' weights stay equal
                 frames = world_model.tokenizer.to_float(transitions["pixels"].to(device))
@@ -415,7 +407,7 @@ def main(cfg: DictConfig) -> None:
             say(markdown_table(result, title=title, model_name=MODEL_NAMES[cfg.model.preset]))
             say(f"report: {paths['report']}")
         if cfg.logger.backend == "csv" and figures.available():
-            from torchrl_compas.figures import curves_figure, save_figure
+            from torchrl_compas.report.figures import curves_figure, save_figure
 
             tags = ["train/loss_transition", "train/loss_negative"] if cswm else ["train/loss_reconstruction",
                                                                                   "train/loss_next_tokens"]  # fmt: skip

@@ -47,7 +47,8 @@ from torchrl_compas.config import TransformerConfig
 from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import diagnose
-from torchrl_compas.training.helpers import action_spec_of, clip_grad_norm_per_group, make_optimizer, step_losses
+from torchrl_compas.training.helpers import action_spec_of, make_optimizer
+from torchrl_compas.training.loop import train_step
 from torchrl_compas.training.schedules import cosine_tau, linear_fade
 
 BF16 = os.environ.get("LEARNING_TEST_BF16", "0") == "1"  # fp32 unless asked: the same numbers on every CPU
@@ -84,13 +85,8 @@ def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr:
         wm.tokenizer.set_tau(cosine_tau(step, 1.0, 0.1, warm))
         loss_fn.codebook_coef = 0.01 * linear_fade(step, 300)
         batch = train.sample_transitions().reshape(-1)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16):
-            _, loss = step_losses(loss_fn, batch, dvae_only=step < warm)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        clip_grad_norm_per_group(opt, 1.0)
-        opt.step()
-        scheduler.step()
+        autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16)
+        train_step(loss_fn, batch, opt, scheduler, dvae_only=step < warm, grad_clip=1.0, autocast=autocast)
     return wm.eval()
 
 

@@ -10,8 +10,8 @@ from torchrl.data import Bounded, OneHot
 from torchrl_compas import COMPASConfig, COMPASKeys, COMPASWorldModel, make_compas_world_model
 from torchrl_compas.baselines import CSWMConfig, CSWMWorldModel, make_cswm_world_model
 from torchrl_compas.config import DynamicsConfig
-from torchrl_compas.pretrained import describe, load_pretrained, save_pretrained
 from torchrl_compas.io.checkpoint import save_checkpoint
+from torchrl_compas.pretrained import describe, load_pretrained, save_pretrained
 
 
 def _perturbed(wm):

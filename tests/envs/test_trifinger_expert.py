@@ -5,8 +5,8 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL
-from torchrl_compas.planning import control
 from torchrl_compas.envs.trifinger_expert import LOW, PushExpert
+from torchrl_compas.planning import control
 
 
 def _targets(action: torch.Tensor) -> torch.Tensor:

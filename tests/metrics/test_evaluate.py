@@ -135,7 +135,7 @@ def test_same_seed_same_numbers_and_pools(shapes):
 
 
 def test_report_table_and_aggregation(shapes):
-    from torchrl_compas.metrics import aggregate, markdown_table
+    from torchrl_compas.report import aggregate, markdown_table
 
     r = evaluate(PerfectShapesModel(), shapes, horizons=(1, 5), seed=0)
     table = markdown_table(r, title="Shapes")
@@ -150,7 +150,7 @@ def test_report_table_and_aggregation(shapes):
 
 
 def test_fg_ari_on_trifinger_and_the_written_report(tmp_path):
-    from torchrl_compas.metrics import write_evaluation
+    from torchrl_compas.report import write_evaluation
 
     path = collect_dataset(
         "trifinger_push", tmp_path / "tf", episodes=3, steps=12, seed=0, image_size=32, progress=False
@@ -199,7 +199,7 @@ def test_flat_distance_and_models_without_a_decoder(shapes):
 
 
 def test_comparison_table(shapes):
-    from torchrl_compas.metrics import aggregate, comparison_table, markdown_table
+    from torchrl_compas.report import aggregate, comparison_table, markdown_table
 
     good = evaluate(PerfectShapesModel(), shapes, horizons=(1, 5), seed=0)
     flat = evaluate(PerfectObjectModel(), shapes, horizons=(1, 5), seed=0, distance="flat")

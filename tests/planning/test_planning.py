@@ -9,9 +9,11 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import Bounded, OneHot
+from torchrl.envs.utils import check_env_specs
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
-from torchrl_compas.envs import COMPASEnv
+from torchrl_compas.config import TokenizerConfig
+from torchrl_compas.envs import COMPASEnv, make_env
 from torchrl_compas.planning import CEMPlanner, ReturnCEMPlanner, ReturnMPPIPlanner, planning_policy
 
 TARGET = torch.tensor([0.7, -0.4, 0.2])
@@ -152,113 +154,11 @@ def test_bad_planner_arguments():
         ReturnCEMPlanner(env, planning_horizon=2, optim_steps=1, num_candidates=4, top_k=5)
 
 
-def test_plan_recipe_controls_trifinger_push(tmp_path):
-    import json
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[2]
-    cmd = [sys.executable, str(root / "recipes" / "plan.py"), "--preset", "tiny", "--episodes", "2", "--steps", "3",
-           "--planners", "mppi", "cem", "random", "parked", "scripted", "--dynamics", "tokens", "slots",
-           "--candidates", "8", "--action-repeat", "2", "--out", str(tmp_path)]  # fmt: skip
-    res = subprocess.run(
-        cmd, capture_output=True, text=True, cwd=root, timeout=300, env={**__import__("os").environ, "MUJOCO_GL": "egl"}
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
-    table = (tmp_path / "plan.md").read_text()
-    for row in ("| mppi (tokens dynamics) |", "| cem (slots dynamics) |", "| random |", "| scripted expert"):
-        assert row in table, row
-    assert "2 episodes x 3 steps of 2 control periods" in table  # the real env held each action twice
-    assert json.loads((tmp_path / "plan.json").read_text())["config"]["action_repeat"] == 2
-    saved = json.loads((tmp_path / "plan.json").read_text())["results"]
-    random, mppi = saved["random"], saved["mppi (slots dynamics)"]
-    assert len(random["returns"]) == 2 and "actions_per_s" not in random and mppi["actions_per_s"] > 0
-    # Push's reward is minus the cube-to-goal distance: the reported distance is its negation
-    assert mppi["final_distance"][0] == pytest.approx(-mppi["final_reward"][0]) and mppi["final_distance"][0] > 0
-    # the paired differences: per-episode distances minus random's (parked's), whose mean is the difference of means
-    assert "| minus random, paired | minus parked, paired |" in table
-    diff = mppi["final_distance_minus_random_ci"]
-    assert diff[0] == pytest.approx(mppi["final_distance_ci"][0] - random["final_distance_ci"][0])
-    assert diff[1] <= diff[0] <= diff[2] and "final_distance_minus_random_ci" not in random
-
-
-def _plan_recipe():
-    """``recipes/plan.py`` imported as a module (its planner classes can then be monkeypatched)."""
-    import importlib.util
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[2]
-    spec = importlib.util.spec_from_file_location("plan_recipe", root / "recipes" / "plan.py")
-    plan = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(plan)
-    return plan
-
-
-def test_plan_recipe_warm_start_plans_cem_with_return_cem(tmp_path, monkeypatch):
-    """``--warm-start --init-std S``: CEM is ReturnCEMPlanner with that std and a warm start (TorchRL's
-    CEMPlanner has neither), MPPI gets both too, and the caption says so."""
-    import sys
-
-    plan = _plan_recipe()
-    made = []
-
-    def recording(cls):
-        class Recording(cls):
-            def __init__(self, *args, **kwargs):
-                made.append((cls.__name__, kwargs))
-                super().__init__(*args, **kwargs)
-
-        return Recording
-
-    for cls in (ReturnCEMPlanner, ReturnMPPIPlanner):
-        monkeypatch.setattr(plan, cls.__name__, recording(cls))
-    monkeypatch.setattr(sys, "argv", ["plan.py", "--episodes", "1", "--steps", "2", "--planners", "cem", "mppi",
-                                      "--candidates", "4", "--optim-steps", "1", "--top-k", "2", "--warm-start",
-                                      "--init-std", "0.2", "--out", str(tmp_path)])  # fmt: skip
-    with torch.no_grad():
-        plan.main()
-    assert [name for name, _ in made] == ["ReturnCEMPlanner", "ReturnMPPIPlanner"]
-    for _, kwargs in made:
-        assert kwargs["init_std"] == 0.2 and kwargs["warm_start"] is True
-    assert made[0][1]["top_k"] == 2
-    assert "CEM (ReturnCEMPlanner) and MPPI warm-started, initial std 0.2" in (tmp_path / "plan.md").read_text()
-
-
-def test_plan_recipe_one_finger_searches_fingertip_0_only(tmp_path, monkeypatch):
-    """``--one-finger``: the planner (MPPI here; CEM gets the same env) searches a 3-d action
-    (fingertip 0's target) of an imagined env that steps the full 9-d action, the real env reads
-    the same 3-d actions, and the caption says so."""
-    import sys
-
-    plan = _plan_recipe()
-    searched = []
-
-    class Recording(ReturnMPPIPlanner):
-        def planning(self, tensordict):
-            action = super().planning(tensordict)
-            searched.append((tuple(self.env.action_spec.shape), tuple(self.env.base_env.action_spec.shape)))
-            return action
-
-    monkeypatch.setattr(plan, "ReturnMPPIPlanner", Recording)
-    monkeypatch.setattr(sys, "argv", ["plan.py", "--episodes", "1", "--steps", "2", "--planners", "mppi", "parked",
-                                      "--candidates", "4", "--optim-steps", "1", "--one-finger",
-                                      "--out", str(tmp_path)])  # fmt: skip
-    with torch.no_grad():
-        plan.main()
-    assert len(searched) >= 2 and set(searched) == {((3,), (9,))}  # every call searched 3 of the 9 dimensions
-    text = (tmp_path / "plan.md").read_text()
-    assert "| mppi (slots dynamics) |" in text
-    assert "move fingertip 0 only (xyz), the others parked (--one-finger)" in text
-
-
 @pytest.mark.parametrize("discrete", [False, True])
 def test_an_env_on_a_custom_transition_advertises_what_it_steps(discrete):
     """The env reads its observations from the transition's keys: a custom transition that writes
     only ("next", "slots") gives an env without tokens (before, any transition= other than the
     slot head made the env advertise tokens it never produced, and check_env_specs failed)."""
-    from torchrl.envs.utils import check_env_specs
-
     env = _toy_env(discrete)
     assert not env.token_dynamics and "tokens" not in env.observation_spec.keys()
     check_env_specs(env)
@@ -268,9 +168,6 @@ def test_planned_actions_fit_the_real_env_and_set_specs_from_env_works():
     """TorchRL conventions: the policy's actions are in the real env's action spec (a bool
     OneHot), and Dreamer's ``model_env.set_specs_from_env(real_env)`` leaves a working env
     (before: a float vector, is_in False; and argmax() on bool actions raised)."""
-    from torchrl_compas.config import TokenizerConfig
-    from torchrl_compas.envs import make_env
-
     cfg = COMPASConfig.tiny()
     cfg.tokenizer = TokenizerConfig(image_size=20, vocab_size=32, hidden=16)
     wm = make_compas_world_model(cfg, OneHot(20)).eval()

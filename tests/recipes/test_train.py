@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from torchrl_compas.io.checkpoint import non_finite
-from torchrl_compas.training.runs import quality_curve
+from torchrl_compas.report.logs import quality_curve
 
 pytest.importorskip("hydra")
 

@@ -2,18 +2,23 @@
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
+
 import pytest
 import torch
 
 pytest.importorskip("matplotlib")
 
-from torchrl_compas.figures import (  # noqa: E402
+from torchrl_compas.report.figures import (  # noqa: E402
+    Series,
     action_label,
     curves_figure,
     horizon_figure,
+    line_chart_figure,
     rollout_figure,
     save_figure,
     slots_figure,
+    time_to_quality_figure,
 )
 
 
@@ -65,14 +70,118 @@ def test_horizon_figure_names_the_protocol_and_draws_every_model_with_its_copy()
     assert len(hits.lines) == 4 and list(hits.lines[0].get_ydata()) == [0.9, 0.7]
 
 
+def _log(run, tag, text):
+    path = run / "logs" / "scalars" / f"{tag}.csv"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+
+
 def test_curves_figure_reads_the_logged_scalars(tmp_path):
-    scalars = tmp_path / "run" / "logs" / "scalars"
-    scalars.mkdir(parents=True)
-    (scalars / "train").mkdir()
-    (scalars / "train" / "loss_next_tokens.csv").write_text("1,2.0\n2,1.0\n3,0.5\n")
+    _log(tmp_path / "run", "train/loss_next_tokens", "1,2.0\n2,1.0\n3,0.5\n")
     fig = curves_figure([tmp_path / "run"], ["train/loss_next_tokens"])
     line = fig.axes[0].lines[0]
     assert list(line.get_xdata()) == [1, 2, 3] and list(line.get_ydata()) == [2.0, 1.0, 0.5]
+
+
+def test_curves_figure_draws_a_one_point_series_and_skips_a_run_without_the_tag(tmp_path):
+    _log(tmp_path / "a", "val/hits_at_1", "100,0.5\n")  # one validation
+    _log(tmp_path / "a", "train/loss", "1,2.0\n2,1.0\n")
+    _log(tmp_path / "b", "train/loss", "1,3.0\n2,1.5\n")  # b never validated
+    fig = curves_figure([tmp_path / "a", tmp_path / "b"], ["val/hits_at_1", "train/loss"])
+    (point,) = fig.axes[0].lines  # only run a logged val/hits_at_1
+    assert point.get_label() == "a" and point.get_marker() == "o" and list(point.get_ydata()) == [0.5]
+    assert [line.get_label() for line in fig.axes[1].lines] == ["a", "b"]
+    assert all(line.get_marker() in (None, "None", "") for line in fig.axes[1].lines)  # lines of 2 points: no dots
+
+
+def test_curves_figure_names_a_tag_no_run_logged_and_the_logged_ones(tmp_path):
+    _log(tmp_path / "run", "train/loss", "1,2.0\n")
+    _log(tmp_path / "run", "val/hits_at_1", "1,0.5\n")
+    with pytest.raises(ValueError, match=r"No run logged 'val/mrr' .*logged tags: train/loss, val/hits_at_1\."):
+        curves_figure([tmp_path / "run"], ["train/loss", "val/mrr"])
+    with pytest.raises(ValueError, match=r"logged tags: none \(trained with logger=csv\?\)"):
+        curves_figure([tmp_path / "empty"], ["train/loss"])
+
+
+def _svg_texts(path) -> list[str]:
+    return ["".join(t.itertext()) for t in ET.parse(path).iter("{http://www.w3.org/2000/svg}text")]
+
+
+def test_line_chart_svg_is_the_same_bytes_every_time_and_holds_its_text(tmp_path):
+    def chart():
+        series = [Series("model", [0, 1, 2], [0.2, 0.5, 0.7]), Series("copy", [0, 1, 2], [0.1, 0.1, 0.1], dashed=True)]
+        return line_chart_figure(series, title="t & <x>", x_label="minutes", y_label="HITS@1", y_range=(0, 1))
+
+    first = save_figure(chart(), tmp_path / "d" / "a.svg").read_bytes()
+    assert save_figure(chart(), tmp_path / "b.svg").read_bytes() == first  # a new figure, the same file
+    assert b"t &amp; &lt;x&gt;" in first and b"<dc:date>" not in first
+    texts = _svg_texts(tmp_path / "b.svg")
+    assert {"t & <x>", "minutes", "HITS@1", "model", "copy"} <= set(texts)  # title, axes, legend
+    assert {"0.0", "0.2", "1.0"} <= set(texts)  # the y ticks
+
+
+def test_line_chart_ticks_are_round_and_cover_the_range():
+    fig = line_chart_figure([Series("a", [0, 47], [0.0, 1.0])], x_range=(0, 47), y_range=(0, 1))
+    ax = fig.axes[0]
+    assert [t for t in ax.get_xticks() if 0 <= t <= 47] == [0, 10, 20, 30, 40]
+    assert [round(t, 10) for t in ax.get_yticks() if 0 <= t <= 1] == [0, 0.2, 0.4, 0.6, 0.8, 1.0]
+    fig = line_chart_figure([Series("a", [-0.0, 1.0], [-0.0, 1.0])], x_range=(-0.0, 1), y_range=(-0.0, 1))
+    fig.canvas.draw()
+    labels = [t.get_text() for t in fig.axes[0].get_xticklabels()]
+    assert labels[0] == "0.0" and not any(label.startswith(("-0", "\u22120")) for label in labels)  # never "-0"
+
+
+def test_line_chart_points_land_where_their_values_say():
+    fig = line_chart_figure([Series("a", [0, 10], [0.0, 1.0])], x_range=(0, 10), y_range=(0, 1))
+    ax = fig.axes[0]
+    (line,) = ax.lines
+    assert list(line.get_xdata()) == [0, 10] and list(line.get_ydata()) == [0.0, 1.0]
+    (x0, y0), (x1, y1) = ax.transData.transform([(0, 0.0), (10, 1.0)])
+    assert x0 < x1 and y0 < y1  # display y grows upwards: value 1 is drawn above value 0
+    box = ax.get_window_extent()
+    assert (x0, y0, x1, y1) == pytest.approx((box.x0, box.y0, box.x1, box.y1))  # the corners of the plot area
+
+
+def test_line_chart_dashed_series_markers_and_legend():
+    series = [Series("model", [0, 1], [0.2, 0.4]), Series("copy", [0, 1], [0.1, 0.1], dashed=True, markers=False)]
+    fig = line_chart_figure(series, title="t", x_label="minutes", y_label="HITS@1")
+    model, copy = fig.axes[0].lines
+    assert (model.get_linestyle(), model.get_marker()) == ("-", "o")
+    assert copy.get_linestyle() == "--" and copy.get_marker() in (None, "None", "")
+    legend = fig.axes[0].get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["model", "copy"]
+    assert [h.get_linestyle() for h in legend.legend_handles] == ["-", "--"]  # the legend shows the dash too
+    assert (model.get_color(), copy.get_color()) == ("C0", "C1")  # the next colour when none is given
+
+
+def test_a_one_point_series_is_a_marker():
+    fig = line_chart_figure([Series("copy", [3.0], [0.5], dashed=True, markers=False)])
+    (line,) = fig.axes[0].lines
+    assert line.get_marker() == "o" and list(line.get_xdata()) == [3.0]
+
+
+def test_bad_series():
+    with pytest.raises(ValueError, match="2 x values but 1 y values"):
+        Series("s", [0, 1], [0.5])
+    with pytest.raises(ValueError, match="'s' has no points"):
+        Series("s", [], [])
+    with pytest.raises(ValueError, match="at least one series"):
+        line_chart_figure([])
+
+
+def test_time_to_quality_figure_pairs_each_model_with_its_copy():
+    runs = [{"label": "COMPAS", "minutes": [1.0, 4.0], "model": [0.2, 0.9], "copy": [0.5, 0.5]},
+            {"label": "C-SWM", "minutes": [6.0], "model": [0.8], "copy": [0.4]}]  # fmt: skip
+    fig = time_to_quality_figure(runs, 5)
+    ax = fig.axes[0]
+    labels = [line.get_label() for line in ax.lines]
+    assert labels == ["COMPAS", "copy (COMPAS encoder)", "C-SWM", "copy (C-SWM encoder)"]
+    assert [line.get_color() for line in ax.lines] == ["C0", "C0", "C1", "C1"]
+    assert [line.get_linestyle() for line in ax.lines] == ["-", "--", "-", "--"]
+    assert ax.lines[3].get_marker() == "o"  # C-SWM's copy has one point: a marker, not an invisible line
+    assert ax.get_xlim() == pytest.approx((-0.12, 6.12)) and ax.get_ylim() == pytest.approx((-0.02, 1.02))
+    assert (ax.get_title(), ax.get_xlabel(), ax.get_ylabel()) == (
+        "5-step HITS@1 vs training time", "training minutes", "HITS@1 at 5 steps")  # fmt: skip
 
 
 def test_action_labels():
@@ -82,7 +191,7 @@ def test_action_labels():
 
 
 def test_slots_keep_their_index_across_frames_even_when_their_object_moves():
-    from torchrl_compas.figures import match_slots_over_time
+    from torchrl_compas.report.figures import match_slots_over_time
 
     masks = torch.zeros(2, 3, 4)
     masks[0, 0, 0] = masks[0, 1, 1] = masks[0, 2, 2:] = 1.0  # frame 0: slots 0, 1, 2

@@ -4,7 +4,7 @@ import numpy as np
 import torch
 from PIL import Image, ImageSequence
 
-from torchrl_compas.viz import frame_strip, save_gif, save_png
+from torchrl_compas.report.images import frame_strip, save_gif, save_png
 
 
 def _few_colours(t: int, h: int, w: int, seed: int = 0) -> torch.Tensor:

@@ -6,6 +6,12 @@ rendering is offscreen (``torchrl_compas`` sets ``MUJOCO_GL=egl`` unless already
 switches to EGL when mujoco was imported first).
 
 Labels of the per-pixel object map: 0 background (floor, rim), 1-3 fingertips, 4.. cubes.
+
+Besides the gymnasium API, :class:`TriFingerEnv` lets experiments use it as a perfect model:
+:meth:`~TriFingerEnv.get_state` / :meth:`~TriFingerEnv.set_state` save and restore the
+simulation exactly, :meth:`~TriFingerEnv.simulate` steps it as ``step`` does without rendering,
+and :meth:`~TriFingerEnv.frame` renders the current state. :func:`push_goal_frame` is the Push
+frame with the cube at the goal.
 """
 
 from __future__ import annotations
@@ -36,6 +42,8 @@ SUBSTEPS = 10
 FINGER_RGBA = ("0.9 0.15 0.15 1", "0.15 0.75 0.2 1", "0.15 0.35 0.95 1")
 CUBE_RGBA = ("1.0 0.85 0.1 1", "0.85 0.2 0.85 1")
 DEFAULT_GOAL = (0.08, 0.06)
+STATE_KEYS = ("time", "qpos", "qvel", "act", "ctrl", "qacc_warmstart")
+"""The arrays of :meth:`TriFingerEnv.get_state`."""
 
 
 def _scene_xml(n_cubes: int, wall_segments: int = 24) -> str:
@@ -208,12 +216,117 @@ class TriFingerEnv(_GymBase):
             }
         )
 
-    # --------------------------------------------------------------------------------- helpers
-    def _targets_from_action(self, action: np.ndarray) -> np.ndarray:
+    # ----------------------------------------------------------------------- actions and state
+    def targets_from_action(self, action: np.ndarray) -> np.ndarray:
+        """The fingertip targets ``float64 [9]`` (metres, three (x, y, z)) that ``step`` and
+        :meth:`simulate` set for ``action [9]`` (clipped to ``[-1, 1]``): in absolute mode the
+        action box mapped onto the targets' box, in delta mode the current targets plus
+        ``action * delta_scale``, clipped to the box."""
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(9), -1.0, 1.0)
         if self.action_mode == "delta":
             return np.clip(self.data.ctrl + a * self.delta_scale, self._ctrl_lo, self._ctrl_hi)
         return self._ctrl_lo + (a + 1.0) * 0.5 * (self._ctrl_hi - self._ctrl_lo)
+
+    def action_of_targets(self, targets: np.ndarray | None = None) -> np.ndarray:
+        """The absolute-mode action ``float64 [9]`` whose targets are ``targets [9]`` (metres;
+        default: the current ones), the inverse of :meth:`targets_from_action` in absolute mode
+        (not clipped: targets outside the box give actions outside ``[-1, 1]``)."""
+        t = self.data.ctrl if targets is None else np.asarray(targets, dtype=np.float64).reshape(9)
+        return 2 * (t - self._ctrl_lo) / (self._ctrl_hi - self._ctrl_lo) - 1
+
+    @property
+    def target_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The fingertip targets' box: copies of its low and high corners, each ``float64 [9]``."""
+        return self._ctrl_lo.copy(), self._ctrl_hi.copy()
+
+    def object_poses(self) -> np.ndarray:
+        """The cubes' poses ``float64 [C, 7]`` (position, quaternion wxyz), copied from the state
+        (the observation's ``object_poses`` in float32)."""
+        return np.stack([self.data.qpos[a : a + 7] for a in self._cube_qpos])
+
+    def fingertip_positions(self) -> np.ndarray:
+        """The fingertips' positions ``float64 [3, 3]``, copied from the state (the observation's
+        ``fingertip_positions`` in float32)."""
+        return self.data.qpos[self._finger_qpos].reshape(3, 3)
+
+    def place_cube(self, xy: np.ndarray, index: int = 0) -> None:
+        """Move cube ``index``'s centre to ``xy [2]`` (metres, its height and orientation kept)
+        and recompute the derived quantities (``mj_forward``); velocities are kept."""
+        if not 0 <= index < self.n_cubes:
+            raise ValueError(f"index must lie in [0, {self.n_cubes}) for TriFinger {self.task}; got {index}.")
+        adr = self._cube_qpos[index]
+        self.data.qpos[adr : adr + 2] = np.asarray(xy, dtype=np.float64).reshape(2)
+        self._mujoco.mj_forward(self.model, self.data)
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Copies of everything :meth:`set_state` needs to resume the simulation exactly:
+        ``time [1]``, ``qpos [16 | 23]``, ``qvel [15 | 21]`` (Push | Stack), ``act [0]`` (the
+        actuators have no internal state), ``ctrl [9]`` (the fingertip targets) and
+        ``qacc_warmstart`` (``qvel``'s shape; the constraint solver starts from it, so a restored
+        step is bitwise the one it would have been)."""
+        d = self.data
+        return {
+            "time": np.array([d.time]),
+            "qpos": d.qpos.copy(),
+            "qvel": d.qvel.copy(),
+            "act": d.act.copy(),
+            "ctrl": d.ctrl.copy(),
+            "qacc_warmstart": d.qacc_warmstart.copy(),
+        }
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore a :meth:`get_state` of this env (or of one with the same task) and recompute
+        the derived quantities (``mj_forward``); the next :meth:`simulate` or ``step`` continues
+        from it exactly."""
+        d = self.data
+        missing = [k for k in STATE_KEYS if k not in state]
+        if missing:
+            raise KeyError(f"set_state needs the keys {STATE_KEYS} of get_state(); {missing} missing.")
+        targets = {"time": np.empty(1), "qpos": d.qpos, "qvel": d.qvel, "act": d.act, "ctrl": d.ctrl,
+                   "qacc_warmstart": d.qacc_warmstart}  # fmt: skip
+        for key, target in targets.items():
+            value = np.asarray(state[key], dtype=np.float64)
+            if value.shape != target.shape:
+                raise ValueError(
+                    f"set_state: {key} must have shape {target.shape} (TriFinger {self.task}); got "
+                    f"{value.shape}. Pass a get_state() of an env with the same task."
+                )
+        d.time = float(np.asarray(state["time"]).reshape(-1)[0])
+        for key in ("qpos", "qvel", "act", "ctrl", "qacc_warmstart"):
+            targets[key][:] = state[key]
+        self._mujoco.mj_forward(self.model, d)
+
+    def simulate(self, action: np.ndarray) -> float:
+        """One env step without rendering: set the targets of ``action [9]``
+        (:meth:`targets_from_action`), advance ``SUBSTEPS * action_repeat`` physics steps and
+        return the reward (:meth:`reward`). ``step`` is this plus the observation."""
+        self.data.ctrl[:] = self.targets_from_action(action)
+        self._mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS * self.action_repeat)
+        return self.reward()
+
+    def reward(self) -> float:
+        """The current state's reward: Push, minus the cube-to-goal distance in the plane (m);
+        Stack, the height of the highest cube's centre above resting height (m)."""
+        poses = [self.data.qpos[a : a + 3] for a in self._cube_qpos]
+        if self.task == "push":
+            return -float(np.linalg.norm(poses[0][:2] - self.goal))
+        return float(max(p[2] for p in poses) - CUBE_HALF)
+
+    _reward = reward  # the private name, for callers from before the public one
+
+    def frame(self) -> np.ndarray:
+        """The current state rendered by the fixed camera: ``uint8 [3, S, S]`` (no label pass).
+
+        It draws the positions MuJoCo last computed: after ``step`` or :meth:`simulate` those of the
+        last physics substep's start (``mj_step`` computes them before it integrates; the
+        observations have always been drawn so), after ``reset``, :meth:`set_state` or
+        :meth:`place_cube` those of the state itself."""
+        if self._renderer is None:
+            self._renderer = self._make_renderer()
+        self._renderer.update_scene(self.data, camera="main")
+        return self._renderer.render().transpose(2, 0, 1).copy()
+
+    # --------------------------------------------------------------------------------- helpers
 
     def _make_renderer(self):
         from mujoco.rendering.classic import gl_context
@@ -234,13 +347,11 @@ class TriFingerEnv(_GymBase):
         return self._mujoco.Renderer(self.model, self.image_size, self.image_size)
 
     def _render(self) -> tuple[np.ndarray, np.ndarray | None]:
-        if self._renderer is None:
-            self._renderer = self._make_renderer()
-        r = self._renderer
-        r.update_scene(self.data, camera="main")
-        rgb = r.render().transpose(2, 0, 1).copy()
+        """``pixels uint8 [3, S, S]`` and, with ``labels=True``, the label map ``uint8 [S, S]``."""
+        rgb = self.frame()
         labels = None
         if self.with_labels:
+            r = self._renderer
             r.enable_segmentation_rendering()
             r.update_scene(self.data, camera="main")
             seg = r.render()
@@ -253,15 +364,9 @@ class TriFingerEnv(_GymBase):
         rgb, labels = self._render()
         if labels is None:
             labels = np.zeros(rgb.shape[1:], dtype=np.uint8)
-        poses = np.stack([self.data.qpos[a : a + 7] for a in self._cube_qpos]).astype(np.float32)
-        fingers = self.data.qpos[self._finger_qpos].reshape(3, 3).astype(np.float32)
+        poses = self.object_poses().astype(np.float32)
+        fingers = self.fingertip_positions().astype(np.float32)
         return {"pixels": rgb, "labels": labels, "object_poses": poses, "fingertip_positions": fingers}
-
-    def _reward(self) -> float:
-        poses = [self.data.qpos[a : a + 3] for a in self._cube_qpos]
-        if self.task == "push":
-            return -float(np.linalg.norm(poses[0][:2] - self.goal))
-        return float(max(p[2] for p in poses) - CUBE_HALF)
 
     def _place(self, rng: np.random.Generator) -> None:
         qpos = self.data.qpos
@@ -298,9 +403,8 @@ class TriFingerEnv(_GymBase):
         return self._obs(), {}
 
     def step(self, action):
-        self.data.ctrl[:] = self._targets_from_action(action)
-        self._mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS * self.action_repeat)
-        return self._obs(), self._reward(), False, False, {}
+        reward = self.simulate(action)
+        return self._obs(), reward, False, False, {}
 
     def render(self):
         return self._render()[0].transpose(1, 2, 0)
@@ -309,6 +413,19 @@ class TriFingerEnv(_GymBase):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def push_goal_frame(image_size: int, goal: tuple[float, float] = DEFAULT_GOAL, seed: int = 0) -> np.ndarray:
+    """The Push frame ``uint8 [3, S, S]`` (``S = image_size``) of what the task asks for: the
+    scene of ``reset(seed=seed)`` with the cube's centre moved to ``goal`` (the fingertips where
+    the reset put them), rendered without a physics step."""
+    env = TriFingerEnv("push", image_size=image_size, goal=goal, labels=False)
+    try:
+        env.reset(seed=seed)
+        env.place_cube(env.goal)
+        return env.frame()
+    finally:
+        env.close()
 
 
 ENV_IDS = {"push": "TriFingerPush-v0", "stack": "TriFingerStack-v0"}

@@ -17,15 +17,13 @@ Dimensions: B batch, M memory length, N tokens per frame, W width, H heads, hd =
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from torchrl_compas.models.attention import attention
-
-if TYPE_CHECKING:
-    from torchrl_compas.models.transformer import ActionSlotTransformer, Block, CrossAttention
 
 
 class KVCache:
@@ -57,9 +55,10 @@ class KVCache:
 
 
 def fold_cross_attention(
-    cross_attn: CrossAttention, memory: torch.Tensor
+    cross_attn: nn.Module, memory: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Fold a cross-attention's query and output projections into the memory.
+    """Fold a cross-attention's (``models.transformer.CrossAttention``) query and output projections
+    into the memory.
 
     With ``q_h = x Wq_h^T + bq_h``, the scores of head h are ``x (s Wq_h^T k_h^T) + s bq_h k_h^T``
     and the output is ``sum_h attn_h (v_h Wp_h^T) + bp``: per position that is two ``bmm`` and a
@@ -109,8 +108,9 @@ class DecodeLayer(NamedTuple):
     """The submodules of :class:`Block` this layout reads (a test compares it with the block's)."""
 
     @classmethod
-    def from_block(cls, block: Block, memory: torch.Tensor) -> DecodeLayer:
-        """``block``'s parameters laid out for :func:`decode_position`, for one ``memory [B, M, W]``."""
+    def from_block(cls, block: nn.Module, memory: torch.Tensor) -> DecodeLayer:
+        """``block``'s (a ``models.transformer.Block``) parameters laid out for :func:`decode_position`,
+        for one ``memory [B, M, W]``."""
         sa, ca, mlp = block.self_attn, block.cross_attn, block.mlp
         score_weight, score_bias, values = fold_cross_attention(ca, memory)
         return cls(
@@ -187,7 +187,7 @@ def compiled_decode_step():
 
 
 def generate_cached(
-    model: ActionSlotTransformer,
+    model: nn.Module,
     memory: torch.Tensor,
     pick: Callable[[torch.Tensor], torch.Tensor],
     *,
@@ -198,7 +198,8 @@ def generate_cached(
     with preallocated self-attention keys/values and the cross-attention folded once per frame.
 
     Args:
-        model: the transformer (its blocks, embeddings, final norm and head are read).
+        model: the :class:`~torchrl_compas.models.transformer.ActionSlotTransformer` (its blocks,
+            embeddings, final norm and head are read).
         memory: from :meth:`ActionSlotTransformer.memory`.
         pick: the next token ``[B]`` from the logits ``[B, V]`` (argmax or a sample).
         compile: run each step through :func:`compiled_decode_step`.

@@ -10,7 +10,9 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
+from tqdm.auto import tqdm
 
 
 class TimedPolicy(TensorDictModuleBase):
@@ -46,8 +48,6 @@ def control(
     Returns ``{"returns": [...], "final_rewards": [...], "return": (mean, std),
     "final_reward": (mean, std), "actions_per_s": policy calls per second of policy time}``.
     """
-    from torchrl.collectors import Collector
-
     timed = TimedPolicy(policy) if policy is not None else None
     torch.manual_seed(seed)  # the random policy
     collector = Collector(
@@ -65,8 +65,6 @@ def control(
     returns, finals = [], []
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=episodes, desc="control episodes", unit="ep", dynamic_ncols=True)
     t0 = time.perf_counter()
     try:

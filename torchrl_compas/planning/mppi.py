@@ -146,7 +146,7 @@ class ReturnCEMPlanner(ReturnMPPIPlanner):
     generator, ``init_std``, ``min_std``, ``warm_start``), but each refinement moves the Gaussian
     to the mean and std of the ``top_k`` candidates by return (the elites).
 
-    TorchRL's ``CEMPlanner`` (which ``recipes/plan.py`` uses by default) starts every call at mean
+    TorchRL's ``CEMPlanner`` (which ``recipes/plan.py push`` uses by default) starts every call at mean
     0 and std 1 over the whole action box; this one can start at the previous plan with a small
     std (``warm_start=True, init_std=0.2``), so that its candidates stay near the motion being
     carried out.

@@ -18,6 +18,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import step_mdp
+from tqdm.auto import tqdm
 
 from torchrl_compas import keys as K
 from torchrl_compas.envs.shapes import START_POSITIONS, Shapes2DEnv, shortest_moves
@@ -125,8 +126,6 @@ def goal_reaching(
     gen = torch.Generator().manual_seed(int(seed))
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=len(tasks), desc="goal episodes", unit="ep", dynamic_ncols=True)
     wins, steps, actions = [], [], 0
     t0 = time.perf_counter()

@@ -1,15 +1,16 @@
-"""Confidence intervals for control results: a mean over episodes, and a success rate."""
+"""Confidence intervals for control results: a mean over episodes, and a success rate (scipy's)."""
 
 from __future__ import annotations
 
-import math
 import statistics
 from collections.abc import Sequence
+
+from scipy import stats
 
 
 def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
     """``(mean, low, high)``: the mean and its Student-t confidence interval at ``level``
-    (a single value: an interval of zero width).
+    (a single value, or values all equal: an interval of zero width).
 
     Examples:
         >>> [round(v, 3) for v in mean_ci([1.0, 2.0, 3.0])]
@@ -20,9 +21,7 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float,
     m = statistics.fmean(values)
     if len(values) < 2:
         return m, m, m
-    from scipy.stats import t
-
-    half = float(t.ppf(0.5 + level / 2, len(values) - 1)) * statistics.stdev(values) / math.sqrt(len(values))
+    half = float(stats.t.ppf(0.5 + level / 2, len(values) - 1) * stats.sem(values))
     return m, m - half, m + half
 
 
@@ -35,11 +34,5 @@ def wilson_ci(successes: int, trials: int, level: float = 0.95) -> tuple[float, 
     """
     if trials < 1 or not 0 <= successes <= trials:
         raise ValueError(f"wilson_ci needs 0 <= successes <= trials and trials >= 1; got {successes}, {trials}.")
-    from scipy.stats import norm
-
-    z = float(norm.ppf(0.5 + level / 2))
-    p = successes / trials
-    denom = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return p, max(0.0, centre - half), min(1.0, centre + half)
+    ci = stats.binomtest(successes, trials).proportion_ci(confidence_level=level, method="wilson")
+    return successes / trials, float(ci.low), float(ci.high)

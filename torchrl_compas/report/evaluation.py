@@ -1,11 +1,20 @@
-"""Paper-style tables (Tables 1-3) from :func:`~torchrl_compas.metrics.evaluate` results."""
+"""What an evaluation writes: paper-style tables (Tables 1-3) from
+:func:`~torchrl_compas.metrics.evaluate` results, ``metrics.json``, ``report.md`` and its pictures."""
 
 from __future__ import annotations
 
+import json
 import statistics
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
+from tensordict import TensorDict
+
+from torchrl_compas import keys as K
+from torchrl_compas.metrics.diagnostics import collapse_warnings
+from torchrl_compas.report import figures
+from torchrl_compas.report.images import rollout_image, save_gif, save_png, slot_masks_image
 
 if TYPE_CHECKING:
     from torchrl_compas.protocol import SlotWorldModel
@@ -144,7 +153,6 @@ def comparison_table(results: dict[str, dict[str, Any]], title: str) -> str:
 def diagnostics_table(diagnostics: dict[str, Any]) -> list[str]:
     """Report lines: the collapse diagnostics (:func:`~torchrl_compas.metrics.diagnostics.diagnose`)
     and the warnings they raise."""
-    from torchrl_compas.metrics.diagnostics import collapse_warnings
 
     rows = [f"| {name} | {value:.4g} |" for name, value in diagnostics.items() if not isinstance(value, tuple)]
     warnings = collapse_warnings(diagnostics)
@@ -160,7 +168,6 @@ def _fmt_small(value) -> str:
 
 
 def _jsonable(result: dict[str, Any]) -> dict[str, Any]:
-    import json
 
     return json.loads(json.dumps(result, default=float))
 
@@ -199,8 +206,6 @@ def protocol_folder(protocol: dict[str, Any]) -> str:
 def read_metrics(path) -> dict[str, Any]:
     """A ``metrics.json`` as :func:`~torchrl_compas.metrics.evaluate` returned it (JSON stores the
     horizons as strings; they come back as ints)."""
-    import json
-    from pathlib import Path
 
     result = json.loads(Path(path).read_text())
     for name in ("model", "copy"):
@@ -220,9 +225,6 @@ def episode_pictures(world_model: SlotWorldModel, dataset, steps: int = 10) -> d
         in [0, 1]) and ``side_by_side`` (real beside predicted, uint8 ``[T, 3, H, 2W]``), with
         ``T = min(steps, episode length - 1)``.
     """
-    from tensordict import TensorDict
-
-    from torchrl_compas import keys as K
 
     ep = dataset.episode(0)
     steps = min(steps, dataset.steps - 1)
@@ -252,11 +254,6 @@ def write_evaluation(
 ) -> dict:
     """Write ``metrics.json``, ``report.md`` and (given the model and data) the figures
     ``slot_masks.png`` and ``rollout.png`` into ``run_dir``. Returns the written paths."""
-    import json
-    from pathlib import Path
-
-    from torchrl_compas import figures
-    from torchrl_compas.viz import rollout_image, save_gif, save_png, slot_masks_image
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

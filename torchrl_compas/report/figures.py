@@ -7,14 +7,20 @@
 - :func:`horizon_figure`: HITS@1 and MRR against the horizon for every model and its copy
   baseline, the protocol in the title;
 - :func:`curves_figure`: scalars logged by training runs (``RUN/logs/scalars/TAG.csv``) against
-  the step.
+  the step;
+- :func:`line_chart_figure`: lines of :class:`Series` (solid or dashed, with or without markers)
+  with a legend beside the plot; :func:`time_to_quality_figure` draws HITS@1 against training
+  minutes with it (``docs/time_to_quality_h*.svg``).
 
-Every function returns a ``matplotlib.figure.Figure``; :func:`save_figure` writes it and closes it.
+Every function returns a ``matplotlib.figure.Figure``; :func:`save_figure` writes it and closes it
+(an SVG is the same bytes for the same figure, run after run).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import importlib.util
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +28,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from torchrl_compas.metrics.pixels import fg_ari, mse
+from torchrl_compas.report.logs import read_scalars
 
 SLOT_COLOURS = [
     (0.90, 0.10, 0.29), (0.24, 0.71, 0.29), (0.26, 0.39, 0.85), (1.00, 0.88, 0.10), (0.57, 0.12, 0.71),
@@ -29,13 +36,15 @@ SLOT_COLOURS = [
 ]  # fmt: skip
 """One colour per slot index (Sasha Trubetskoy's distinct colours)."""
 
+SVG_RC = {"svg.hashsalt": "torchrl_compas", "svg.fonttype": "none"}
+"""rcParams :func:`save_figure` writes SVGs under: element ids from a fixed salt (not a random one),
+text as ``<text>`` (searchable, small) rather than glyph paths."""
+
 _ARROWS = "↑→↓←"  # Shapes directions: up, right, down, left (envs/shapes.py DIRECTIONS)
 
 
 def available() -> bool:
     """Whether matplotlib is installed (the figures are skipped without it)."""
-    import importlib.util
-
     return importlib.util.find_spec("matplotlib") is not None
 
 
@@ -282,20 +291,31 @@ def _mean(per_horizon: dict, h: int, metric: str) -> float:
 
 def curves_figure(run_dirs: Sequence[str | Path], tags: Sequence[str], *, names: Sequence[str] | None = None) -> Any:
     """The logged scalars ``tags`` (e.g. ``"train/loss_next_tokens"``) of each run against the step,
-    one panel per tag (``recipes/plot.py``)."""
-    from torchrl_compas.training.runs import read_scalars
+    one panel per tag (``recipes/plot.py curves``). A run that did not log a tag is left out of its
+    panel; a series of one point is drawn as a marker.
 
+    Raises:
+        ValueError: a tag that none of the runs logged (the message lists the tags they did log).
+    """
+    logged = {Path(run): _logged_tags(run) for run in run_dirs}
+    missing = [tag for tag in tags if not any(tag in run_tags for run_tags in logged.values())]
+    if missing:
+        found = sorted(set().union(*logged.values()))
+        raise ValueError(
+            f"No run logged {', '.join(map(repr, missing))} (runs: {', '.join(str(r) for r in logged)}); "
+            f"logged tags: {', '.join(found) if found else 'none (trained with logger=csv?)'}. Pick tags from those."
+        )
     plt = _plt()
     fig, axes = plt.subplots(1, len(tags), figsize=(4.2 * len(tags), 3.3), squeeze=False)
     names = list(names) if names is not None else [Path(r).name for r in run_dirs]
     for ax, tag in zip(axes[0], tags, strict=True):
         for run, name in zip(run_dirs, names, strict=True):
-            try:
-                points = read_scalars(run, tag)
-            except FileNotFoundError:  # a run that did not log this tag
+            if tag not in logged[Path(run)]:  # a run that did not log this tag
                 continue
+            points = read_scalars(run, tag)
             if points:
-                ax.plot([s for s, _ in points], [v for _, v in points], label=name)
+                marker = "o" if len(points) == 1 else None  # one point: no line to see
+                ax.plot([s for s, _ in points], [v for _, v in points], marker=marker, label=name)
         ax.set_title(tag, fontsize=9)
         ax.set_xlabel("step")
         ax.grid(alpha=0.3)
@@ -306,11 +326,119 @@ def curves_figure(run_dirs: Sequence[str | Path], tags: Sequence[str], *, names:
     return fig
 
 
+def _logged_tags(run_dir: str | Path) -> set[str]:
+    """The scalar tags of a run's CSV log: ``RUN/logs/scalars/train/loss.csv`` -> ``"train/loss"``."""
+    root = Path(run_dir) / "logs" / "scalars"
+    return {p.relative_to(root).with_suffix("").as_posix() for p in root.rglob("*.csv")} if root.is_dir() else set()
+
+
+@dataclass
+class Series:
+    """One line of a :func:`line_chart_figure`.
+
+    Args:
+        label: the legend entry.
+        x, y: the points ``[P]`` each, in order of ``x``.
+        color: a matplotlib colour (None: ``"C{i}"`` for the i-th series).
+        dashed: draw a dashed line (e.g. a baseline).
+        markers: draw a dot at every point (a series of one point always gets its dot).
+    """
+
+    label: str
+    x: Sequence[float]
+    y: Sequence[float]
+    color: str | None = None
+    dashed: bool = False
+    markers: bool = True
+
+    def __post_init__(self) -> None:
+        if len(self.x) != len(self.y):
+            raise ValueError(f"Series {self.label!r}: {len(self.x)} x values but {len(self.y)} y values.")
+        if not len(self.x):
+            raise ValueError(f"Series {self.label!r} has no points.")
+
+
+def line_chart_figure(
+    series: Sequence[Series],
+    *,
+    title: str = "",
+    x_label: str = "",
+    y_label: str = "",
+    x_range: tuple[float, float] | None = None,
+    y_range: tuple[float, float] | None = None,
+) -> Any:
+    """A line chart of ``series`` with a grid, axis labels and the legend beside the plot.
+
+    Args:
+        series: the lines, drawn in order; at least one.
+        title, x_label, y_label: text above the plot and on the axes.
+        x_range, y_range: fixed ``(low, high)`` of an axis (None: the data's range).
+
+    Examples:
+        >>> fig = line_chart_figure([Series("model", [0, 1, 2], [0.1, 0.5, 0.7])], y_range=(0, 1))
+        >>> [line.get_label() for line in fig.axes[0].lines], [float(y) for y in fig.axes[0].get_ylim()]
+        (['model'], [0.0, 1.0])
+    """
+    if not series:
+        raise ValueError("line_chart_figure needs at least one series.")
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for i, s in enumerate(series):
+        ax.plot(list(s.x), list(s.y), color=s.color or f"C{i % 10}", linewidth=2, linestyle="--" if s.dashed else "-",
+                marker="o" if s.markers or len(s.x) == 1 else None, markersize=4, label=s.label)  # fmt: skip
+    if x_range is not None:
+        ax.set_xlim(*x_range)
+    if y_range is not None:
+        ax.set_ylim(*y_range)
+    ax.set_title(title, fontsize=11)
+    ax.set_xlabel(x_label)
+    ax.set_ylabel(y_label)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def time_to_quality_figure(runs: Sequence[Mapping[str, Any]], horizon: int, *, title: str = "") -> Any:
+    """HITS@1 at ``horizon`` against training minutes: per run, its model solid with markers and its
+    copy baseline dashed, in the same colour; x from 0 to the longest run, y from 0 to 1 (each with a
+    2% margin).
+
+    Args:
+        runs: one ``{"label", "minutes": [P], "model": [P], "copy": [P]}`` per run: a legend name and
+            a :func:`~torchrl_compas.training.runs.quality_curve` (what ``recipes/plot.py quality``
+            saves as JSON).
+        horizon: the prediction horizon, for the axis label and the default title.
+        title: figure title (default ``"{horizon}-step HITS@1 vs training time"``).
+
+    Examples:
+        >>> run = {"label": "COMPAS", "minutes": [1.0, 2.0], "model": [0.5, 0.9], "copy": [0.4, 0.4]}
+        >>> [line.get_label() for line in time_to_quality_figure([run], 5).axes[0].lines]
+        ['COMPAS', 'copy (COMPAS encoder)']
+    """
+    series = []
+    for i, run in enumerate(runs):
+        color, label = f"C{i % 10}", run["label"]
+        series.append(Series(label, run["minutes"], run["model"], color=color))
+        series.append(Series(f"copy ({label} encoder)", run["minutes"], run["copy"], color=color, dashed=True,
+                             markers=False))  # fmt: skip
+    longest = max((max(s.x) for s in series), default=0.0) or 1.0
+    # 2% beyond 0 .. 1 and 0 .. longest: the markers on the edges are drawn whole
+    return line_chart_figure(series, title=title or f"{horizon}-step HITS@1 vs training time",
+                             x_label="training minutes", y_label=f"HITS@1 at {horizon} steps", y_range=(-0.02, 1.02),
+                             x_range=(-0.02 * longest, 1.02 * longest))  # fmt: skip
+
+
 def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
-    """Write ``fig`` as PNG (or the format of ``path``'s suffix) and close it."""
+    """Write ``fig`` as PNG (or the format of ``path``'s suffix) and close it. An ``.svg`` is
+    written under :data:`SVG_RC` without a date: the same figure gives the same bytes."""
     plt = _plt()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    if path.suffix.lower() == ".svg":
+        with plt.rc_context(SVG_RC):
+            fig.savefig(path, bbox_inches="tight", metadata={"Date": None})
+    else:
+        fig.savefig(path, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return path

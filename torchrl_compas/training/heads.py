@@ -25,6 +25,7 @@ from tensordict import TensorDict
 from tqdm.auto import tqdm
 
 from torchrl_compas.data.dataset import COMPASDataset, to_transitions
+from torchrl_compas.training.loop import optimizer_step
 
 
 @torch.no_grad()
@@ -144,10 +145,7 @@ def _fit(world_model, batch_loss, *, steps: int, lr: float, seed: int, progress:
     with torch.enable_grad():
         for _ in range(steps):
             loss, losses = batch_loss(gen)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
+            optimizer_step(loss, opt, sched)
             if bar is not None:
                 bar.update(1)
     if bar is not None:

@@ -13,13 +13,13 @@ from torchrl.record.loggers.csv import CSVLogger
 
 from torchrl_compas.baselines import CSWMLoss, make_cswm_world_model
 from torchrl_compas.data import COMPASDataset
-from torchrl_compas.metrics.report import episode_pictures
 from torchrl_compas.modules import COMPASWorldModel, make_compas_world_model
 from torchrl_compas.objectives import COMPASLoss
 from torchrl_compas.protocol import SlotWorldModel
+from torchrl_compas.report.evaluation import episode_pictures
+from torchrl_compas.report.images import slot_masks_image
 from torchrl_compas.training.config import check_logger_backend, cswm_config, is_cswm, model_config, reward_coef
 from torchrl_compas.training.schedules import LR_SCHEDULES, linear_warmup
-from torchrl_compas.viz import slot_masks_image
 
 
 def action_spec_of(dataset: COMPASDataset):
@@ -114,14 +114,6 @@ def make_optimizer(
     return optimizer, scheduler
 
 
-def step_losses(loss_fn, batch, dvae_only: bool = False) -> tuple[Any, torch.Tensor]:
-    """``(terms, total)`` of one training step: the loss's output tensordict and the sum of its
-    ``loss_*`` terms. ``dvae_only`` (a dVAE warm start) takes the tokenizer's terms alone
-    (``COMPASLoss.tokenizer_losses``), so the slots never see unsettled tokens."""
-    out = loss_fn.tokenizer_losses(batch) if dvae_only else loss_fn(batch)
-    return out, sum(v for k, v in out.items() if k.startswith("loss_"))
-
-
 def native_bf16(device: torch.device | str = "cpu") -> bool:
     """Whether bf16 autocast runs natively on ``device``: always on CUDA; on CPU only with
     AVX512-BF16 or AMX. Elsewhere (e.g. an AVX2-only AMD EPYC) oneDNN emulates bf16, and a training
@@ -130,13 +122,6 @@ def native_bf16(device: torch.device | str = "cpu") -> bool:
     if device.type != "cpu":
         return True
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
-
-
-def clip_grad_norm_per_group(optimizer: torch.optim.Optimizer, max_norm: float) -> None:
-    """Clip the gradient norm of each parameter group on its own: one global norm would let the
-    token losses' gradients shrink the dVAE's steps, which the paper trains from L_rec alone."""
-    for group in optimizer.param_groups:
-        torch.nn.utils.clip_grad_norm_(group["params"], max_norm)
 
 
 def step_seed(seed: int, step: int, stream: int = 0) -> int:
@@ -184,7 +169,7 @@ def make_logger(backend: str, run_dir: str, project: str):
 def validation_media(world_model: SlotWorldModel, dataset: COMPASDataset, steps: int = 10) -> dict[str, torch.Tensor]:
     """What each validation logs with ``logger.log_video`` (``uint8 [1, T, 3, H, W]``, TorchRL's
     video layout; its loggers have no image call, so a still is a one-frame video), from
-    :func:`~torchrl_compas.metrics.report.episode_pictures` in eval mode with a fixed slot init:
+    :func:`~torchrl_compas.report.evaluation.episode_pictures` in eval mode with a fixed slot init:
 
     - ``"val/rollout"``: eval episode 0, real frame beside the predicted one, for ``steps`` steps
       (models that predict frames);
