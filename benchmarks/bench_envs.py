@@ -23,6 +23,7 @@ import numpy as np
 
 from torchrl_compas.data import collect_dataset
 from torchrl_compas.envs import ENV_NAMES
+from torchrl_compas.envs.trifinger import TriFingerEnv
 
 
 def folder_bytes(path: Path) -> int:
@@ -54,8 +55,6 @@ def bench_collect(env: str, frames: int, workers: int, steps: int = 100) -> dict
 
 
 def bench_trifinger_render(task: str, labels: bool, steps: int = 300, reps: int = 3) -> float:
-    from torchrl_compas.envs.trifinger import TriFingerEnv
-
     env = TriFingerEnv(task, labels=labels)
     env.reset(seed=0)
     rng = np.random.default_rng(0)

@@ -20,6 +20,8 @@ import argparse
 import shutil
 from pathlib import Path
 
+from tqdm.auto import tqdm
+
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
 from torchrl_compas.pretrained import CARD, from_checkpoint, save_pretrained
 from torchrl_compas.report import markdown_table
@@ -81,8 +83,6 @@ def main() -> None:
     checkpoint = args.run / LATEST
     if not checkpoint.is_file():
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
-    from tqdm.auto import tqdm
-
     figures = [name for name in (*FIGURES, "config.yaml") if (args.run / name).is_file()]
     with tqdm(total=3 + len(figures), desc="export", unit="file", dynamic_ncols=True) as bar:
         bar.set_postfix_str("reading the checkpoint")

@@ -23,6 +23,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
 
 from torchrl_compas.data import collect_dataset, load_dataset, split_seed
 from torchrl_compas.data.collect import collection_setup
@@ -231,8 +232,6 @@ def main(cfg: DictConfig) -> None:
             log.write(line + "\n")
 
     if ctx.is_main and cfg.progress:
-        from tqdm.auto import tqdm
-
         bar = tqdm(total=total_steps, initial=step, desc=f"train {cfg.env.name}", dynamic_ncols=True)
     autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
     if cfg.precision == "bf16" and not native_bf16(device):
@@ -407,12 +406,10 @@ def main(cfg: DictConfig) -> None:
             say(markdown_table(result, title=title, model_name=MODEL_NAMES[cfg.model.preset]))
             say(f"report: {paths['report']}")
         if cfg.logger.backend == "csv" and figures.available():
-            from torchrl_compas.report.figures import curves_figure, save_figure
-
             tags = ["train/loss_transition", "train/loss_negative"] if cswm else ["train/loss_reconstruction",
                                                                                   "train/loss_next_tokens"]  # fmt: skip
             tags += ["val/hits_at_1"] if v.every > 0 else []
-            say(f"curves: {save_figure(curves_figure([run_dir], tags), run_dir / 'curves.png')}")
+            say(f"curves: {figures.save_figure(figures.curves_figure([run_dir], tags), run_dir / 'curves.png')}")
     cleanup()
 
 

@@ -5,10 +5,11 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import OneHot
+from torchrl.data import Bounded, OneHot
 
 from tests.conftest import make_batch
-from torchrl_compas import COMPASLoss
+from torchrl_compas import COMPASLoss, make_compas_world_model
+from torchrl_compas.config import SlotEncoderConfig
 
 
 def _loss(world_model, td):
@@ -117,9 +118,6 @@ def test_a_one_hot_model_takes_one_hot_actions_only(world_model, cfg, make, what
 
 
 def test_nan_actions_are_refused_even_for_continuous_models(cfg):
-    from torchrl.data import Bounded
-
-    from torchrl_compas import make_compas_world_model
 
     wm = make_compas_world_model(cfg, Bounded(-1, 1, shape=(6,)))
     td = make_batch(cfg, discrete=False)
@@ -147,7 +145,6 @@ def test_token_ids_outside_the_vocabulary(world_model, cfg):
 
 
 def test_reward_of_the_wrong_shape(cfg):
-    from torchrl_compas import make_compas_world_model
 
     wm = make_compas_world_model(cfg, OneHot(6))
     td = make_batch(cfg)
@@ -159,8 +156,6 @@ def test_reward_of_the_wrong_shape(cfg):
 
 
 def test_degenerate_settings(world_model, cfg):
-    from torchrl_compas import make_compas_world_model
-    from torchrl_compas.config import SlotEncoderConfig
 
     with pytest.raises(ValueError, match=r"next_tokens_coef must be a finite number >= 0; got inf"):
         COMPASLoss(world_model, next_tokens_coef=float("inf"))

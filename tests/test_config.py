@@ -1,11 +1,12 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import get_args, get_type_hints
 
 import pytest
 
 from torchrl_compas import COMPASConfig, TokenizerConfig, TransformerConfig
-from torchrl_compas.config import DynamicsConfig, SlotEncoderConfig
+from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS, DynamicsConfig, SlotEncoderConfig
 
 
 def test_paper_pong_matches_tables():
@@ -46,9 +47,6 @@ def test_dict_round_trip_and_unknown_field():
 
 
 def test_fixed_choices_are_literals_checked_at_construction():
-    from typing import get_args, get_type_hints
-
-    from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS
 
     assert get_args(get_type_hints(SlotEncoderConfig)["init"]) == SLOT_INITS == ("gaussian", "learned", "farthest")
     assert get_args(get_type_hints(DynamicsConfig)["kind"]) == DYNAMICS_KINDS == ("tokens", "slots")

@@ -9,10 +9,13 @@ from tensordict import TensorDict
 from torchrl.data import OneHot
 
 from torchrl_compas import COMPASConfig, COMPASKeys, make_compas_world_model
-from torchrl_compas.config import TokenizerConfig
+from torchrl_compas.config import DynamicsConfig, TokenizerConfig
 from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.envs.shapes import COLORS, GRID, Shapes2DEnv
 from torchrl_compas.metrics import draw_starts, evaluate
+from torchrl_compas.metrics.evaluate import flat_distance_matrix
+from torchrl_compas.protocol import SlotWorldModel
+from torchrl_compas.report import aggregate, comparison_table, markdown_table, write_evaluation
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +138,6 @@ def test_same_seed_same_numbers_and_pools(shapes):
 
 
 def test_report_table_and_aggregation(shapes):
-    from torchrl_compas.report import aggregate, markdown_table
 
     r = evaluate(PerfectShapesModel(), shapes, horizons=(1, 5), seed=0)
     table = markdown_table(r, title="Shapes")
@@ -150,7 +152,6 @@ def test_report_table_and_aggregation(shapes):
 
 
 def test_fg_ari_on_trifinger_and_the_written_report(tmp_path):
-    from torchrl_compas.report import write_evaluation
 
     path = collect_dataset(
         "trifinger_push", tmp_path / "tf", episodes=3, steps=12, seed=0, image_size=32, progress=False
@@ -178,13 +179,11 @@ class PerfectObjectModel(PerfectShapesModel):
 
 
 def test_the_test_models_implement_the_world_model_protocol():
-    from torchrl_compas.protocol import SlotWorldModel
 
     assert isinstance(PerfectShapesModel(), SlotWorldModel) and isinstance(PerfectObjectModel(), SlotWorldModel)
 
 
 def test_flat_distance_and_models_without_a_decoder(shapes):
-    from torchrl_compas.metrics.evaluate import flat_distance_matrix
 
     t = torch.tensor([[[0.0, 0.0], [1.0, 1.0]], [[2.0, 0.0], [0.0, 0.0]]])
     p = torch.tensor([[[1.0, 1.0], [0.0, 0.0]], [[2.0, 0.0], [0.0, 2.0]]])
@@ -199,7 +198,6 @@ def test_flat_distance_and_models_without_a_decoder(shapes):
 
 
 def test_comparison_table(shapes):
-    from torchrl_compas.report import aggregate, comparison_table, markdown_table
 
     good = evaluate(PerfectShapesModel(), shapes, horizons=(1, 5), seed=0)
     flat = evaluate(PerfectObjectModel(), shapes, horizons=(1, 5), seed=0, distance="flat")
@@ -217,7 +215,6 @@ def test_comparison_table(shapes):
 
 
 def test_the_slot_space_head_is_evaluated_with_the_same_metrics(shapes):
-    from torchrl_compas.config import DynamicsConfig
 
     cfg = COMPASConfig.tiny()
     cfg.tokenizer = TokenizerConfig(image_size=32, vocab_size=32, hidden=16)

@@ -17,6 +17,7 @@ from torchrl_compas.metrics import (
     ranks,
     slot_distance_matrix,
 )
+from torchrl_compas.metrics.pixels import psnr_of_mean_mse
 
 
 def _brute_force(t: torch.Tensor, q: torch.Tensor) -> float:
@@ -116,7 +117,6 @@ def test_psnr_known_answer():
 def test_reports_take_the_psnr_of_the_mean_mse():
     """One identical frame must not lift the reported PSNR: before, the per-image mean counted it
     as 100 dB (the copy baseline showed 46.9 dB beside an MSE of 0.0104, i.e. 19.8 dB)."""
-    from torchrl_compas.metrics.pixels import psnr_of_mean_mse
 
     target = torch.zeros(4, 3, 4, 4)
     pred = target.clone()

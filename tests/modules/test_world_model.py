@@ -12,12 +12,16 @@ from torchrl.modules import WorldModelWrapper
 
 from tests.conftest import make_batch, sharpen
 from torchrl_compas import COMPASConfig, COMPASKeys, COMPASLoss, make_compas_world_model
+from torchrl_compas.baselines import CSWMConfig, make_cswm_world_model
+from torchrl_compas.config import DynamicsConfig
 from torchrl_compas.modules import (
     ActionSlotTransformerModule,
     COMPASTransition,
     SlotEncoderModule,
+    SlotSpaceTransition,
     TokenizerModule,
 )
+from torchrl_compas.protocol import SlotWorldModel
 
 
 def test_is_a_world_model_wrapper_with_reachable_components(world_model):
@@ -191,8 +195,6 @@ def test_paper_presets_build(cfg):
 
 
 def test_switching_between_token_and_slot_dynamics():
-    from torchrl_compas.config import DynamicsConfig
-    from torchrl_compas.modules import COMPASTransition, SlotSpaceTransition
 
     cfg = COMPASConfig.tiny()
     cfg.dynamics = DynamicsConfig(kind="slots", layers=1, heads=2, width=16)
@@ -218,7 +220,6 @@ def test_switching_between_token_and_slot_dynamics():
 def test_out_keys_follow_the_dynamics_a_model_is_built_with():
     """A model is built once for its dynamics: its out_keys name what a step writes (before,
     set_dynamics("tokens") assigned into the built sequential and left ("next", "tokens") out)."""
-    from torchrl_compas.config import DynamicsConfig
 
     cfg = COMPASConfig.tiny()
     cfg.dynamics = DynamicsConfig(kind="slots", layers=1, heads=2, width=16)
@@ -235,8 +236,6 @@ def test_out_keys_follow_the_dynamics_a_model_is_built_with():
 
 
 def test_world_models_implement_the_protocol():
-    from torchrl_compas.baselines import CSWMConfig, make_cswm_world_model
-    from torchrl_compas.protocol import SlotWorldModel
 
     wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
     cswm = make_cswm_world_model(CSWMConfig.tiny(), OneHot(20))

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 
@@ -10,6 +11,7 @@ from torchrl.data import OneHot
 
 from tests.conftest import make_batch, sharpen
 from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
+from torchrl_compas.config import DynamicsConfig
 from torchrl_compas.foreground import foreground_pixels
 
 
@@ -176,7 +178,6 @@ def test_tiny_model_overfits_one_batch():
 
 
 def _heads_model(kind="slots"):
-    from torchrl_compas.config import DynamicsConfig
 
     cfg = COMPASConfig.tiny()
     cfg.dynamics = DynamicsConfig(kind=kind, layers=1, heads=2, width=16)
@@ -303,7 +304,6 @@ def test_changed_tokens_weight_is_a_weighted_mean_over_the_changed_tokens(cfg):
 
 
 def test_slot_decoder_term_trains_the_slot_encoder_only(cfg):
-    import dataclasses
 
     torch.manual_seed(0)
     with_decoder = dataclasses.replace(cfg, slots=dataclasses.replace(cfg.slots, mixture_decoder=True))
@@ -323,7 +323,6 @@ def test_slot_decoder_term_trains_the_slot_encoder_only(cfg):
 
 
 def test_a_detached_slot_decoder_trains_itself_and_not_the_slots(cfg):
-    import dataclasses
 
     torch.manual_seed(0)
     with_decoder = dataclasses.replace(cfg, slots=dataclasses.replace(cfg.slots, mixture_decoder=True))

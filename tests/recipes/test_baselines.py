@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -10,6 +11,7 @@ import pytest
 import torch
 
 from tests.recipes.test_train import ROOT, _args, _final_params, _run
+from torchrl_compas.training.runs import checkpoint_identity
 
 pytest.importorskip("hydra")
 
@@ -88,9 +90,6 @@ def test_compare_tables_every_model_with_seeds(tmp_path):
 
 @pytest.mark.slow
 def test_reports_follow_the_checkpoint(tmp_path):
-    import importlib.util
-
-    from torchrl_compas.training.runs import checkpoint_identity
 
     spec = importlib.util.spec_from_file_location("compare_recipe", ROOT / "recipes" / "compare.py")
     compare = importlib.util.module_from_spec(spec)

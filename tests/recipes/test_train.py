@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
+import shlex
 import shutil
 import socket
 import subprocess
@@ -12,11 +14,14 @@ from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.config_store import ConfigStore
+from omegaconf import OmegaConf
 
+from torchrl_compas import COMPASWorldModel
 from torchrl_compas.io.checkpoint import non_finite
 from torchrl_compas.report.logs import quality_curve
-
-pytest.importorskip("hydra")
+from torchrl_compas.training.config import LOGGER_PACKAGES, TrainConfig, check_config
 
 ROOT = Path(__file__).resolve().parents[2]
 TRAIN = ROOT / "recipes" / "train.py"
@@ -99,7 +104,6 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
                               capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
     assert exported.returncode == 0, exported.stderr[-3000:]
     shutil.rmtree(tmp_path / "data")  # no dataset from here on
-    from torchrl_compas import COMPASWorldModel
 
     model = COMPASWorldModel.from_pretrained(out)
     for k, v in model.state_dict().items():
@@ -205,8 +209,6 @@ def test_bad_config_and_missing_data(tmp_path):
 
 @pytest.mark.slow
 def test_the_collect_hint_works_as_printed(tmp_path):
-    import re
-    import shlex
 
     args = _args(tmp_path, "run", "env.collect=false", "validation.final_eval=false")
     for split in ("train", "eval"):
@@ -248,11 +250,6 @@ def test_ddp_two_processes_match_one(tmp_path):
 
 
 def test_every_yaml_composes():
-    from hydra import compose, initialize_config_dir
-    from hydra.core.config_store import ConfigStore
-    from omegaconf import OmegaConf
-
-    from torchrl_compas.training.config import LOGGER_PACKAGES, TrainConfig, check_config
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     groups = {p.name: sorted(f.stem for f in p.glob("*.yaml")) for p in CONFIG.iterdir() if p.is_dir()}
@@ -312,10 +309,6 @@ def test_trifinger_run_trains_the_reward_and_slot_dynamics_heads(tmp_path):
 
 
 def test_cswm_model_files_carry_their_own_optimisation():
-    from hydra import compose, initialize_config_dir
-    from hydra.core.config_store import ConfigStore
-
-    from torchrl_compas.training.config import TrainConfig
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     with initialize_config_dir(config_dir=str(CONFIG), version_base="1.3"):
@@ -350,10 +343,6 @@ def test_cswm_model_files_carry_their_own_optimisation():
     ],
 )
 def test_config_errors_come_before_any_work(tmp_path, override, message):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.config_store import ConfigStore
-
-    from torchrl_compas.training.config import TrainConfig, check_config
 
     ConfigStore.instance().store(name="train_schema", node=TrainConfig)
     with initialize_config_dir(config_dir=str(CONFIG), version_base="1.3"):

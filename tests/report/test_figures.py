@@ -15,6 +15,7 @@ from torchrl_compas.report.figures import (  # noqa: E402
     curves_figure,
     horizon_figure,
     line_chart_figure,
+    match_slots_over_time,
     rollout_figure,
     save_figure,
     slots_figure,
@@ -191,7 +192,6 @@ def test_action_labels():
 
 
 def test_slots_keep_their_index_across_frames_even_when_their_object_moves():
-    from torchrl_compas.report.figures import match_slots_over_time
 
     masks = torch.zeros(2, 3, 4)
     masks[0, 0, 0] = masks[0, 1, 1] = masks[0, 2, 2:] = 1.0  # frame 0: slots 0, 1, 2

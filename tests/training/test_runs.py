@@ -1,11 +1,18 @@
 from __future__ import annotations
 
+import shutil
+
 import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from torchrl_compas.data import CorruptDataset, collect_dataset, split_path
+from torchrl_compas.io.checkpoint import LATEST, load_checkpoint, save_checkpoint
+from torchrl_compas.training.runs import load_run, save_refitted_run
 
 
 def _run_folder(tmp_path, data_root):
-    import torch
-
     cfg = {"env": {"name": "shapes", "data_root": str(data_root), "train_episodes": 3, "eval_episodes": 3, "steps": 6,
                    "data_seed": 0}, "model": {"preset": "tiny", "image_size": 20}}  # fmt: skip
     run = tmp_path / "run"
@@ -15,10 +22,6 @@ def _run_folder(tmp_path, data_root):
 
 
 def test_load_run_follows_a_checkpoint_data_root_only_to_a_real_dataset(tmp_path):
-    from tensordict import TensorDict
-
-    from torchrl_compas.data import CorruptDataset, collect_dataset, split_path
-    from torchrl_compas.training.runs import load_run
 
     run = _run_folder(tmp_path, tmp_path / "nowhere")
     with pytest.raises(
@@ -31,7 +34,6 @@ def test_load_run_follows_a_checkpoint_data_root_only_to_a_real_dataset(tmp_path
     marker = tmp_path / "MARKER"
     data = TensorDict.load_memmap(split / "storage", allow_pickle=False).to_tensordict()
     data.set_non_tensor("note", _Marker(str(marker)))
-    import shutil
 
     shutil.rmtree(split / "storage")
     data.memmap(split / "storage")
@@ -49,11 +51,6 @@ class _Marker:
 
 
 def test_save_refitted_run_keeps_the_run_but_its_optimiser_and_writes_the_new_weights(tmp_path):
-    import torch
-    from torch import nn
-
-    from torchrl_compas.io.checkpoint import LATEST, load_checkpoint, save_checkpoint
-    from torchrl_compas.training.runs import save_refitted_run
 
     run, out = tmp_path / "run", tmp_path / "out"
     run.mkdir()

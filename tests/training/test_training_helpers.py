@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import importlib.util
 import random
 import subprocess
 import sys
@@ -11,6 +12,7 @@ from torchrl.data import OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.io import checkpoint as ckpt
+from torchrl_compas.training.config import check_logger_backend
 from torchrl_compas.training.helpers import make_optimizer, native_bf16
 from torchrl_compas.training.schedules import cosine_tau, linear_warmup
 
@@ -130,11 +132,6 @@ def test_save_keeps_one_previous_checkpoint(tmp_path):
 
 
 def test_a_missing_logger_package_names_its_extra(monkeypatch):
-    import importlib.util
-
-    import pytest
-
-    from torchrl_compas.training.config import check_logger_backend
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a))
