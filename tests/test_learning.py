@@ -24,7 +24,7 @@ Gaussian starting slots) and with this test's:
 With the former slot attention 850 steps were at the edge (K = 4: 3-step HITS@1 0.13 / 0.10
 against copy 0.19 / 0.17 at seeds 0 and 1) and its slots bound the two objects in 71-99% of the
 frames; with this one every object has a slot of its own in every held-out start frame at every
-seed. About 390-450 s per seed at one thread beside another run. ``experiments/learning_seeds.py``
+seed. About 390-450 s per seed at one thread beside another run. ``experiments/seeds/learning_seeds.py``
 reruns the protocol at any seeds and slot settings; ``LEARNING_TEST_SEED`` picks the seed here.
 bf16 is opt-in (``LEARNING_TEST_BF16=1``): on a CPU without AVX512-BF16 or AMX oneDNN emulates it
 and the training steps run 13x slower (``native_bf16``), which made one CI run take 46 minutes.
@@ -33,68 +33,25 @@ dVAE warm start; K = 3, 850 steps) it gave 0.08 against 0.19 (bf16, Xeon)."""
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
-from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
-import torch
 
-from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
-from torchrl_compas.config import TransformerConfig
-from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import diagnose
-from torchrl_compas.training.helpers import action_spec_of, make_optimizer
-from torchrl_compas.training.loop import train_step
-from torchrl_compas.training.schedules import cosine_tau, linear_fade
+from torchrl_compas.training.learning_check import train_small_compas, two_object_splits
 
 BF16 = os.environ.get("LEARNING_TEST_BF16", "0") == "1"  # fp32 unless asked: the same numbers on every CPU
 STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
 SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the module docstring
-SLOTS = {"num_slots": 4, "fixed_keys": True, "key_position": 0.0, "init": "farthest"}  # the main job's
-
-
-def two_object_splits(root: Path):
-    """The test's data under ``root``: 2D Shapes with two objects at 20 px, 300 x 30 train and
-    100 x 10 held-out episodes, loaded as one-step transitions in batches of 64."""
-    two = {"num_objects": 2}
-    train = collect_dataset("shapes", root / "train", episodes=300, steps=30, seed=0, image_size=20,
-                            progress=False, env_kwargs=two)  # fmt: skip
-    held_out = collect_dataset("shapes", root / "eval", episodes=100, steps=10, seed=1, image_size=20,
-                               progress=False, env_kwargs=two)  # fmt: skip
-    return (load_dataset(train, horizon=1, batch_size=64, env="shapes"),
-            load_dataset(held_out, horizon=1, batch_size=64, env="shapes"))  # fmt: skip
-
-
-def train_small_compas(train, steps: int, *, seed: int = 0, warm: int = 400, lr: float = 5e-4, slots=None):
-    """The CPU main job's recipe in miniature: a dVAE warm start with the codebook term fading
-    out, then the whole model with a linear warmup and a cosine decay. ``slots``: fields of
-    :class:`SlotEncoderConfig` over ``SLOTS``."""
-    torch.manual_seed(seed)
-    cfg = COMPASConfig.small()
-    cfg.slots = dataclasses.replace(cfg.slots, **{**SLOTS, **(slots or {})})
-    cfg.transformer = TransformerConfig(layers=2, heads=4, width=128)
-    wm = make_compas_world_model(cfg, action_spec_of(train))
-    loss_fn = COMPASLoss(wm, codebook_coef=0.01)
-    schedule = SimpleNamespace(dvae_lr=1e-3, lr=lr, warmup_steps=100, lr_schedule="cosine", dvae_warmup_steps=warm)
-    opt, scheduler = make_optimizer(wm, schedule, total_steps=warm + steps)
-    for step in range(warm + steps):
-        wm.tokenizer.set_tau(cosine_tau(step, 1.0, 0.1, warm))
-        loss_fn.codebook_coef = 0.01 * linear_fade(step, 300)
-        batch = train.sample_transitions().reshape(-1)
-        autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=BF16)
-        train_step(loss_fn, batch, opt, scheduler, dvae_only=step < warm, grad_clip=1.0, autocast=autocast)
-    return wm.eval()
 
 
 @pytest.mark.slow
 def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path, record_property):
     t0 = time.perf_counter()
     train, held_out = two_object_splits(tmp_path)
-    wm = train_small_compas(train, STEPS, seed=SEED)
+    wm = train_small_compas(train, STEPS, seed=SEED, bf16=BF16)
     result = evaluate(wm, held_out, horizons=[1, 3], seed=0)  # every episode, pessimistic ties
     diag = diagnose(wm, held_out)
     elapsed = time.perf_counter() - t0

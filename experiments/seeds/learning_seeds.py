@@ -1,29 +1,30 @@
-"""The learning test's protocol (tests/test_learning.py) at several seeds, one JSON line each:
+"""The learning check (``torchrl_compas.training.learning_check``, what tests/test_learning.py
+asserts) at several seeds, one JSON line each:
 model and copy HITS@1 at 1 and 3 steps (pool 100, pessimistic ties), binding, the collapse
 diagnostics and the seconds. Slot-encoder fields can be changed to compare variants.
 
-    python experiments/learning_seeds.py 0 1 2 3 4 > results/learning-test/seeds-farthest-k4-850.jsonl
+    python experiments/seeds/learning_seeds.py 0 1 2 3 4 > results/learning-test/seeds-farthest-k4-850.jsonl
     # the former test's slot attention (learned keys with positions, Gaussian starting slots)
-    python experiments/learning_seeds.py 0 1 --slots num_slots=5 fixed_keys=false key_position=1.0 \
+    python experiments/seeds/learning_seeds.py 0 1 --slots num_slots=5 fixed_keys=false key_position=1.0 \
         init=gaussian --steps 1700
-    python experiments/learning_seeds.py 0 --out OUT  # + each seed's report and figures in OUT/seed0
+    python experiments/seeds/learning_seeds.py 0 --out OUT  # + each seed's report and figures in OUT/seed0
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-import test_learning as T  # noqa: E402
+from torchrl_compas.metrics import evaluate
+from torchrl_compas.metrics.diagnostics import diagnose
+from torchrl_compas.report import write_evaluation
+from torchrl_compas.training.learning_check import train_small_compas, two_object_splits
 
-from torchrl_compas.metrics import evaluate  # noqa: E402
-from torchrl_compas.metrics.diagnostics import diagnose  # noqa: E402
-from torchrl_compas.metrics.report import write_evaluation  # noqa: E402
+STEPS = 850
+"""The learning test's steps after the dVAE warm start (``LEARNING_TEST_STEPS`` there)."""
 
 
 def _value(text: str):
@@ -37,20 +38,20 @@ def _value(text: str):
     return text
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("seeds", type=int, nargs="+")
-    parser.add_argument("--steps", type=int, default=T.STEPS, help="steps after the dVAE warm start")
+    parser.add_argument("seeds", type=int, nargs="+", help="the seeds to train, one after the other")
+    parser.add_argument("--steps", type=int, default=STEPS, help="steps after the dVAE warm start")
     parser.add_argument("--slots", nargs="*", default=[], metavar="FIELD=VALUE", help="SlotEncoderConfig fields")
     parser.add_argument("--out", type=Path, default=None, help="write each seed's report and figures to OUT/seedS")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     slots = dict(item.split("=", 1) for item in args.slots)
     slots = {k: _value(v) for k, v in slots.items()}
 
-    train, held = T.two_object_splits(Path(tempfile.mkdtemp()))
+    train, held = two_object_splits(Path(tempfile.mkdtemp()))
     for seed in args.seeds:
         t0 = time.perf_counter()
-        wm = T.train_small_compas(train, args.steps, seed=seed, slots=slots)
+        wm = train_small_compas(train, args.steps, seed=seed, slots=slots)
         result, diag = evaluate(wm, held, horizons=[1, 3], seed=0), diagnose(wm, held)
         binding = result.get("binding", {})
         line = {
