@@ -4,9 +4,18 @@ import json
 
 import pytest
 import torch
+from omegaconf import OmegaConf
+from tensordict.nn import TensorDictModule
+from torchrl.data import OneHot
 
+from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
+from torchrl_compas.config import TokenizerConfig
 from torchrl_compas.data import collect_dataset, load_dataset
+from torchrl_compas.data.cli import main
 from torchrl_compas.envs.shapes import Shapes2DEnv
+from torchrl_compas.envs.trifinger import TriFingerEnv
+from torchrl_compas.envs.trifinger_expert import PushExpert
+from torchrl_compas.training.config import collect_hint, dataset_path
 
 pytest.importorskip("ale_py")
 pytest.importorskip("mujoco")
@@ -38,7 +47,6 @@ class _AlwaysMoveObjectOneUp(torch.nn.Module):
 
 def test_a_given_policy_collects_the_data(tmp_path):
     """A policy replaces the random actions: every stored action is its action, and the metadata names it."""
-    from tensordict.nn import TensorDictModule
 
     policy = TensorDictModule(_AlwaysMoveObjectOneUp(), in_keys=["positions"], out_keys=["action"])
     path = collect_dataset("shapes", tmp_path / "up", episodes=2, steps=5, seed=0, image_size=20, progress=False,
@@ -78,10 +86,6 @@ def test_slices_never_cross_episodes(shapes_ds):
 def test_a_raw_buffer_sample_feeds_the_loss(shapes_ds):
     """``ds.buffer.sample()`` is a batch of transitions (TorchRL's replay-buffer transform), the
     frame after each one its next row; COMPASLoss takes it as it is."""
-    from torchrl.data import OneHot
-
-    from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
-    from torchrl_compas.config import TokenizerConfig
 
     ds = load_dataset(shapes_ds, horizon=2, batch_size=8)
     batch = ds.buffer.sample()
@@ -116,13 +120,6 @@ def test_an_expert_split_at_four_periods_per_action_is_named_by_both_and_holds_t
     config with ``env.action_repeat=4 env.policy=expert:0`` reads (named by both), records both,
     stores the expert's own actions (epsilon 0), and each step closes most of a free fingertip's
     gap to its target (about 83% in four periods; 36% in one)."""
-    from omegaconf import OmegaConf
-
-    from torchrl_compas.data.collect import main
-    from torchrl_compas.envs.trifinger import TriFingerEnv
-    from torchrl_compas.planning.scripted import PushExpert
-    from torchrl_compas.training.config import collect_hint, dataset_path
-
     env = {"name": "trifinger_push", "data_root": str(tmp_path), "train_episodes": 2, "eval_episodes": 2,
            "steps": 6, "data_seed": 0, "action_repeat": 4, "policy": "expert:0"}  # fmt: skip
     cfg = OmegaConf.create({"env": env, "model": {"image_size": 32, "preset": "small"}})
@@ -138,7 +135,7 @@ def test_an_expert_split_at_four_periods_per_action_is_named_by_both_and_holds_t
     probe = TriFingerEnv("push", image_size=32, labels=False)
     for e in range(2):
         rows = data[data["episode"] == e]
-        targets = torch.stack([torch.from_numpy(probe._targets_from_action(a.numpy())) for a in rows["action"]])
+        targets = torch.stack([torch.from_numpy(probe.targets_from_action(a.numpy())) for a in rows["action"]])
         targets = targets.reshape(-1, 3, 3)[:-1].float()
         # fingertips 1 and 2 rise out of the way unhindered (0 may be pushing the cube)
         before = (rows["fingertip_positions"][:-1, 1:] - targets[:, 1:]).norm(dim=-1)

@@ -8,7 +8,10 @@ from torchrl.data import Composite, OneHot
 from torchrl.envs import TransformedEnv
 
 from tests.planning.test_planning import TARGET, _toy_env
+from torchrl_compas.envs import make_env
 from torchrl_compas.envs.action_subspace import ActionSubspace
+from torchrl_compas.envs.trifinger import FINGER_Z
+from torchrl_compas.envs.trifinger_expert import LOW, PARKED, one_fingertip_subspace
 from torchrl_compas.planning import ReturnCEMPlanner
 
 
@@ -54,10 +57,6 @@ def test_bad_subspaces_are_refused():
 
 
 def test_one_fingertip_subspace_moves_fingertip_0_and_parks_the_others():
-    from torchrl_compas.envs import make_env
-    from torchrl_compas.envs.trifinger import FINGER_Z
-    from torchrl_compas.envs.trifinger_expert import LOW, PARKED, one_fingertip_subspace
-
     t = one_fingertip_subspace()
     assert t.free.tolist() == [0, 1, 2]
     env = TransformedEnv(make_env("trifinger_push", 32, max_episode_steps=12), t)

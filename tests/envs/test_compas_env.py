@@ -9,6 +9,7 @@ from torchrl.envs.utils import check_env_specs
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.config import DynamicsConfig
 from torchrl_compas.envs import COMPASEnv
+from torchrl_compas.planning import ActionSequence
 
 
 def _wm(kind="tokens", discrete=True, seed=0):
@@ -36,8 +37,6 @@ def test_check_env_specs(kind, discrete):
 
 
 def test_imagined_rollouts_are_deterministic_under_a_seed():
-    from torchrl_compas.planning import ActionSequence
-
     actions = torch.eye(4)[[0, 3, 1]]
 
     def run(seed, global_seed):

@@ -4,10 +4,14 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_compas.envs import make_env
+from torchrl_compas.envs.pong import PONG_COLORS, pong_labels
 from torchrl_compas.envs.shapes import COLORS, Shapes2DEnv
+from torchrl_compas.envs.trifinger import ARENA_RADIUS, CUBE_HALF, CUBE_RGBA, FINGER_RGBA, TriFingerEnv
+from torchrl_compas.envs.trifinger_expert import PushExpert
 
 pytest.importorskip("ale_py")
 pytest.importorskip("mujoco")
@@ -109,13 +113,10 @@ def _scripted(env, targets, steps):
 
 
 def _to_action(env, xyz):
-    lo, hi = env._ctrl_lo, env._ctrl_hi
-    return (np.asarray(xyz, dtype=np.float64).reshape(9) - lo) / (hi - lo) * 2 - 1
+    return env.action_of_targets(np.asarray(xyz, dtype=np.float64).reshape(9))
 
 
 def test_trifinger_push_moves_the_cube():
-    from torchrl_compas.envs.trifinger import TriFingerEnv
-
     env = TriFingerEnv("push", fixed_reset=True)
     obs, _ = env.reset(seed=0)
     cube = obs["object_poses"][0, :3].astype(np.float64)
@@ -133,8 +134,6 @@ def test_trifinger_push_moves_the_cube():
 
 
 def test_trifinger_push_knocks_a_stacked_cube_down():
-    from torchrl_compas.envs.trifinger import CUBE_HALF, TriFingerEnv
-
     env = TriFingerEnv("stack", fixed_reset=True, stack_probability=1.0)
     obs, _ = env.reset(seed=0)
     top = obs["object_poses"][1, :3].astype(np.float64)
@@ -150,8 +149,6 @@ def test_trifinger_push_knocks_a_stacked_cube_down():
 
 
 def test_trifinger_labels_mark_each_visible_object():
-    from torchrl_compas.envs.trifinger import CUBE_RGBA, FINGER_RGBA, TriFingerEnv
-
     env = TriFingerEnv("stack", fixed_reset=True, stack_probability=0.0)
     obs, _ = env.reset(seed=0)
     labels, rgb = obs["labels"], obs["pixels"].astype(np.float64)
@@ -165,12 +162,10 @@ def test_trifinger_labels_mark_each_visible_object():
 
 
 def test_trifinger_rewards_and_bad_options():
-    from torchrl_compas.envs.trifinger import CUBE_HALF, TriFingerEnv
-
     env = TriFingerEnv("push", fixed_reset=True, goal=(0.0, 0.0))
     obs, _ = env.reset(seed=0)
     _, reward, *_ = env.step(np.zeros(9, dtype=np.float32))
-    assert reward == pytest.approx(-np.linalg.norm(env.data.qpos[env._cube_qpos[0] : env._cube_qpos[0] + 2]), abs=1e-6)
+    assert reward == pytest.approx(-np.linalg.norm(env.object_poses()[0, :2]), abs=1e-6)
     stack = TriFingerEnv("stack", fixed_reset=True, stack_probability=1.0)
     stack.reset(seed=0)
     _, reward, *_ = stack.step(_to_action(stack, [[0.13, 0, 0.15], [-0.13, 0.05, 0.15], [-0.13, -0.05, 0.15]]))
@@ -182,8 +177,6 @@ def test_trifinger_rewards_and_bad_options():
 
 
 def test_trifinger_fixed_reset_and_delta_mode():
-    from torchrl_compas.envs.trifinger import TriFingerEnv
-
     a, _ = TriFingerEnv("push", fixed_reset=True).reset(seed=1)
     b, _ = TriFingerEnv("push", fixed_reset=True).reset(seed=2)
     assert np.array_equal(a["pixels"], b["pixels"])
@@ -194,14 +187,12 @@ def test_trifinger_fixed_reset_and_delta_mode():
     env.reset(seed=0)
     before = env.data.ctrl.copy()
     env.step(np.ones(9, dtype=np.float32))
-    assert np.allclose(env.data.ctrl, np.minimum(before + 0.01, env._ctrl_hi))
+    assert np.allclose(env.data.ctrl, np.minimum(before + 0.01, env.target_bounds[1]))
 
 
 def test_trifinger_action_repeat_holds_the_targets_for_that_many_control_periods():
     """One step at ``action_repeat=4`` is four steps of the same action at 1 (bitwise), and a
     fingertip closes most of its gap to the target in it (about 36% per period)."""
-    from torchrl_compas.envs.trifinger import TriFingerEnv
-
     one, four = TriFingerEnv("push", image_size=32), TriFingerEnv("push", image_size=32, action_repeat=4)
     start, _ = one.reset(seed=3)
     four.reset(seed=3)
@@ -211,7 +202,7 @@ def test_trifinger_action_repeat_holds_the_targets_for_that_many_control_periods
     obs_four, reward_four, *_ = four.step(action)
     assert np.array_equal(one.data.qpos, four.data.qpos) and reward_one == reward_four
     assert np.array_equal(obs_one["pixels"], obs_four["pixels"])
-    target = four._targets_from_action(action).reshape(3, 3)
+    target = four.targets_from_action(action).reshape(3, 3)
     gap0 = np.linalg.norm(start["fingertip_positions"] - target, axis=-1)
     gap4 = np.linalg.norm(obs_four["fingertip_positions"] - target, axis=-1)
     assert (gap4 < 0.3 * gap0).all(), (gap0, gap4)
@@ -224,11 +215,6 @@ def test_trifinger_cube_pressed_by_an_expert_mix_stays_on_the_floor_and_inside_t
     """The scripted expert with half its actions random, at 4 periods per action: with the
     old 1 cm floor this episode (env seed 29, action seed 29) pressed the cube into the floor by
     step 40 (centre 1.8 cm above it instead of 3.25); the 10 cm slab holds it."""
-    from tensordict import TensorDict
-
-    from torchrl_compas.envs.trifinger import ARENA_RADIUS, CUBE_HALF, TriFingerEnv
-    from torchrl_compas.planning.scripted import PushExpert
-
     expert, rng = PushExpert(), np.random.default_rng(29)
     env = TriFingerEnv("push", image_size=32, labels=False, action_repeat=4)
     obs, _ = env.reset(seed=29)
@@ -285,8 +271,6 @@ def test_shapes_labels_mark_each_objects_shape_pixels():
 
 
 def test_pong_labels_find_the_paddles_and_the_ball_by_colour():
-    from torchrl_compas.envs.pong import PONG_COLORS, pong_labels
-
     frame = torch.zeros(210, 160, 3, dtype=torch.uint8)
     frame[:] = torch.tensor([144, 72, 17], dtype=torch.uint8)  # the field
     frame[80:96, 16:20] = PONG_COLORS[0]  # opponent paddle (left)

@@ -3,9 +3,12 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Bounded
 
-from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL
-from torchrl_compas.envs.trifinger_expert import LOW, PushExpert
+from torchrl_compas.envs import make_env
+from torchrl_compas.envs.trifinger import CUBE_HALF, DEFAULT_GOAL, FINGER_RADIUS
+from torchrl_compas.envs.trifinger_expert import LOW, EpsilonPolicy, PushExpert, dense_push_reward
 from torchrl_compas.planning import control
 
 
@@ -34,8 +37,6 @@ def test_the_expert_pushes_along_the_line_to_the_goal_once_behind_the_cube():
 
 
 def test_the_expert_brings_the_cube_closer_to_the_goal_than_random_actions():
-    from torchrl_compas.envs import make_env
-
     def make():
         return make_env("trifinger_push", 32, max_episode_steps=30)
 
@@ -45,10 +46,6 @@ def test_the_expert_brings_the_cube_closer_to_the_goal_than_random_actions():
 
 
 def test_epsilon_policy_keeps_the_experts_action_at_zero_and_draws_from_the_spec_otherwise():
-    from torchrl.data import Bounded
-
-    from torchrl_compas.envs.trifinger_expert import EpsilonPolicy
-
     spec = Bounded(-1.0, 1.0, shape=(9,))
     td = TensorDict({"object_poses": torch.tensor([[[0.0, 0.0, CUBE_HALF, 1, 0, 0, 0]]]).expand(400, 1, 7),
                      "fingertip_positions": torch.full((400, 3, 3), 0.1)}, batch_size=[400])  # fmt: skip
@@ -67,9 +64,6 @@ def test_control_shows_the_policy_the_seeded_initial_state_at_its_first_step():
     """The collector makes its first observation with an unseeded reset before it is seeded; the
     first action of a policy that reads observations came from that stale state (a different
     one at every run: the expert's first-episode return varied from -2.2 to -3.7)."""
-    from tensordict.nn import TensorDictModuleBase
-
-    from torchrl_compas.envs import make_env
 
     def make():
         return make_env("trifinger_push", 32, max_episode_steps=2)
@@ -95,9 +89,6 @@ def test_control_shows_the_policy_the_seeded_initial_state_at_its_first_step():
 
 
 def test_dense_push_reward_rewards_the_fingertip_behind_the_cube_on_the_line_from_the_goal():
-    from torchrl_compas.envs.trifinger import FINGER_RADIUS
-    from torchrl_compas.envs.trifinger_expert import dense_push_reward
-
     goal = torch.tensor(DEFAULT_GOAL)
     cube = torch.tensor([goal[0] - 0.1, goal[1], CUBE_HALF])  # 10 cm from the goal, along -x
     behind = torch.tensor([cube[0] - (CUBE_HALF * 1.42 + FINGER_RADIUS + 0.005), cube[1], LOW])

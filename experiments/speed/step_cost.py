@@ -1,10 +1,11 @@
 """Training-step cost of the main job's model before and after the binding settings, interleaved
 in one process (so that both see the same machine load):
 
-    python experiments/step_cost.py [--steps 30] [--rounds 3]
+    python experiments/speed/step_cost.py [--steps 30] [--rounds 3]
 
-Prints the median seconds per full-model step (batch 64, 20 px Shapes) of K = 6 with learned keys
-and of K = 7 and K = 8 with fixed identity keys, and each one's ratio to the first.
+Prints the median seconds per full-model step (``train_step``, batch 64, 20 px Shapes) of K = 6
+with learned keys and of K = 7 and K = 8 with fixed identity keys, and each one's ratio to the
+first. Outputs: stdout only; no file under ``results/``.
 """
 
 from __future__ import annotations
@@ -19,15 +20,16 @@ import torch
 from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
 from torchrl_compas.data import load_dataset
 from torchrl_compas.training.helpers import action_spec_of
+from torchrl_compas.training.loop import train_step
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=30)
-    p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--data", default="data/shapes-20px/train-1000x100-seed0")
-    args = p.parse_args()
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--steps", type=int, default=30, help="timed steps per model and round")
+    p.add_argument("--rounds", type=int, default=3, help="interleaved rounds (the median is reported)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--data", type=str, default="data/shapes-20px/train-1000x100-seed0", help="a 20 px Shapes split")
+    args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     ds = load_dataset(args.data, horizon=1, batch_size=64, env="shapes")
     base = COMPASConfig.small(image_size=20)
@@ -51,11 +53,7 @@ def main() -> None:
             batches = [ds.sample_transitions().reshape(-1) for _ in range(args.steps)]
             t0 = time.perf_counter()
             for batch in batches:
-                out = loss_fn(batch)
-                loss = sum(v for k, v in out.items() if k.startswith("loss_"))
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
+                train_step(loss_fn, batch, opt)
             times[name].append((time.perf_counter() - t0) / args.steps)
     med = {name: statistics.median(t) for name, t in times.items()}
     for name, t in med.items():

@@ -1,21 +1,26 @@
-"""Refit a Push run's reward and slot-space heads on 3-step rollouts (``fit_heads_rollout``) with a
-dense, CausalWorld-like planning reward: minus the cube-to-goal distance minus W times the nearest
-fingertip's distance to the cube centre, recomputed from the datasets' true states (the task's
-metric stays the cube-to-goal distance). Train: the run's train split plus NOISY_TRAIN; measured on
-the run's eval split and NOISY_EVAL, before and after.
+"""How well can a Push run's heads learn a dense planning reward? Refit its reward and slot-space
+heads on 3-step rollouts (``fit_heads_rollout``) with a dense, CausalWorld-like planning reward.
 
-    python results/trifinger-push-dynamics/shaped/fit_shaped.py RUN NOISY_TRAIN NOISY_EVAL W STEPS OUT [behind]
+The reward: minus the cube-to-goal distance minus W times the nearest fingertip's distance to the
+cube centre, recomputed from the datasets' true states (the task's metric stays the cube-to-goal
+distance). Train: the run's train split plus NOISY_TRAIN; measured on the run's eval split and
+NOISY_EVAL, before and after.
+
+    python experiments/push_shaped/fit_shaped.py RUN NOISY_TRAIN NOISY_EVAL W STEPS OUT [--behind]
     # here: RUN = the rollout5 heads, W 0.33, 3000 steps (4.7 min fitting, 2 threads)
-    # behind: the fingertip's distance to the point behind the cube (on the line from the goal, at
-    # pushing height, where PushExpert descends) instead of to its centre; RUN = the first's output
-    # (8 min fitting, 1 thread)
+    # --behind: the fingertip's distance to the point behind the cube (on the line from the goal,
+    # at pushing height, where PushExpert descends) instead of to its centre; RUN = the first's
+    # output (8 min fitting, 1 thread)
+
+Outputs: OUT, a run folder with the refitted heads and its ``heads.json`` (the report), kept as
+``results/trifinger-push-dynamics/shaped/heads-*.json``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -23,7 +28,7 @@ import torch
 
 from torchrl_compas.data import load_dataset
 from torchrl_compas.envs.trifinger import DEFAULT_GOAL
-from torchrl_compas.planning.scripted import dense_push_reward
+from torchrl_compas.envs.trifinger_expert import dense_push_reward
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import encode_episodes, fit_heads_rollout, rollout_errors
 from torchrl_compas.training.runs import load_run, save_refitted_run
@@ -45,9 +50,10 @@ def encoded_shaped(world_model, path, weight: float, behind: bool = False):
     return ep
 
 
-def main(
+def refit_shaped(
     run: str, noisy_train: str, noisy_eval: str, weight: float, steps: int, out: str, behind: bool = False
 ) -> dict:
+    """Refit the heads, write OUT and its ``heads.json``, and return the report."""
     world_model, _, cfg = load_run(run, "cpu", None)
     paths = (dataset_path(cfg, "train"), noisy_train)
     train = torch.cat([encoded_shaped(world_model, p, weight, behind) for p in paths])
@@ -64,7 +70,21 @@ def main(
     return report
 
 
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=str, help="the Push run folder whose heads are refitted")
+    parser.add_argument("noisy_train", type=str, help="the noisy-expert train split (collect_noisy.py)")
+    parser.add_argument("noisy_eval", type=str, help="the noisy-expert eval split")
+    parser.add_argument("weight", type=float, help="W, the fingertip term's weight")
+    parser.add_argument("steps", type=int, help="fitting steps")
+    parser.add_argument("out", type=str, help="the run folder to write")
+    parser.add_argument("--behind", action="store_true", help="the fingertip term to the point behind the cube")
+    parser.add_argument("--threads", type=int, default=int(os.environ.get("OMP_NUM_THREADS", 2)),
+                        help="torch threads (default: OMP_NUM_THREADS, else 2)")  # fmt: skip
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    refit_shaped(args.run, args.noisy_train, args.noisy_eval, args.weight, args.steps, args.out, args.behind)
+
+
 if __name__ == "__main__":
-    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", 2)))
-    a = sys.argv[1:]
-    main(a[0], a[1], a[2], float(a[3]), int(a[4]), a[5], a[6:7] == ["behind"])
+    main()

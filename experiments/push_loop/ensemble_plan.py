@@ -1,17 +1,22 @@
 """Plan Push with an ensemble of M refitted heads (``fit_loop.py ... MEMBERS``), pessimistic against
-the planner exploiting model errors: an imagined step's reward is the members' mean minus LAM
-times their std, each member stepping its own copy of the slots (stacked along the slot axis).
+the planner exploiting model errors: does it end closer to the goal than one set of heads?
 
-    python results/trifinger-push-dynamics/loop/ensemble_plan.py RUN ENSEMBLE.pt LAM EPISODES [LOCAL_STD]
+An imagined step's reward is the members' mean minus LAM times their std, each member stepping
+its own copy of the slots (stacked along the slot axis).
+
+    python experiments/push_loop/ensemble_plan.py RUN ENSEMBLE.pt LAM EPISODES [--local-std STD]
 
 ``control()``'s seeded episodes (seed 0, the initial states of ``recipes/plan.py``), 30 steps of 4
-control periods; CEM and MPPI with plan.py's settings, warm-started with ``LOCAL_STD`` when given.
+control periods; CEM and MPPI with plan.py's settings (``torchrl_compas.planning.make_planner``),
+warm-started with ``--local-std`` when given.
+
+Outputs (one line per planner on stdout): ``results/trifinger-push-dynamics/loop/ensemble.txt``.
 """
 
 from __future__ import annotations
 
+import argparse
 import copy
-import sys
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -20,7 +25,7 @@ from torch import nn
 from torchrl_compas.envs import COMPASEnv, make_env
 from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.world_model import COMPASWorldModel
-from torchrl_compas.planning import CEMPlanner, ReturnCEMPlanner, ReturnMPPIPlanner, control, planning_policy
+from torchrl_compas.planning import control, make_planner, planning_policy
 from torchrl_compas.planning.stats import mean_ci
 from torchrl_compas.training.runs import load_run
 
@@ -51,6 +56,8 @@ class PessimisticReward(nn.Module):
 
 
 def ensemble_model(wm, states: list[dict], lam: float) -> COMPASWorldModel:
+    """``wm`` with the slot-space dynamics and the reward head of each member of ``states``
+    (``fit_loop.py``'s list of state dicts): slots ``[*, M*K, D]``, reward ``[*, 1]``."""
     k, dynamics, rewards = wm.config.slots.num_slots, [], []
     for st in states:
         d = copy.deepcopy(wm.slot_dynamics.dynamics)
@@ -74,7 +81,9 @@ def ensemble_model(wm, states: list[dict], lam: float) -> COMPASWorldModel:
     return ens
 
 
-def main(run: str, ensemble: str, lam: float, episodes: int, local: float = 0.0) -> None:
+@torch.no_grad()
+def plan_with_ensemble(run: str, ensemble: str, lam: float, episodes: int, local: float = 0.0) -> None:
+    """Print CEM's and MPPI's final cube-to-goal distance with the ensemble (see the module docstring)."""
     wm, dataset, _ = load_run(run, "cpu", None)
     imagined = COMPASEnv(ensemble_model(wm, torch.load(ensemble, weights_only=False), lam),
                          dataset.data["pixels"][:256], seed=0)  # fmt: skip
@@ -85,12 +94,8 @@ def main(run: str, ensemble: str, lam: float, episodes: int, local: float = 0.0)
     spec = make_real().action_spec
     for name in ("cem", "mppi"):
         gen = torch.Generator().manual_seed(0)
-        if name == "cem":
-            planner = (ReturnCEMPlanner(imagined, 3, 3, 64, top_k=8, generator=gen, init_std=local, warm_start=True)
-                       if local else CEMPlanner(imagined, 3, 3, 64, 8))  # fmt: skip
-        else:
-            std = local or 1.0
-            planner = ReturnMPPIPlanner(imagined, 3, 3, 64, generator=gen, init_std=std, warm_start=bool(local))
+        planner = make_planner(name, imagined, horizon=3, optim_steps=3, candidates=64, top_k=8, generator=gen,
+                               init_std=local or 1.0, warm_start=bool(local))  # fmt: skip
         policy = planning_policy(imagined, planner, action_spec=spec)
         r = control(make_real, policy, episodes=episodes, steps=30, seed=0)
         m, lo, hi = mean_ci([-f for f in r["final_rewards"]])
@@ -98,7 +103,17 @@ def main(run: str, ensemble: str, lam: float, episodes: int, local: float = 0.0)
               f"{r['wall_s']:.0f} s", flush=True)  # fmt: skip
 
 
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=str, help="the Push run folder the ensemble was refitted from")
+    parser.add_argument("ensemble", type=str, help="fit_loop.py's OUT.pt with MEMBERS > 0")
+    parser.add_argument("lam", type=float, help="LAM: the imagined reward is the members' mean minus LAM std")
+    parser.add_argument("episodes", type=int, help="control() episodes per planner (seed 0)")
+    parser.add_argument("--local-std", type=float, default=0.0,
+                        help="> 0: both planners warm-started at the shifted plan with this std")  # fmt: skip
+    args = parser.parse_args(argv)
+    plan_with_ensemble(args.run, args.ensemble, args.lam, args.episodes, args.local_std)
+
+
 if __name__ == "__main__":
-    torch.set_grad_enabled(False)
-    a = sys.argv[1:]
-    main(a[0], a[1], float(a[2]), int(a[3]), float(a[4]) if len(a) > 4 else 0.0)
+    main()

@@ -6,32 +6,39 @@ the expert's step closer to the goal than parking by about the real change. ``ho
 same over k imagined steps, the expert's k recorded actions against k parked ones (from frame t,
 where the cube moved > 1 cm in those k steps).
 
-    python results/trifinger-push-small-4000/push_effect.py RUN > results/trifinger-push-small-4000/push-effect.json
+    python experiments/push_small/push_effect.py RUN > results/trifinger-push-small-4000/push-effect.json
 
-RUN: the run folder of `recipes/train.py experiment=push_cpu` with refitted heads (`recipes/fit_heads.py`),
-or of `experiment=push_contact` (its real env then steps at the run's action repeat).
+RUN: the run folder of ``recipes/train.py experiment=push_cpu`` with refitted heads
+(``recipes/fit_heads.py``), or of ``experiment=push_contact`` (its real env then steps at the
+run's action repeat).
+
+Outputs (JSON on stdout): ``results/trifinger-push-small-4000/push-effect.json``,
+``.../finetune-expert-mix/push-effect.json`` and ``results/trifinger-push-contact/push-effect.json``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 
 import torch
 from tensordict import TensorDict
 
 from torchrl_compas.envs import COMPASEnv, make_env
-from torchrl_compas.planning.scripted import ParkedFingers, PushExpert
+from torchrl_compas.envs.trifinger_expert import ParkedFingers, PushExpert
 from torchrl_compas.training.config import env_kwargs
 from torchrl_compas.training.runs import load_run
 
 
 def corr(a: torch.Tensor, b: torch.Tensor) -> float:
+    """Pearson's correlation of ``a [N]`` and ``b [N]`` (0 where either is constant)."""
     a, b = a - a.mean(), b - b.mean()
     return float((a * b).sum() / (a.norm() * b.norm() + 1e-12))
 
 
-def main(run: str) -> dict:
+@torch.no_grad()
+def push_effect(run: str) -> dict:
+    """The report: the model's predicted distance changes against the real ones (see the module docstring)."""
     torch.manual_seed(0)
     wm, _, cfg = load_run(run, "cpu", None)  # the real env steps at the run's env.action_repeat
     env = make_env("trifinger_push", wm.config.tokenizer.image_size, max_episode_steps=30, **env_kwargs(cfg))
@@ -94,6 +101,12 @@ def k_steps(model_env, pixels, a_expert, a_parked, d0, d1, k: int, episode_steps
             "corr_predicted_vs_real_distance_after_k": corr(ends["expert"], d1[index[:, -1]])}  # fmt: skip
 
 
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=str, help="a Push run folder (push_cpu with refitted heads, or push_contact)")
+    args = parser.parse_args(argv)
+    print(json.dumps(push_effect(args.run), indent=1))
+
+
 if __name__ == "__main__":
-    torch.set_grad_enabled(False)
-    print(json.dumps(main(sys.argv[1]), indent=1))
+    main()

@@ -1,16 +1,22 @@
-"""Five hand-made 3-step one-finger plans from one Push state, scored three ways with a run's
-"behind" dense reward (``shaped/fit_shaped.py ... behind``): the model's imagined return (slot
-head, reward head), the reward head read on each plan's real frames re-encoded, and the true
-dense reward from the simulator. The state: ``reset(seed=0)``, then three one-finger steps that
-bring fingertip 0 down to pushing height about 11 cm from the cube (the others parked).
+"""Five hand-made 3-step one-finger Push plans from one state, scored three ways: what the model
+imagines of each against what really happens.
 
-    python results/trifinger-push-dynamics/one-finger/hand_plans.py BEHIND_HEADS > OUT.json
+The scores use a run's "behind" dense reward (``experiments/push_shaped/fit_shaped.py ...
+--behind``): the model's imagined return (slot head, reward head), the reward head read on each
+plan's real frames re-encoded, and the true dense reward from the simulator (each plan from the
+same saved state, ``TriFingerEnv.get_state`` / ``set_state``). The state: ``reset(seed=0)``, then
+three one-finger steps that bring fingertip 0 down to pushing height about 11 cm from the cube
+(the others parked).
+
+    python experiments/push_one_finger/hand_plans.py BEHIND_HEADS > OUT.json
+
+Outputs (JSON on stdout): ``results/trifinger-push-dynamics/one-finger/hand-plans-behind.json``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 
 import torch
 from tensordict import TensorDict
@@ -18,8 +24,8 @@ from torchrl.envs import TransformedEnv
 
 from torchrl_compas.envs import COMPASEnv
 from torchrl_compas.envs.trifinger import TriFingerEnv
-from torchrl_compas.planning.mppi import ActionSequence
-from torchrl_compas.planning.scripted import LOW, PushExpert, dense_push_reward, one_fingertip_subspace
+from torchrl_compas.envs.trifinger_expert import LOW, PushExpert, dense_push_reward, one_fingertip_subspace
+from torchrl_compas.planning import ActionSequence
 from torchrl_compas.training.runs import load_run
 
 WEIGHT = 0.33
@@ -28,12 +34,14 @@ WEIGHT = 0.33
 def dense(env: TriFingerEnv) -> float:
     """``dense_push_reward`` with the behind term (``fit_shaped.py``'s behind reward), from the
     simulator's state."""
-    cube = torch.from_numpy(env.data.qpos[env._cube_qpos[0] : env._cube_qpos[0] + 3].copy())
-    fingers = torch.from_numpy(env.data.qpos[env._finger_qpos].reshape(3, 3).copy())
+    cube = torch.from_numpy(env.object_poses()[0, :3])
+    fingers = torch.from_numpy(env.fingertip_positions())
     return float(dense_push_reward(cube, fingers, WEIGHT, behind=True))
 
 
-def main(run: str) -> dict:
+@torch.no_grad()
+def score_plans(run: str) -> dict:
+    """The report: each plan's three returns and per-step rewards (see the module docstring)."""
     wm, dataset, _ = load_run(run, "cpu", None)
     sub = one_fingertip_subspace()
     imagined = TransformedEnv(COMPASEnv(wm.with_dynamics("slots"), dataset.data["pixels"][:4], seed=0), sub)
@@ -45,9 +53,8 @@ def main(run: str) -> dict:
         return expert.action_of(torch.tensor(p, dtype=torch.float64).view(1, 3).expand(3, 3))[:3]
 
     for p in [(0.06, 0.05, 0.1), (0.05, 0.052, LOW), (0.045, 0.052, LOW)]:
-        env.step(sub.full_action(target(p)).numpy())
-    state = (env.data.qpos.copy(), env.data.qvel.copy(), env.data.ctrl.copy())
-    obs = env._obs()
+        obs, *_ = env.step(sub.full_action(target(p)).numpy())
+    state = env.get_state()
     cube, tip = obs["object_poses"][0, :2].astype(float), obs["fingertip_positions"][0].astype(float)
     cx, cy = cube
     plans = {
@@ -64,8 +71,7 @@ def main(run: str) -> dict:
     rows = {}
     for name, points in plans.items():
         actions = torch.stack([target(p) for p in points]).float()  # [3, 3]
-        env.data.qpos[:], env.data.qvel[:], env.data.ctrl[:] = state
-        env._mujoco.mj_forward(env.model, env.data)
+        env.set_state(state)
         first = wm.tokenizer.encode(torch.from_numpy(obs["pixels"])[None])  # every plan from the same seeded slots
         slots = wm.slot_encoder.encode(first, generator=torch.Generator().manual_seed(0))[0]
         true, encoded = [], []
@@ -83,7 +89,14 @@ def main(run: str) -> dict:
     return {"run": run, "cube_xy": cube.tolist(), "fingertip0": tip.tolist(), "plans": rows}
 
 
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=str, help='a Push run folder with "behind" heads (fit_shaped.py --behind)')
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(json.dumps(score_plans(args.run), indent=1))
+
+
 if __name__ == "__main__":
-    torch.set_grad_enabled(False)
-    torch.set_num_threads(1)
-    print(json.dumps(main(sys.argv[1]), indent=1))
+    main()

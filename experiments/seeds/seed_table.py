@@ -1,9 +1,10 @@
 """One table row per run from their metrics.json: the main job at every seed.
 
-    python experiments/seed_table.py RUN [RUN ...] [--json OUT]
+    python experiments/seeds/seed_table.py RUN [RUN ...] [--json OUT]
 
-Prints HITS@1 at 1/5/10 steps (model and copy, the margin), binding (FG-ARI, mBO, own-slot share
-and per object) and the dVAE's foreground token count, with each run's seed.
+Prints a Markdown table: HITS@1 at 1/5/10 steps (model and copy, the margin), binding (FG-ARI,
+mBO, own-slot share and per object) and the dVAE's foreground token count, with each run's seed.
+Outputs: the README's seed tables, and ``--json``: ``results/shapes-*-seeds.json``.
 """
 
 from __future__ import annotations
@@ -15,11 +16,11 @@ from pathlib import Path
 import yaml
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("runs", nargs="+", type=Path)
-    p.add_argument("--json", type=Path, default=None)
-    args = p.parse_args()
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", type=Path, help="run folders (metrics.json, config.yaml)")
+    p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
+    args = p.parse_args(argv)
     rows = []
     columns = ["seed", "HITS@1 1 / 5 / 10", "copy 1 / 5 / 10", "margin 5 / 10", "FG-ARI", "mBO", "own slots"]
     print("| " + " | ".join([*columns, "per object", "fg tokens"]) + " |")

@@ -4,13 +4,15 @@ of minus the cube-to-goal distance over the step. Fitted on a train split, measu
 correlation) on an eval split: an upper reference for what a world model can learn of the
 actions' effect from that much data, with no vision in the way.
 
-    python results/trifinger-push-dynamics/state_predictability.py TRAIN EVAL [STEPS] > OUT.json
+    python experiments/push_dynamics/state_predictability.py TRAIN EVAL [--steps 6000] > OUT.json
+
+Outputs (JSON on stdout): ``results/trifinger-push-dynamics/state-predictability-*.json``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 import time
 
 import torch
@@ -31,7 +33,8 @@ def features(path: str) -> tuple[torch.Tensor, torch.Tensor]:
     return x, (reward[:, 1:-1] - reward[:, :-2]).reshape(-1, 1)
 
 
-def main(train: str, held: str, steps: int = 6000) -> dict:
+def state_predictability(train: str, held: str, steps: int = 6000) -> dict:
+    """Fit the MLP for ``steps`` Adam steps; the report with its eval R^2 and correlation every 2000."""
     torch.manual_seed(0)
     t0 = time.perf_counter()
     x, y = features(train)
@@ -57,6 +60,16 @@ def main(train: str, held: str, steps: int = 6000) -> dict:
             "change_std_m": float(ye.std()), "curve": curve, "wall_s": time.perf_counter() - t0}  # fmt: skip
 
 
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("train", type=str, help="the Push dataset folder fitted on")
+    parser.add_argument("eval", type=str, help="the Push dataset folder measured on")
+    parser.add_argument("--steps", type=int, default=6000, help="Adam steps (batch 512)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    print(json.dumps(state_predictability(args.train, args.eval, args.steps), indent=1))
+
+
 if __name__ == "__main__":
-    torch.set_num_threads(1)
-    print(json.dumps(main(sys.argv[1], sys.argv[2], *[int(a) for a in sys.argv[3:]]), indent=1))
+    main()

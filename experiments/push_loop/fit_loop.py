@@ -1,24 +1,31 @@
-"""One refit of the model-based loop: a Push run's reward and slot-space heads fitted on 3-step
-rollouts (``fit_heads_rollout``) of the run's expert-mix train split, the noisy-expert data and the
-planner's own episodes (``collect_planner.py``; each repeated 5 times), all cut into 31-frame
-windows, with ``shaped/``'s dense planning reward (W = 0.33). The last eighth of the planner
-episodes is held out and measured with the two eval splits, before and after.
+"""One refit of the model-based loop: how well do a Push run's heads predict the planner's own
+episodes after refitting on them?
 
-    python results/trifinger-push-dynamics/loop/fit_loop.py RUN NOISY_TRAIN NOISY_EVAL OUT STEPS MEMBERS PLANNER.pt ...
+The reward and slot-space heads are fitted on 3-step rollouts (``fit_heads_rollout``) of the
+run's expert-mix train split, the noisy-expert data and the planner's own episodes
+(``collect_planner.py``; each repeated 5 times), all cut into 31-frame windows, with
+``push_shaped/``'s dense planning reward (W = 0.33). The last eighth of the planner episodes is
+held out and measured with the two eval splits, before and after.
+
+    python experiments/push_loop/fit_loop.py RUN NOISY_TRAIN NOISY_EVAL OUT STEPS MEMBERS PLANNER.pt ... \
         [--behind]
 
-``MEMBERS`` 0: OUT is a run folder with the refitted heads (``recipes/plan.py --run OUT``).
-``MEMBERS`` M: OUT.pt holds M refits (seeds 0..M-1, each on a bootstrap resample of the windows),
-the ensemble ``ensemble_plan.py`` plans with. ``--behind``: the dense reward's fingertip term is
-measured to the point behind the cube (``shaped/fit_shaped.py ... behind``).
+``MEMBERS`` 0: OUT is a run folder with the refitted heads (``recipes/plan.py --run OUT``) and
+its ``heads.json``. ``MEMBERS`` M: OUT.pt holds M refits (seeds 0..M-1, each on a bootstrap
+resample of the windows), the ensemble ``ensemble_plan.py`` plans with, and OUT-heads.json the
+report. ``--behind``: the dense reward's fingertip term is measured to the point behind the cube
+(``experiments/push_shaped/fit_shaped.py ... --behind``).
+
+Outputs: the reports are ``results/trifinger-push-dynamics/loop/heads-*.json`` and
+``one-finger/heads-round*.json``.
 """
 
 from __future__ import annotations
 
+import argparse
 import copy
 import functools
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -26,7 +33,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import load_dataset
-from torchrl_compas.planning.scripted import dense_push_reward
+from torchrl_compas.envs.trifinger_expert import dense_push_reward
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import encode_episodes, fit_heads_rollout, rollout_errors
 from torchrl_compas.training.runs import load_run, save_refitted_run
@@ -54,6 +61,7 @@ def windows(ep: TensorDict) -> TensorDict:
 
 
 def encoded_dataset(wm, path) -> TensorDict:
+    """A dataset's episodes encoded (slots), with their true states, cut into windows."""
     ep = encode_episodes(wm, load_dataset(path), seed=0)
     states = load_dataset(path).episodes()
     ep["object_poses"], ep["fingertip_positions"] = states["object_poses"], states["fingertip_positions"]
@@ -62,6 +70,8 @@ def encoded_dataset(wm, path) -> TensorDict:
 
 @torch.no_grad()
 def encoded_planner(wm, path) -> TensorDict:
+    """``collect_planner.py``'s episodes ``[E, T]`` encoded: slot attention started from seed 0 at
+    the first frame and from the previous frame's slots after it."""
     ep = torch.load(path, weights_only=False)
     e, t = ep.shape
     tokens = wm.tokenizer.encode(ep["pixels"].flatten(0, 1)).unflatten(0, (e, t))
@@ -74,10 +84,11 @@ def encoded_planner(wm, path) -> TensorDict:
     return TensorDict(fields, [e])
 
 
-def main(
+def refit(
     run: str, noisy_train: str, noisy_eval: str, out: str, steps: int, members: int, planner: list[str],
     behind: bool = False,
 ) -> None:  # fmt: skip
+    """Refit the heads (or ``members`` bootstrap refits) and write them with the report."""
     shaped = functools.partial(shaped_episodes, behind=behind)
     wm, _, cfg = load_run(run, "cpu", None)
     plan = torch.cat([encoded_planner(wm, p) for p in planner])
@@ -109,7 +120,21 @@ def main(
     path.write_text(json.dumps(report, indent=1))
 
 
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", type=str, help="the Push run folder whose heads are refitted")
+    parser.add_argument("noisy_train", type=str, help="the noisy-expert train split (push_shaped/collect_noisy.py)")
+    parser.add_argument("noisy_eval", type=str, help="the noisy-expert eval split")
+    parser.add_argument("out", type=str, help="MEMBERS 0: a run folder to write; else a .pt file")
+    parser.add_argument("steps", type=int, help="fitting steps (per member)")
+    parser.add_argument("members", type=int, help="0: one refit of the heads; M: M bootstrap refits (an ensemble)")
+    parser.add_argument("planner", type=str, nargs="+", help="collect_planner.py's .pt files")
+    parser.add_argument("--behind", action="store_true", help="the fingertip term to the point behind the cube")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    refit(args.run, args.noisy_train, args.noisy_eval, args.out, args.steps, args.members, args.planner, args.behind)
+
+
 if __name__ == "__main__":
-    torch.set_num_threads(2)
-    a = [x for x in sys.argv[1:] if x != "--behind"]
-    main(a[0], a[1], a[2], a[3], int(a[4]), int(a[5]), a[6:], "--behind" in sys.argv)
+    main()

@@ -4,8 +4,11 @@ With ``slot_init=farthest`` and fixed keys, which tokens a slot takes depends on
 tokens (the dVAE) and the keys, never on a trained weight; so a run's dVAE is enough to measure
 the binding each (keys, K, key_position) would give, without training one model per setting.
 
-    python experiments/binding_sweep.py /work/runs/s3/push-app --frames 400 \
+    python experiments/binding/binding_sweep.py /work/runs/s3/push-app --frames 400 \
         --settings random:8:0 appearance:8:0 appearance:7:0 appearance:8:0.5
+
+Prints the dVAE's token use and one JSON line per setting; ``--out`` also writes them as one JSON
+record. Outputs: ``results/binding-push-pong/*.json``.
 """
 
 from __future__ import annotations
@@ -21,21 +24,22 @@ import torch
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.data import load_dataset
 from torchrl_compas.envs import LABEL_NAMES
+from torchrl_compas.io.checkpoint import load_checkpoint
 from torchrl_compas.metrics.binding import binding_metrics, cell_labels, summarize
-from torchrl_compas.training.checkpoint import load_checkpoint
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.helpers import action_spec_of
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run_dir")
-    parser.add_argument("--frames", type=int, default=400)
-    parser.add_argument("--settings", nargs="+", default=["random:8:0", "appearance:8:0"],
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run_dir", type=str, help="a run folder (with checkpoint.pt): its dVAE is read")
+    parser.add_argument("--frames", type=int, default=400, help="eval frames, evenly spaced")
+    parser.add_argument("--settings", type=str, nargs="+", default=["random:8:0", "appearance:8:0"],
                         help="KEYS:K:KEY_POSITION; KEYS: random, appearance or hue")  # fmt: skip
-    parser.add_argument("--data-root", default=None)
-    parser.add_argument("--out", default=None, help="also write the rows as JSON here")
-    args = parser.parse_args()
+    parser.add_argument("--data-root", type=str, default=None, help="the datasets' root, if not the run's")
+    parser.add_argument("--out", type=str, default=None, help="also write the rows as JSON here")
+    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
     torch.set_num_threads(1)
     saved = load_checkpoint(f"{args.run_dir}/checkpoint.pt")
     cfg = saved["config"]
@@ -81,7 +85,7 @@ def main() -> None:
         print(json.dumps(rows[-1]))
     if args.out is not None:
         record = {
-            "command": "python experiments/binding_sweep.py " + " ".join(sys.argv[1:]),
+            "command": "python experiments/binding/binding_sweep.py " + " ".join(words),
             "run_dir": args.run_dir,
             "step": int(saved["step"]),
             "frames": args.frames,
