@@ -17,7 +17,7 @@ reward head and the encoder would rank with a perfect slot-space head (``*_encod
 ``--local-std`` > 0 draws local candidates instead: the current fingertip targets plus a Gaussian
 random walk of that std per step (in action units), clipped to the action box; what a
 warm-started planner with a small std explores. ``--space xyz``: the candidates move fingertip 0
-only, the other two held parked (``plan.py --one-finger``'s subspace), what a one-finger planner
+only, the other two held parked (``plan.py push --one-finger``'s subspace), what a one-finger planner
 explores.
 
 Outputs (JSON on stdout): ``results/trifinger-push-contact/candidates-*.json`` and

@@ -16,7 +16,7 @@ episode's first step from mean 0, std 1), and the elites' std is the sample std 
 without a floor, as TorchRL's CEM computes it: ``ReturnCEMPlanner`` computes the population std
 with a floor and starts each episode at ``init_std``, so this loop is kept here to reproduce
 ``perfect-model/cem-local0.2.json``. ``--space xyz`` / ``xy``: candidates move fingertip 0 only,
-the others parked (``plan.py --one-finger``'s subspace, ``one_fingertip_subspace``; ``xy`` at
+the others parked (``plan.py push --one-finger``'s subspace, ``one_fingertip_subspace``; ``xy`` at
 pushing height). Episode e starts from ``reset(seed=e)``: not ``control()``'s initial states, so
 the comparison is paired against each episode's own start distance (parked fingertips end there).
 

@@ -7,7 +7,7 @@ round of the model-based loop (collect with the planner, refit the heads, plan a
 Episode e starts from ``set_seed(SEED + e)`` and runs 30 steps of 4 control periods. Without
 ``--local-std`` even episodes plan with TorchRL's CEM and odd ones with MPPI (every step from mean
 0, std 1); with it, every episode plans with MPPI warm-started at the shifted plan with that std.
-``--space xyz``: the planners search fingertip 0's target only (``plan.py --one-finger``). The
+``--space xyz``: the planners search fingertip 0's target only (``plan.py push --one-finger``). The
 planners come from ``torchrl_compas.planning.make_planner``.
 
 Outputs: OUT.pt holds a tensordict ``[E, 31]``: ``pixels``, ``action`` (the last one zero),

@@ -10,7 +10,7 @@ held out and measured with the two eval splits, before and after.
     python experiments/push_loop/fit_loop.py RUN NOISY_TRAIN NOISY_EVAL OUT STEPS MEMBERS PLANNER.pt ... \
         [--behind]
 
-``MEMBERS`` 0: OUT is a run folder with the refitted heads (``recipes/plan.py --run OUT``) and
+``MEMBERS`` 0: OUT is a run folder with the refitted heads (``recipes/plan.py push --run OUT``) and
 its ``heads.json``. ``MEMBERS`` M: OUT.pt holds M refits (seeds 0..M-1, each on a bootstrap
 resample of the windows), the ensemble ``ensemble_plan.py`` plans with, and OUT-heads.json the
 report. ``--behind``: the dense reward's fingertip term is measured to the point behind the cube

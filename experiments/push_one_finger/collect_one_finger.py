@@ -1,6 +1,6 @@
 """Push data in the one-finger planner's action space: at each step the scripted expert's action
 or, with probability EPS, a uniform draw of fingertip 0's target with the other two parked
-(``plan.py --one-finger``'s subspace): contacts from every side, in the space the planner searches.
+(``plan.py push --one-finger``'s subspace): contacts from every side, in the space the planner searches.
 
     python experiments/push_one_finger/collect_one_finger.py EPS SPLIT EPISODES SEED ROOT
     # here: 0.5 train 400 30 and 0.5 eval 50 31 (2 workers)

@@ -9,7 +9,7 @@
 #   than the random policy gives (>2 cm cube moves in 11% of steps, against 5%).
 #
 #   python recipes/train.py experiment=push_contact      # writes runs/trifinger_push-small-seed0
-#   python recipes/plan.py --run runs/trifinger_push-small-seed0
+#   python recipes/plan.py push --run runs/trifinger_push-small-seed0
 defaults:
   - push_cpu
 env:

@@ -5,7 +5,7 @@
 # 4000 steps at batch 64, the quick experiment's schedule.
 #
 #   python recipes/train.py experiment=push_cpu        # writes runs/trifinger_push-small-seed0
-#   python recipes/plan.py --run runs/trifinger_push-small-seed0
+#   python recipes/plan.py push --run runs/trifinger_push-small-seed0
 defaults:
   - override /env: trifinger_push
   - override /model: small
