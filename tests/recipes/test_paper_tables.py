@@ -1,0 +1,99 @@
+"""recipes/paper_tables.py: the tables from saved results (known answers), and the whole recipe at
+its tiny scale (train, evaluate both protocols, skip what is done, tables from results alone)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+RECIPE = ROOT / "recipes" / "paper_tables.py"
+
+
+@pytest.fixture(scope="module")
+def pt():
+    """``recipes/paper_tables.py`` imported as a module."""
+    spec = importlib.util.spec_from_file_location("paper_tables_recipe", RECIPE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _result(hits: float, copy: float, pool: int, ties: str, fg_ari: float | None = None) -> dict:
+    horizons = {str(h): {"mrr": hits + 0.1, "hits_at_1": hits} for h in (1, 5, 10)}
+    copies = {str(h): {"mrr": copy + 0.1, "hits_at_1": copy} for h in (1, 5, 10)}
+    out = {"protocol": {"pool_size": pool, "ties": ties}, "model": horizons, "copy": copies, "train_minutes": 40.0}
+    if fg_ari is not None:
+        out["binding"] = {"fg_ari": fg_ari}
+    return out
+
+
+def test_the_table_gives_mean_and_std_over_seeds_beside_the_papers_numbers(pt, tmp_path):
+    for seed, (hits, fg) in enumerate([(0.5, 0.4), (0.7, 0.6)]):
+        run = tmp_path / f"compas-seed{seed}"
+        run.mkdir()
+        (run / "metrics-honest.json").write_text(json.dumps(_result(hits, 0.1, 200, "pessimistic", fg)))
+        (run / "metrics-paper.json").write_text(json.dumps(_result(hits + 0.2, 0.3, 30, "optimistic", fg)))
+    text = pt.table("pong", tmp_path, ("compas",))
+    honest, paper = text.split("## paper protocol")
+    # mean ± std (sample std) of 0.5 and 0.7, at every horizon; FG-ARI 0.5 ± 0.14; 2 seeds
+    assert "| COMPAS | 2 | 0.70 ± 0.14 | 0.60 ± 0.14 | 0.70 ± 0.14 | 0.60 ± 0.14 |" in honest
+    assert "| 0.50 ± 0.14 | 40.00 ± 0.00 |" in honest
+    assert "| copy (COMPAS's encoder) | 2 | 0.20 ± 0.00 | 0.10 ± 0.00 |" in honest
+    assert ", the paper |" not in honest  # the paper's numbers sit beside its own protocol only
+    assert "| COMPAS | 2 | 0.90 ± 0.14 | 0.80 ± 0.14 |" in paper
+    assert "| COMPAS, the paper | 3 | 0.42 ± 0.14 | 0.32 ± 0.08 | 0.23 ± 0.03 | 0.14 ± 0.01 |" in paper
+    assert all(line.count("|") == 11 for line in text.splitlines() if line.startswith("|"))  # 10 columns
+
+
+def test_a_saved_result_is_reused_only_under_its_own_protocol(pt):
+    honest, paper = pt.PROTOCOLS["honest"], pt.PROTOCOLS["paper"]
+    assert pt._matches(_result(0.5, 0.1, 200, "pessimistic"), honest, episodes=200)
+    assert not pt._matches(_result(0.5, 0.1, 30, "pessimistic"), honest, episodes=200)  # a smaller pool
+    assert not pt._matches(_result(0.5, 0.1, 200, "optimistic"), honest, episodes=200)
+    assert pt._matches(_result(0.5, 0.1, 30, "optimistic"), paper, episodes=200)
+
+
+def test_every_run_of_a_table_shares_its_data_and_evaluates_the_paper_horizons(pt):
+    for env in pt.ENVS:
+        runs = {model: pt.train_overrides("cpu", env, model, 1) for model in pt.MODELS}
+        data = [o for o in runs["compas"] if o.startswith("env.")]
+        assert all(set(data) <= set(o) for o in runs.values())  # the same data for every model
+        for overrides in runs.values():
+            assert "validation.horizons=[1,5,10]" in overrides and "seed=1" in overrides
+            assert "threads=1" in overrides
+    assert "optim.split_codes_max=8" in pt.train_overrides("cpu", "pong", "compas", 0)  # its best binding
+    assert "model.appearance_hue=true" in pt.train_overrides("cpu", "push", "compas", 0)
+
+
+@pytest.mark.slow
+def test_the_recipe_trains_evaluates_skips_and_rewrites_its_tables(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    args = [sys.executable, str(RECIPE), "--env", "pong", "--scale", "tiny", "--seeds", "0", "--models", "compas",
+            "cswm", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out"),
+            "--data-root", str(tmp_path / "data")]  # fmt: skip
+    first = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    assert first.returncode == 0, first.stderr[-3000:]
+    out = tmp_path / "out" / "pong"
+    for model in ("compas", "cswm"):
+        honest = json.loads((out / f"{model}-seed0" / "metrics-honest.json").read_text())
+        paper = json.loads((out / f"{model}-seed0" / "metrics-paper.json").read_text())
+        assert honest["protocol"]["pool_size"] == 30 and honest["protocol"]["ties"] == "pessimistic"
+        assert paper["protocol"]["pool_size"] == 30 and paper["protocol"]["ties"] == "optimistic"
+        assert sorted(honest["model"]) == ["1", "10", "5"] and honest["checkpoint"]["step"] > 0
+    table = (out / "table.md").read_text()
+    again = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert again.stdout.count("trained, skipped") == 2 and "evaluated" not in again.stdout
+    assert (out / "table.md").read_text() == table
+    (out / "table.md").unlink()
+    only = subprocess.run([*args[:4], "--tables-only", "--models", "compas", "cswm", "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)  # fmt: skip
+    assert only.returncode == 0, only.stderr[-3000:]
+    assert (out / "table.md").read_text() == table
