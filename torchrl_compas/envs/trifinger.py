@@ -312,8 +312,6 @@ class TriFingerEnv(_GymBase):
             return -float(np.linalg.norm(poses[0][:2] - self.goal))
         return float(max(p[2] for p in poses) - CUBE_HALF)
 
-    _reward = reward  # the private name, for callers from before the public one
-
     def frame(self) -> np.ndarray:
         """The current state rendered by the fixed camera: ``uint8 [3, S, S]`` (no label pass).
 
@@ -327,7 +325,6 @@ class TriFingerEnv(_GymBase):
         return self._renderer.render().transpose(2, 0, 1).copy()
 
     # --------------------------------------------------------------------------------- helpers
-
     def _make_renderer(self):
         from mujoco.rendering.classic import gl_context
 
