@@ -340,6 +340,11 @@ def test_cswm_model_files_carry_their_own_optimisation():
         ("env.name=trifinger_push env.policy=expert:2", r"Unknown collection policy 'expert:2'"),
         ("optim.split_codes_every=25 optim.dvae_warmup_steps=0", r"split_codes_every=25 splits codes in the dVAE"),
         ("optim.split_codes_min_error=-1", r"optim.split_codes_min_error must be >= 0"),
+        ("optim.grad_clip=-1", r"optim.grad_clip must be > 0 .* or null to turn clipping off; got -1"),
+        ("optim.dvae_lr=-0.001", r"optim.dvae_lr must be a finite number >= 0; got -0.001"),
+        ("optim.lr=inf", r"optim.lr must be a finite number >= 0; got inf"),
+        ("optim.max_steps=null optim.epochs=0", r"optim.epochs must be > 0 when optim.max_steps is null; got 0"),
+        ("optim.warmup_steps=-5", r"optim.warmup_steps and optim.slot_decoder_warmup_steps must be >= 0"),
     ],
 )
 def test_config_errors_come_before_any_work(tmp_path, override, message):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any, get_args
 
@@ -223,6 +224,21 @@ def check_config(cfg: Any) -> None:
         raise ValueError(
             f"optim.split_codes_every={cfg.optim.split_codes_every} splits codes in the dVAE warm start, and "
             "optim.dvae_warmup_steps=0 has none; set optim.dvae_warmup_steps > 0 or optim.split_codes_every=0."
+        )
+    o = cfg.optim
+    for name, rate in (("optim.lr", o.lr), ("optim.dvae_lr", o.dvae_lr)):
+        if not (math.isfinite(rate) and rate >= 0):  # 0 is allowed: a group that does not learn
+            raise ValueError(f"{name} must be a finite number >= 0; got {rate}: a negative rate trains uphill.")
+    if o.grad_clip is not None and not (math.isfinite(o.grad_clip) and o.grad_clip > 0):
+        raise ValueError(
+            f"optim.grad_clip must be > 0 (the largest gradient norm) or null to turn clipping off; got {o.grad_clip}."
+        )
+    if o.max_steps is None and not (math.isfinite(o.epochs) and o.epochs > 0):
+        raise ValueError(f"optim.epochs must be > 0 when optim.max_steps is null; got {o.epochs}.")
+    if o.warmup_steps < 0 or o.slot_decoder_warmup_steps < 0:
+        raise ValueError(
+            "optim.warmup_steps and optim.slot_decoder_warmup_steps must be >= 0; got "
+            f"{o.warmup_steps}, {o.slot_decoder_warmup_steps}."
         )
     if cfg.optim.batch_size < 1:
         raise ValueError(f"optim.batch_size must be >= 1; got {cfg.optim.batch_size}.")
