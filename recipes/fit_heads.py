@@ -49,7 +49,10 @@ from torchrl_compas.training.heads import (
     head_errors,
     rollout_errors,
 )
-from torchrl_compas.training.runs import save_refitted_run
+from torchrl_compas.training.runs import RUN_ARTIFACTS, claim_run_dir, save_refitted_run
+
+HEADS_REPORT = "heads.json"
+"""What this recipe writes beside the refitted run's checkpoint."""
 
 
 def _slot_head_keys(world_model) -> set[str]:
@@ -85,6 +88,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="Fit a run's reward and slot-space heads on its frozen slots.")
     parser.add_argument("run", type=Path, help="a run folder of recipes/train.py")
     parser.add_argument("--out", type=Path, default=None, help="the run folder to write (default: RUN-heads)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace what --out holds (a run, earlier heads); else it is refused")  # fmt: skip
     parser.add_argument("--steps", type=int, default=6000)
     parser.add_argument("--horizon", type=int, default=1,
                         help="fit on rollouts of this many steps (1: transitions, as training does)")  # fmt: skip
@@ -126,6 +131,12 @@ def main() -> None:
     out = args.out or args.run.with_name(args.run.name + "-heads")
     if out.resolve() == args.run.resolve():
         raise SystemExit("--out must differ from RUN: the trained run is kept as it is.")
+    present = [name for name in (*RUN_ARTIFACTS, HEADS_REPORT) if (out / name).exists()]
+    if present and not args.overwrite:  # checked before any work: a run is never replaced unasked
+        raise SystemExit(
+            f"--out {out} already holds a run ({', '.join(present)}): pick another --out, or pass --overwrite "
+            "to replace it."
+        )
 
     t0 = time.perf_counter()
 
@@ -174,8 +185,11 @@ def main() -> None:
         report["extra_eval_after"] = measure(extra)
     report["wall_s"] = time.perf_counter() - t0
 
+    if present:  # --overwrite: nothing of the old run stays beside the new one
+        claim_run_dir(out, resume=False, overwrite=True)
+        (out / HEADS_REPORT).unlink(missing_ok=True)
     save_refitted_run(args.run, out, world_model, saved=saved, command=" ".join(["python", *sys.argv]))
-    (out / "heads.json").write_text(json.dumps(report, indent=2))
+    (out / HEADS_REPORT).write_text(json.dumps(report, indent=2))
     for when in [w for w in ("before", "after", "extra_eval_before", "extra_eval_after") if w in report]:
         e = report[when]
         line = f"{when}: reward R^2 {e['reward_r2']:.3f} (RMSE {e['reward_rmse']:.4f})"

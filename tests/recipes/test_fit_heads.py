@@ -44,6 +44,17 @@ def test_fit_heads_on_rollouts_with_a_fresh_larger_slot_head_improves_the_rollou
     old, new = load_pretrained(run).state_dict(), model.state_dict()
     head = {n for n, _ in model.named_parameters() if n.startswith("module.0.")}
     assert head and all(torch.equal(old[k], new[k]) for k in new if k not in head and not k.startswith("module.1."))
+    # a folder that holds a run is never replaced unasked: neither the heads just written nor a training run
+    written = (out / "checkpoint.pt").read_bytes()
+    again = _fit(str(run), "--steps", "1", "--out", str(out))
+    assert again.returncode != 0 and "already holds a run" in again.stderr and "--overwrite" in again.stderr
+    trained_bytes = (run / "checkpoint.pt").read_bytes()
+    onto_run = _fit(str(out), "--steps", "1", "--out", str(run))
+    assert onto_run.returncode != 0 and "already holds a run (checkpoint.pt" in onto_run.stderr
+    assert (out / "checkpoint.pt").read_bytes() == written and (run / "checkpoint.pt").read_bytes() == trained_bytes
+    replaced = _fit(str(run), "--steps", "1", "--batch-size", "4", "--out", str(out), "--overwrite")
+    assert replaced.returncode == 0, replaced.stderr[-3000:]
+    assert json.loads((out / "heads.json").read_text())["fitted_episodes"] == 4
     bad = _fit(str(run), "--horizon", "0")
     assert bad.returncode != 0 and "--horizon" in bad.stderr
     odd = _fit(str(run), "--new-slot-head", "2", "31", "--steps", "1")  # 31 does not split into the tiny head's 2 heads
