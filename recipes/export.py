@@ -23,12 +23,16 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
-from torchrl_compas.pretrained import CARD, from_checkpoint, save_pretrained
+from torchrl_compas.pretrained import CARD, CONFIG, WEIGHTS, from_checkpoint, save_pretrained
 from torchrl_compas.report import markdown_table
 from torchrl_compas.report.evaluation import read_metrics
-from torchrl_compas.training.runs import load_run, model_name
+from torchrl_compas.training.runs import RUN_ARTIFACTS, load_run, model_name
 
 FIGURES = ("slot_masks.png", "rollout.png", "rollout.gif")
+EXPORT_FILES = (WEIGHTS, CONFIG, CARD, "config.yaml", *FIGURES)
+"""What an export folder holds (``--overwrite`` removes them first)."""
+RUN_FILES = tuple(n for n in RUN_ARTIFACTS if n.startswith("checkpoint") or n in ("logs", "metrics.json", "eval"))
+"""What only a training run's folder holds: an export never goes there."""
 
 
 def model_card(run: Path, saved: dict, title: str) -> str:
@@ -79,10 +83,23 @@ def main() -> None:
     parser.add_argument("run", type=Path, help="a run folder of recipes/train.py")
     parser.add_argument("out", type=Path, help="the folder to write")
     parser.add_argument("--data-root", default=None, help="for runs whose checkpoint predates the model description")
+    parser.add_argument("--overwrite", action="store_true", help="replace an earlier export in OUT (never a run)")
     args = parser.parse_args()
     checkpoint = args.run / LATEST
     if not checkpoint.is_file():
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
+    if args.out.resolve() == args.run.resolve():
+        raise SystemExit("OUT must differ from RUN: an export goes into a folder of its own.")
+    runs = [name for name in RUN_FILES if (args.out / name).exists()]
+    if runs:  # an export inside a run folder would shadow the run's own checkpoint (load_pretrained)
+        raise SystemExit(f"{args.out} holds a training run ({', '.join(runs)}): export into a folder of its own.")
+    present = [name for name in EXPORT_FILES if (args.out / name).exists() or (args.out / name).is_symlink()]
+    if present and not args.overwrite:
+        raise SystemExit(
+            f"{args.out} already holds an export ({', '.join(present)}): pick another OUT, or pass --overwrite."
+        )
+    for name in present:  # the whole earlier export goes (its figures too); a symlink is removed, not followed
+        (args.out / name).unlink()
     figures = [name for name in (*FIGURES, "config.yaml") if (args.run / name).is_file()]
     with tqdm(total=3 + len(figures), desc="export", unit="file", dynamic_ncols=True) as bar:
         bar.set_postfix_str("reading the checkpoint")

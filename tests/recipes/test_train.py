@@ -111,6 +111,28 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     card = (out / "README.md").read_text()
     assert "| copy baseline |" in card and saved["command"] in card and "![rollout.png](rollout.png)" in card
     assert {"model.safetensors", "config.json", "config.yaml", "rollout.png"} <= {p.name for p in out.iterdir()}
+    # an export never lands in a run folder, never replaces another unasked, never writes through a link
+    export = [sys.executable, str(ROOT / "recipes" / "export.py")]
+    weights = (out / "model.safetensors").read_bytes()
+    for target, message in ((run, "OUT must differ from RUN"), (out, "already holds an export")):
+        refused = subprocess.run([*export, str(run), str(target)], capture_output=True, text=True, cwd=ROOT)
+        assert refused.returncode != 0 and message in refused.stderr, refused.stderr[-2000:]
+    other = tmp_path / "other-run"
+    other.mkdir()
+    shutil.copy2(run / "checkpoint.pt", other / "checkpoint.pt")
+    refused = subprocess.run([*export, str(run), str(other)], capture_output=True, text=True, cwd=ROOT)
+    assert refused.returncode != 0 and "holds a training run (checkpoint.pt)" in refused.stderr
+    assert not (other / "config.json").exists() and (out / "model.safetensors").read_bytes() == weights
+    outside = tmp_path / "precious.txt"
+    outside.write_text("keep")
+    (out / "README.md").unlink()
+    (out / "README.md").symlink_to(outside)
+    (out / "rollout.gif").write_text("stale")
+    again = subprocess.run([*export, str(run), str(out), "--overwrite"], capture_output=True, text=True, cwd=ROOT)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert outside.read_text() == "keep" and not (out / "README.md").is_symlink()
+    gif = out / "rollout.gif"  # the old export's file is gone (the run has none, or the export copies its own)
+    assert not gif.exists() or gif.read_bytes() == (run / "rollout.gif").read_bytes()
 
 
 @pytest.mark.slow
