@@ -82,7 +82,7 @@ _COMPAS_COMMON = [
     "optim.warmup_steps=200", "optim.lr_schedule=cosine",
 ]  # fmt: skip
 _COMPAS_ENV = {
-    "pong": ["optim.codebook_coef=0", "optim.foreground_weight=20", "optim.split_codes_max=8"],
+    "pong": ["optim.codebook_coef=0", "optim.foreground_weight=20"],
     "push": ["model.appearance_keys=true", "model.appearance_hue=true"],
     "stack": ["model.appearance_keys=true", "model.appearance_hue=true"],
 }

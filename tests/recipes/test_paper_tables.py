@@ -68,7 +68,7 @@ def test_every_run_of_a_table_shares_its_data_and_evaluates_the_paper_horizons(p
         for overrides in runs.values():
             assert "validation.horizons=[1,5,10]" in overrides and "seed=1" in overrides
             assert "threads=1" in overrides
-    assert "optim.split_codes_max=8" in pt.train_overrides("cpu", "pong", "compas", 0)  # its best binding
+    assert "optim.foreground_weight=20" in pt.train_overrides("cpu", "pong", "compas", 0)  # its best binding
     assert "model.appearance_hue=true" in pt.train_overrides("cpu", "push", "compas", 0)
 
 
