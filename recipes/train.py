@@ -63,7 +63,7 @@ from torchrl_compas.training.helpers import (
     validation_media,
 )
 from torchrl_compas.training.loop import schedule_step, train_step
-from torchrl_compas.training.runs import checkpoint_identity, claim_run_dir, truncate_scalar_logs
+from torchrl_compas.training.runs import checkpoint_identity, claim_run_dir, lock_run_dir, truncate_scalar_logs
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
 
@@ -137,7 +137,9 @@ def main(cfg: DictConfig) -> None:
     ctx = init_distributed(cfg.device)
     run_dir = Path(cfg.run_dir)
     device = ctx.device
-    # before any work: a new run never lands on an old one, a resume needs a checkpoint
+    # before any work: one training per folder at a time, a new run never lands on an old one, a
+    # resume needs a checkpoint
+    lock = lock_run_dir(run_dir) if ctx.is_main else None  # noqa: F841 - held until the process ends
     claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite, delete=ctx.is_main)
     if ctx.is_main and not cfg.resume and (run_dir / "train.log").exists():
         (run_dir / "train.log").write_text("")  # Hydra's log file; our lines go there too (a resume appends)

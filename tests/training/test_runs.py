@@ -9,7 +9,7 @@ from torch import nn
 
 from torchrl_compas.data import CorruptDataset, collect_dataset, split_path
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint, save_checkpoint
-from torchrl_compas.training.runs import load_run, save_refitted_run
+from torchrl_compas.training.runs import load_run, lock_run_dir, save_refitted_run
 
 
 def _run_folder(tmp_path, data_root):
@@ -66,3 +66,11 @@ def test_save_refitted_run_keeps_the_run_but_its_optimiser_and_writes_the_new_we
     assert (out / "config.yaml").read_text() == "env: {name: shapes}\n"
     save_refitted_run(run, tmp_path / "out2", net)  # no command: the run's commands as they were
     assert load_checkpoint(tmp_path / "out2" / LATEST)["command"] == ["python recipes/train.py"]
+
+
+def test_a_run_folder_is_locked_while_a_training_holds_it(tmp_path):
+    held = lock_run_dir(tmp_path / "run")
+    with pytest.raises(RuntimeError, match=r"Another training is running in .*run.* \(it holds .lock\)"):
+        lock_run_dir(tmp_path / "run")
+    held.close()  # the process ends (or is killed): the lock goes with it
+    lock_run_dir(tmp_path / "run").close()

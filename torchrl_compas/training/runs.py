@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import fcntl
 import shutil
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from torchrl.data import OneHot
 
@@ -86,6 +87,33 @@ RUN_ARTIFACTS = (
     "eval",
 )
 """What recipes/train.py writes into a run folder (and ``overwrite=true`` deletes)."""
+
+
+LOCK = ".lock"
+"""The file a training holds locked in its run folder while it runs (:func:`lock_run_dir`)."""
+
+
+def lock_run_dir(run_dir: str | Path) -> IO[str]:
+    """Hold ``run_dir``'s lock for as long as the returned file stays open (the process's life, in
+    ``recipes/train.py``): two trainings started at the same instant into one folder cannot both
+    pass :func:`claim_run_dir`. The operating system drops the lock when the process ends, killed
+    or not, so no stale lock outlives a run.
+
+    Raises:
+        RuntimeError: another process holds the lock.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    handle = open(run_dir / LOCK, "a")  # noqa: SIM115 - held open on purpose: the lock lives with the file
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        raise RuntimeError(
+            f"Another training is running in {str(run_dir)!r} (it holds {LOCK}): wait for it to end, or pick a new "
+            "run_dir=..."
+        ) from None
+    return handle
 
 
 def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete: bool = True) -> None:
