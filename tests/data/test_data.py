@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 import torch
@@ -10,7 +11,7 @@ from torchrl.data import OneHot
 
 from torchrl_compas import COMPASConfig, COMPASLoss, make_compas_world_model
 from torchrl_compas.config import TokenizerConfig
-from torchrl_compas.data import collect_dataset, load_dataset
+from torchrl_compas.data import collect, collect_dataset, load_dataset
 from torchrl_compas.data.cli import main
 from torchrl_compas.envs.shapes import Shapes2DEnv
 from torchrl_compas.envs.trifinger import TriFingerEnv
@@ -54,6 +55,16 @@ def test_a_given_policy_collects_the_data(tmp_path):
     ds = load_dataset(path)
     assert (ds.data["action"].float().argmax(-1) == 4).all()
     assert json.loads((path / "metadata.json").read_text())["policy"] == "TensorDictModule"
+
+
+def test_a_disk_too_small_for_the_dataset_is_an_error_before_the_storage_is_written(tmp_path, monkeypatch):
+    """A memory-mapped storage on a full disk dies of a bus error: the collector checks the free
+    space against the storage's size (known from its first episode) and stops with both sizes."""
+    real = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(collect.shutil, "disk_usage", lambda path: real._replace(free=1000))
+    with pytest.raises(OSError, match=r"Not enough free disk .* needs about 0\.\d MB and 0\.0 MB are free"):
+        collect_dataset("shapes", tmp_path / "d", episodes=50, steps=10, image_size=20, seed=0, progress=False)
+    assert not (tmp_path / "d").exists()  # nothing left behind
 
 
 def test_rows_follow_the_env_dynamics(shapes_ds):

@@ -120,6 +120,19 @@ def collection_setup(
     return {"env_kwargs": kwargs, "policy": module, "workers": 1}
 
 
+def check_free_space(path: Path, needed: int, margin: float = 1.05) -> None:
+    """Raise ``OSError`` naming both sizes when the disk of ``path`` has less than ``needed`` bytes
+    (times ``margin``) free: the storage is a set of memory-mapped files, and writing into one on
+    a full disk kills the process with a bus error instead of an exception."""
+    free = shutil.disk_usage(path).free
+    if free < needed * margin:
+        raise OSError(
+            f"Not enough free disk for the dataset at {str(path)!r}: it needs about {needed / 2**20:.1f} MB and "
+            f"{free / 2**20:.1f} MB are free. Free some space or collect elsewhere (recipes/collect.py --root, "
+            f"train.py env.data_root)."
+        )
+
+
 def collect_dataset(
     env: str | Callable[[], EnvBase],
     path: str | Path,
@@ -238,8 +251,10 @@ def collect_dataset(
                         dropped += 1
                         continue
                     if written < episodes:
-                        ep = torch.cat(chunks)
-                        buffer.extend(_clean(ep, written, steps))
+                        ep = _clean(torch.cat(chunks), written, steps)
+                        if written == 0:  # the storage's size is known from its first rows
+                            check_free_space(path, ep.bytes() // steps * episodes * steps)
+                        buffer.extend(ep)
                         written += 1
                         if bar is not None:
                             bar.update(steps)
