@@ -37,6 +37,7 @@ from torchrl_compas.training.config import (
     MODEL_NAMES,
     TrainConfig,
     check_config,
+    check_split,
     collect_hint,
     collection_options,
     collection_workers,
@@ -91,7 +92,9 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
         )  # fmt: skip
     if ctx.distributed:
         torch.distributed.barrier()
-    return load_dataset(path, horizon=1, batch_size=batch_size, env=cfg.env.name)
+    dataset = load_dataset(path, horizon=1, batch_size=batch_size, env=cfg.env.name)
+    check_split(cfg, split, dataset.metadata, path)
+    return dataset
 
 
 def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:

@@ -74,3 +74,17 @@ def test_a_run_folder_is_locked_while_a_training_holds_it(tmp_path):
         lock_run_dir(tmp_path / "run")
     held.close()  # the process ends (or is killed): the lock goes with it
     lock_run_dir(tmp_path / "run").close()
+
+
+@pytest.mark.parametrize(
+    ("episodes", "seed", "message"),
+    [(3, 5, r"seed 5 \(the config wants 1\)"), (2, 1, r"episodes 2 \(the config wants 3\)")],
+)
+def test_load_run_refuses_a_split_that_is_not_the_one_its_name_says(tmp_path, episodes, seed, message):
+    """Other episodes (another seed) or fewer of them copied under the run's split name are refused,
+    not evaluated as that split."""
+    run = _run_folder(tmp_path, tmp_path / "data")
+    split = split_path(tmp_path / "data", "shapes", "eval", image_size=20, episodes=3, steps=6, seed=1)
+    collect_dataset("shapes", split, episodes=episodes, steps=6, seed=seed, image_size=20, progress=False)
+    with pytest.raises(ValueError, match=r"eval split at .* is not the one its name and the config say.*" + message):
+        load_run(run)

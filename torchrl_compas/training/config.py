@@ -337,6 +337,25 @@ def dataset_path(cfg: Any, split: str):
                       steps=env["steps"], seed=seed, **collection_options(cfg))  # fmt: skip
 
 
+def check_split(cfg: Any, split: str, metadata: dict[str, Any], path) -> None:
+    """Refuse a dataset whose ``metadata.json`` does not describe the split the config names: other
+    episodes (another seed), fewer or more of them, or other lengths, stored under the folder name
+    :func:`dataset_path` gives (a copied or edited folder)."""
+    env = cfg["env"]
+    want = {
+        "episodes": env["train_episodes"] if split == "train" else env["eval_episodes"],
+        "steps": env["steps"],
+        "seed": split_seed(split, int(env.get("data_seed", 0))),
+    }
+    differ = [f"{k} {metadata.get(k)!r} (the config wants {v!r})" for k, v in want.items() if metadata.get(k) != v]
+    if differ:
+        raise ValueError(
+            f"The {split} split at {str(path)!r} is not the one its name and the config say: its metadata.json has "
+            f"{'; '.join(differ)}. Collect it again ({collect_hint(cfg, split)} --overwrite) or point env.data_root "
+            "at the right data."
+        )
+
+
 def collect_hint(cfg: Any, split: str) -> str:
     """The recipes/collect.py command that writes :func:`dataset_path`'s folder."""
 

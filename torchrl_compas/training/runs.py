@@ -15,7 +15,7 @@ from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import LATEST, PREVIOUS, load_checkpoint, save_checkpoint
 from torchrl_compas.modules import COMPASWorldModel
 from torchrl_compas.pretrained import description, from_checkpoint
-from torchrl_compas.training.config import MODEL_NAMES, collect_hint, dataset_path, is_cswm
+from torchrl_compas.training.config import MODEL_NAMES, check_split, collect_hint, dataset_path, is_cswm
 from torchrl_compas.training.helpers import action_spec_of
 
 if TYPE_CHECKING:
@@ -55,6 +55,7 @@ def load_run(
             f"or collect it: {collect_hint(cfg, 'eval')}"
         )
     dataset = load_dataset(split, env=cfg["env"]["name"])
+    check_split(cfg, "eval", dataset.metadata, split)
     if "world_model" not in saved:  # an older checkpoint: the action spec comes from the data
         spec = action_spec_of(dataset)
         kind = CSWMWorldModel.kind if is_cswm(cfg) else COMPASWorldModel.kind
