@@ -222,6 +222,9 @@ def test_reward_term_is_the_weighted_mse_and_reads_the_reward_only_when_on():
     torch.testing.assert_close(b, 2 * a, rtol=1e-4, atol=1e-6)
     td.set(("next", "reward"), target + 10.0)
     assert COMPASLoss(wm, reward_coef=1.0)(td)["loss_reward"] > a + 50
+    td.set(("next", "reward"), torch.tensor([[0.0], [float("nan")], [1.0], [float("inf")]]))
+    with pytest.raises(ValueError, match=r"holds NaN or inf rewards \(2 of 4\)"):
+        COMPASLoss(wm, reward_coef=1.0)(td)
 
 
 def test_slot_dynamics_head_learns_a_batch_and_steps_the_world_model():

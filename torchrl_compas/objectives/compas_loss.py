@@ -354,6 +354,11 @@ class COMPASLoss(LossModule):
             next_slots = encoder.encode(next_tokens, slots=start)[0]
         if self._reward_on:
             target = get_key(tensordict, next_key(keys.reward), "reward r_t [*, 1]").float()
+            if not bool(torch.isfinite(target).all()):
+                raise ValueError(
+                    f"{next_key(keys.reward)} holds NaN or inf rewards ({int((~torch.isfinite(target)).sum())} of "
+                    f"{target.numel()}); the reward head needs finite targets (or reward_coef=0)."
+                )
             ck = wm.keys
             td = TensorDict({next_key(ck.slots): next_slots}, batch_size=next_slots.shape[:-2])
             pred = wm.reward_model(td).get(next_key(ck.reward))
