@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -114,9 +115,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    if args.steps < 1 or args.batch_size < 1 or args.horizon < 1 or not args.lr > 0:
-        raise SystemExit(f"--steps, --batch-size and --horizon must be >= 1 and --lr > 0; got {args.steps}, "
-                         f"{args.batch_size}, {args.horizon}, {args.lr}.")  # fmt: skip
+    if args.steps < 1 or args.batch_size < 1 or args.horizon < 1 or not (args.lr > 0 and math.isfinite(args.lr)):
+        raise SystemExit(f"--steps, --batch-size and --horizon must be >= 1 and --lr a finite number > 0; got "
+                         f"{args.steps}, {args.batch_size}, {args.horizon}, {args.lr}.")  # fmt: skip
     checkpoint = args.run / LATEST
     if not checkpoint.is_file():
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
@@ -160,6 +161,11 @@ def main() -> None:
 
         train, held = kept(train), kept(held)
         extra = None if extra is None else kept(extra)
+        if train.shape[0] == 0 or held.shape[0] == 0:
+            raise SystemExit(
+                f"--max-abs-reward {limit} keeps {train.shape[0]} train and {held.shape[0]} eval episodes: every "
+                "episode has a larger |reward|. Raise it (the default on Push is 0.3)."
+            )
     report["fitted_episodes"] = train.shape[0]
     horizons = [h for h in (1, 3, 5) if h + 1 <= held["action"].shape[1]]
 

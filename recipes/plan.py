@@ -281,7 +281,7 @@ def shapes_main(args, world_model, size: int, source: str, out: Path) -> None:
     ]
     real_spec = make_env("shapes", size).action_spec
     for n in args.goal_steps:
-        budget = args.budget or 2 * n + 2
+        budget = 2 * n + 2 if args.budget is None else args.budget
         tasks = make_goal_tasks(args.episodes, n, num_objects=num_objects, seed=args.seed)
         optimum = [float(t.optimum) for t in tasks]
         best = {"success_rate": wilson_ci(len(tasks), len(tasks)), "steps": mean_ci(optimum)}
@@ -311,8 +311,9 @@ def shapes_main(args, world_model, size: int, source: str, out: Path) -> None:
             speed = f"{r['actions_per_s']:.1f}" if key.startswith("beam") else "-"
             lines.append(f"| {n} | {sum(optimum) / len(optimum):.2f} | {key} | {rate:.2f} [{lo:.2f}, {hi:.2f}] | "
                          f"{steps} | {speed} |")  # fmt: skip
+    budget_text = "2n + 2" if args.budget is None else args.budget
     caption = (f"2D Shapes goal images, {args.episodes} tasks per n (seed {args.seed}, the same tasks for every "
-               f"policy); budget {args.budget or '2n + 2'} steps; model: {source}; beam search horizon "
+               f"policy); budget {budget_text} steps; model: {source}; beam search horizon "
                f"{args.horizon}, width {args.beam}, cost: Hungarian-matched slot distance to the goal frame. "
                f"Success: the env's true positions equal the goal's (Wilson 95% CI).")  # fmt: skip
     text = "\n".join(["### Planning: 2D Shapes goal images", "", *lines, "", caption, ""])
@@ -407,7 +408,7 @@ def main(argv: list[str] | None = None) -> None:
     push = args.task == "push"
     args.env = "trifinger_push" if push else "shapes"
     positive = ("episodes", "horizon") + (("steps", "candidates", "optim_steps", "top_k", "action_repeat") if push
-                                          else ("beam",))  # fmt: skip
+                                          else ("beam", "budget"))  # fmt: skip
     for name in positive:
         if getattr(args, name) is not None and getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1; got {getattr(args, name)}.")

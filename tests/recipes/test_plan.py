@@ -186,6 +186,9 @@ def test_plan_recipe_refuses_planners_and_options_of_the_other_task(tmp_path, ca
         plan.main(["push", "--steps", "0", *out])
     with pytest.raises(SystemExit, match="--beam must be >= 1; got 0"):
         plan.main(["goals", "--beam", "0", *out])
+    for budget in ("0", "-3"):  # 0 was the default budget in disguise, -3 ran no step at all
+        with pytest.raises(SystemExit, match=f"--budget must be >= 1; got {budget}"):
+            plan.main(["goals", "--budget", budget, *out])
     with pytest.raises(SystemExit, match=r"--goal-steps must be >= 1; got \[0, 2\]"):
         plan.main(["goals", "--goal-steps", "0", "2", *out])
 
