@@ -97,18 +97,20 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
     return dataset
 
 
-def check_resumable(saved: dict, cfg: DictConfig, model_cfg) -> None:
+def check_resumable(saved: dict, cfg: DictConfig, model_cfg=None) -> None:
     """A resumed run must continue exactly the run in the checkpoint: the same env, model,
     optimisation, seed and precision (refused otherwise, naming the keys). Only the length may
     change (``optim.max_steps`` / ``optim.epochs``), and only with a constant learning rate,
-    because a cosine schedule is drawn over the whole length."""
+    because a cosine schedule is drawn over the whole length. Without ``model_cfg`` (before the
+    data is loaded) the built architecture is not compared."""
     now = OmegaConf.to_container(cfg, resolve=True)
     then = saved["config"]
-    # how the data is fetched may change (collector processes, collect/overwrite), not what it is
-    fetch = ("workers", "collect", "overwrite")
+    # how and where the data is fetched may change (collector processes, collect/overwrite, a moved
+    # data_root: the split's metadata is checked against the config on loading), not what it is
+    fetch = ("workers", "collect", "overwrite", "data_root")
     differ = [f"env.{k}" for k in now["env"] if k not in fetch and then["env"].get(k) != now["env"][k]]
     differ += ["model"] if then.get("model") != now["model"] else []
-    if saved["model_config"] != model_cfg.to_dict():
+    if model_cfg is not None and saved["model_config"] != model_cfg.to_dict():
         differ.append("model architecture")
     length = ("max_steps", "epochs")
     for k, value in now["optim"].items():
@@ -146,6 +148,10 @@ def main(cfg: DictConfig) -> None:
     claim_run_dir(run_dir, resume=cfg.resume, overwrite=cfg.overwrite, delete=ctx.is_main)
     if ctx.is_main and not cfg.resume and (run_dir / "train.log").exists():
         (run_dir / "train.log").write_text("")  # Hydra's log file; our lines go there too (a resume appends)
+
+    if cfg.resume:  # a resume of another config is refused before any data is collected
+        early = run_dir / (ckpt.LATEST if (run_dir / ckpt.LATEST).exists() else ckpt.PREVIOUS)
+        check_resumable(ckpt.load_checkpoint(early), cfg)
 
     # Data: (t, t+1) transitions from the train split, held-out episodes for validation.
     train_ds = get_dataset(cfg, "train", ctx, cfg.optim.batch_size)

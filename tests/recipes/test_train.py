@@ -211,6 +211,15 @@ def test_resume_is_exact_or_refused(tmp_path):
         )
     cosine = _run(_args(tmp_path, "run", "resume=true", "optim.max_steps=8"))
     assert cosine.returncode != 0 and "optim.lr_schedule" in cosine.stderr
+    # another env is refused before its data is collected; moved data (the same split) resumes
+    res = _run(_args(tmp_path, "run", "resume=true", const, "env.train_episodes=3"))
+    assert res.returncode != 0 and "env.train_episodes" in res.stderr
+    assert not any(p.name.startswith("train-3x") for p in (tmp_path / "data").rglob("train-*"))
+    shutil.copytree(tmp_path / "data", tmp_path / "moved")
+    moved = [a if not a.startswith("env.data_root=") else f"env.data_root={tmp_path / 'moved'}"
+             for a in _args(tmp_path, "run", "resume=true", const, "optim.max_steps=5")]  # fmt: skip
+    res = _run(moved)
+    assert res.returncode == 0 and "done: 5 steps" in res.stdout, res.stderr[-1500:]
     # a kill after step 5 was logged but before its checkpoint: the step-3 checkpoint is the latest
     run = tmp_path / "run"
     (run / "checkpoint.prev.pt").replace(run / "checkpoint.pt")
