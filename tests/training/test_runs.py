@@ -9,7 +9,7 @@ from torch import nn
 
 from torchrl_compas.data import CorruptDataset, collect_dataset, split_path
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint, save_checkpoint
-from torchrl_compas.training.runs import load_run, lock_run_dir, save_refitted_run
+from torchrl_compas.training.runs import claim_run_dir, load_run, lock_run_dir, save_refitted_run
 
 
 def _run_folder(tmp_path, data_root):
@@ -88,3 +88,16 @@ def test_load_run_refuses_a_split_that_is_not_the_one_its_name_says(tmp_path, ep
     collect_dataset("shapes", split, episodes=episodes, steps=6, seed=seed, image_size=20, progress=False)
     with pytest.raises(ValueError, match=r"eval split at .* is not the one its name and the config say.*" + message):
         load_run(run)
+
+
+def test_a_run_killed_before_its_first_checkpoint_is_told_to_start_again_by_both_messages(tmp_path):
+    run = tmp_path / "run"
+    (run / "logs").mkdir(parents=True)
+    (run / "config.yaml").write_text("seed: 0\n")
+    with pytest.raises(FileExistsError, match="stopped before its first checkpoint.*overwrite=true") as fresh:
+        claim_run_dir(run, resume=False, overwrite=False)
+    assert "resume=true" not in str(fresh.value)
+    with pytest.raises(FileNotFoundError, match="stopped before its first checkpoint.*overwrite=true instead"):
+        claim_run_dir(run, resume=True, overwrite=False)
+    claim_run_dir(run, resume=False, overwrite=True)  # what both say works
+    assert not (run / "config.yaml").exists() and not (run / "logs").exists()

@@ -141,18 +141,29 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete:
         raise ValueError("resume=true and overwrite=true contradict each other: pick one.")
     if resume:
         if not (run_dir / LATEST).exists() and not (run_dir / PREVIOUS).exists():
+            left = [name for name in RUN_ARTIFACTS if (run_dir / name).exists()]
+            fix = (
+                f"it holds a run that stopped before its first checkpoint ({', '.join(left)}): start it again "
+                "with overwrite=true instead of resume=true"
+                if left
+                else "is run_dir misspelt? Start a new run without resume=true"
+            )
             raise FileNotFoundError(
-                f"resume=true, but {str(run_dir)!r} holds no checkpoint ({LATEST}) to resume from: is run_dir "
-                f"misspelt? Start a new run without resume=true."
+                f"resume=true, but {str(run_dir)!r} holds no checkpoint ({LATEST}) to resume from: {fix}."
             )
         return
     present = [name for name in RUN_ARTIFACTS if (run_dir / name).exists()]
     if not present:
         return
     if not overwrite:
+        resumable = (run_dir / LATEST).exists() or (run_dir / PREVIOUS).exists()
+        fix = (
+            "Continue it with resume=true, replace it with overwrite=true"
+            if resumable
+            else "It stopped before its first checkpoint, so it cannot be resumed: start it again with overwrite=true"
+        )
         raise FileExistsError(
-            f"{str(run_dir)!r} already holds a run ({', '.join(present)}). Continue it with resume=true, "
-            f"replace it with overwrite=true, or pick a new run_dir=..."
+            f"{str(run_dir)!r} already holds a run ({', '.join(present)}). {fix}, or pick a new run_dir=..."
         )
     if delete:
         for name in present:
