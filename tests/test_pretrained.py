@@ -1,9 +1,11 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 import torch
+from safetensors.torch import load_file, save_file
 from tensordict import TensorDict
 from torchrl.data import Bounded, OneHot
 
@@ -66,3 +68,32 @@ def test_what_cannot_be_loaded_says_why(tmp_path):
     save_checkpoint(tmp_path / "old" / "checkpoint.pt", {"model": wm.state_dict()})
     with pytest.raises(ValueError, match="predates checkpoints that describe their model.*load_run"):
         load_pretrained(tmp_path / "old")
+
+
+def test_an_export_that_does_not_hold_together_is_refused_naming_the_file_and_the_field(tmp_path):
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    save_pretrained(wm, tmp_path / "m")
+    config = tmp_path / "m" / "config.json"
+    good = json.loads(config.read_text())
+    for field, value, message in (
+        ("action_size", 20.7, r"'action_size' must be a positive integer; got 20.7"),
+        ("discrete", "no", r"'discrete' must be true \(one-hot actions\) or false"),
+        ("keys", {"pixels": {"a": 1}}, r"'keys' must be an object of key names"),
+    ):
+        config.write_text(json.dumps({**good, field: value}))
+        with pytest.raises(ValueError, match=r"config\.json'?: " + message):
+            load_pretrained(tmp_path / "m")
+    config.write_text(json.dumps({k: v for k, v in good.items() if k != "model_config"}))
+    with pytest.raises(ValueError, match=r"config\.json'?: the description has no 'model_config'"):
+        load_pretrained(tmp_path / "m")
+    config.write_text(json.dumps(good))
+    # weights of another dtype are refused from the header, NaN weights after loading
+    weights = tmp_path / "m" / "model.safetensors"
+    state = load_file(weights)
+    name = next(k for k, v in state.items() if v.is_floating_point())
+    save_file({**state, name: state[name].to(torch.int32)}, weights)
+    with pytest.raises(ValueError, match=rf"tensor '{re.escape(name)}' is torch.int32 .* has torch.float32"):
+        load_pretrained(tmp_path / "m")
+    save_file({**state, name: torch.full_like(state[name], float("nan"))}, weights)
+    with pytest.raises(ValueError, match=r"non-finite weights in 1 tensors \(\S*encoder"):  # a shared tensor, once
+        load_pretrained(tmp_path / "m")

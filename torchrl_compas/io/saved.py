@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import safe_open
 from safetensors.torch import load_model
 from torch import nn
 from torchrl.data import OneHot, TensorSpec
@@ -39,12 +40,38 @@ Build = Callable[[dict[str, Any]], nn.Module]
 """``build(description) -> model``: the untrained model a description describes."""
 
 
+_FIELDS = {  # field -> (type check, what it must be)
+    "model": (lambda v: isinstance(v, str), "the model kind, a string such as 'compas'"),
+    "model_config": (lambda v: isinstance(v, dict), "the configuration dataclass as a JSON object"),
+    "action_size": (lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0, "a positive integer"),
+    "discrete": (lambda v: isinstance(v, bool), "true (one-hot actions) or false (continuous)"),
+    "keys": (
+        lambda v: (
+            isinstance(v, dict)
+            and all(
+                isinstance(k, str) or (isinstance(k, list) and all(isinstance(x, str) for x in k)) for k in v.values()
+            )
+        ),
+        "an object of key names (strings, or lists of strings for nested keys)",
+    ),
+}
+
+
 def check_description(description: dict[str, Any], kind: str | None = None, *, source: str = "it") -> None:
-    """Refuse a description of an unknown layout or, given ``kind``, of another model kind."""
+    """Refuse a description of an unknown layout, with a missing or mistyped field (named with what
+    it must be), or, given ``kind``, of another model kind."""
+    if not isinstance(description, dict):
+        raise ValueError(f"{source}: a world-model description is a JSON object; got {type(description).__name__}.")
     if description.get("format") != FORMAT:
         raise ValueError(
-            f"Unknown world-model description format {description.get('format')!r}; this version reads {FORMAT!r}."
+            f"{source}: unknown world-model description format {description.get('format')!r}; this version reads "
+            f"{FORMAT!r}."
         )
+    for name, (ok, what) in _FIELDS.items():
+        if name not in description:
+            raise ValueError(f"{source}: the description has no {name!r} ({what}).")
+        if not ok(description[name]):
+            raise ValueError(f"{source}: {name!r} must be {what}; got {description[name]!r}.")
     if kind is not None and description.get("model") != kind:
         raise ValueError(
             f"{source} holds a {description.get('model')!r} model, not a {kind!r} one: load it with the "
@@ -72,9 +99,52 @@ def from_checkpoint(saved: dict[str, Any], build: Build, *, source: str = "the c
             "load it with torchrl_compas.training.runs.load_run (it reads them from the eval dataset), or "
             "export it with recipes/export.py, which does the same."
         )
+    check_description(saved["world_model"], source=source)
+    check_finite(saved["model"], source=source)
     model = build(saved["world_model"])
     model.load_state_dict(saved["model"])
     return model
+
+
+def check_weights_file(path: Path, model: nn.Module) -> None:
+    """Refuse a ``model.safetensors`` whose tensors differ from ``model``'s state dict in dtype or
+    shape, read from the file's header before any weight is loaded (``load_state_dict`` would cast
+    an int32 tensor into float weights without a word)."""
+    expected = model.state_dict()
+    with safe_open(str(path), "pt") as f:
+        for name in f.keys():
+            if name not in expected:
+                continue  # strict loading names unexpected or missing tensors
+            piece, want = f.get_slice(name), expected[name]
+            dtype = _SAFETENSORS_DTYPES.get(piece.get_dtype(), piece.get_dtype())
+            if dtype != want.dtype or list(piece.get_shape()) != list(want.shape):
+                raise ValueError(
+                    f"{str(path)!r}: tensor {name!r} is {dtype} {list(piece.get_shape())}, but the model its "
+                    f"{CONFIG} describes has {want.dtype} {list(want.shape)}: the weights and the config do not belong "
+                    "together. Export the model again."
+                )
+
+
+_SAFETENSORS_DTYPES = {
+    "F64": torch.float64, "F32": torch.float32, "F16": torch.float16, "BF16": torch.bfloat16,
+    "I64": torch.int64, "I32": torch.int32, "I16": torch.int16, "I8": torch.int8, "U8": torch.uint8,
+    "BOOL": torch.bool,
+}  # fmt: skip
+
+
+def check_finite(state: dict[str, torch.Tensor], *, source: str) -> None:
+    """Refuse weights with NaN or inf values, naming the first tensors that hold them."""
+    bad, seen = [], set()
+    for k, v in state.items():
+        if torch.is_tensor(v) and v.is_floating_point() and v.data_ptr() not in seen:  # shared tensors once
+            seen.add(v.data_ptr())
+            if not torch.isfinite(v).all():
+                bad.append(k)
+    if bad:
+        raise ValueError(
+            f"{source} holds non-finite weights in {len(bad)} tensors ({', '.join(bad[:4])}"
+            f"{' ...' if len(bad) > 4 else ''}): a diverged or damaged model is not loaded."
+        )
 
 
 def load_saved(path: str | Path, build: Build, *, device: str | torch.device = "cpu") -> nn.Module:
@@ -87,8 +157,11 @@ def load_saved(path: str | Path, build: Build, *, device: str | torch.device = "
         description = json.loads((path / CONFIG).read_text())
         if not (path / WEIGHTS).is_file():
             raise FileNotFoundError(f"{str(path)!r} has {CONFIG} but no {WEIGHTS}: export it again.")
+        check_description(description, source=repr(str(path / CONFIG)))
         model = build(description)
+        check_weights_file(path / WEIGHTS, model)
         load_model(model, str(path / WEIGHTS), strict=True)
+        check_finite(model.state_dict(), source=repr(str(path / WEIGHTS)))
         return model.to(device).eval()
     checkpoint = path / LATEST if path.is_dir() else path
     if not checkpoint.is_file():
