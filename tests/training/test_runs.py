@@ -101,3 +101,15 @@ def test_a_run_killed_before_its_first_checkpoint_is_told_to_start_again_by_both
         claim_run_dir(run, resume=True, overwrite=False)
     claim_run_dir(run, resume=False, overwrite=True)  # what both say works
     assert not (run / "config.yaml").exists() and not (run / "logs").exists()
+
+
+def test_load_run_refuses_eval_frames_changed_after_collection(tmp_path):
+    run = _run_folder(tmp_path, tmp_path / "data")
+    split = split_path(tmp_path / "data", "shapes", "eval", image_size=20, episodes=3, steps=6, seed=1)
+    collect_dataset("shapes", split, episodes=3, steps=6, seed=1, image_size=20, progress=False)
+    frames = next((split / "storage").rglob("pixels.memmap"))
+    data = bytearray(frames.read_bytes())
+    data[100] ^= 0xFF  # one flipped byte
+    frames.write_bytes(bytes(data))
+    with pytest.raises(CorruptDataset, match="checksum|SHA-256|sha256"):
+        load_run(run)

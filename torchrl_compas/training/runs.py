@@ -54,7 +54,9 @@ def load_run(
             f"relative to {str(Path.cwd())!r}). Pass the folder that holds it with --data-root (data_root=), "
             f"or collect it: {collect_hint(cfg, 'eval')}"
         )
-    dataset = load_dataset(split, env=cfg["env"]["name"])
+    # the eval split is checked byte for byte against its collection's checksums: a report is only
+    # ever computed on the data the run names (about a second per 100 MB)
+    dataset = load_dataset(split, env=cfg["env"]["name"], verify=True)
     check_split(cfg, "eval", dataset.metadata, split)
     if "world_model" not in saved:  # an older checkpoint: the action spec comes from the data
         spec = action_spec_of(dataset)
