@@ -38,7 +38,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from torchrl_compas.data import load_dataset
+from torchrl_compas.data import COMPASDataset, load_dataset
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
 from torchrl_compas.pretrained import build, from_checkpoint
 from torchrl_compas.training.config import dataset_path
@@ -141,16 +141,25 @@ def main() -> None:
 
     t0 = time.perf_counter()
 
-    def encoded(path) -> TensorDict:
-        return encode_episodes(world_model, load_dataset(path), seed=args.seed, progress=True)
+    def loaded(path) -> COMPASDataset:  # another env's data is refused before any encoding
+        dataset = load_dataset(path)
+        if dataset.env != cfg["env"]["name"]:
+            raise SystemExit(f"{path} holds {dataset.env} data, and {args.run} was trained on {cfg['env']['name']}.")
+        return dataset
 
-    parts = [encoded(dataset_path(cfg, "train")), *(encoded(p) for p in args.extra_train)]
+    extra_train = [loaded(p) for p in args.extra_train]
+    extra_eval = loaded(args.extra_eval) if args.extra_eval is not None else None
+
+    def encoded(dataset) -> TensorDict:
+        return encode_episodes(world_model, dataset, seed=args.seed, progress=True)
+
+    parts = [encoded(load_dataset(dataset_path(cfg, "train"))), *(encoded(d) for d in extra_train)]
     if len({p["action"].shape[1] for p in parts}) > 1:
         lengths = [p["action"].shape[1] + 1 for p in parts]
         raise SystemExit(f"--extra-train datasets must have the train split's episode length; got {lengths} steps.")
     train = torch.cat(parts)
-    held = encoded(dataset_path(cfg, "eval"))
-    extra = encoded(args.extra_eval) if args.extra_eval is not None else None
+    held = encoded(load_dataset(dataset_path(cfg, "eval")))
+    extra = encoded(extra_eval) if extra_eval is not None else None
     report: dict = {"run": str(args.run), "steps": args.steps, "horizon": args.horizon, "batch_size": args.batch_size,
                     "lr": args.lr, "max_abs_reward": limit, "extra_train": [str(p) for p in args.extra_train],
                     "train_episodes": train.shape[0]}  # fmt: skip

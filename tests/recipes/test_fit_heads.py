@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from tests.recipes.test_train import _args, _run
+from torchrl_compas.data import collect_dataset
 from torchrl_compas.pretrained import load_pretrained
 
 pytest.importorskip("hydra")
@@ -55,6 +56,9 @@ def test_fit_heads_on_rollouts_with_a_fresh_larger_slot_head_improves_the_rollou
     replaced = _fit(str(run), "--steps", "1", "--batch-size", "4", "--out", str(out), "--overwrite")
     assert replaced.returncode == 0, replaced.stderr[-3000:]
     assert json.loads((out / "heads.json").read_text())["fitted_episodes"] == 4
+    pong = collect_dataset("pong", tmp_path / "pong", episodes=1, steps=10, image_size=32, progress=False)
+    other = _fit(str(run), "--steps", "1", "--out", str(tmp_path / "h2"), "--extra-train", str(pong))
+    assert other.returncode != 0 and "holds pong data" in other.stderr and "trained on shapes" in other.stderr
     bad = _fit(str(run), "--horizon", "0")
     assert bad.returncode != 0 and "--horizon" in bad.stderr
     odd = _fit(str(run), "--new-slot-head", "2", "31", "--steps", "1")  # 31 does not split into the tiny head's 2 heads
