@@ -1,12 +1,15 @@
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.data import OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
+from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.metrics.diagnostics import (
     THRESHOLDS,
     _usage,
@@ -105,3 +108,15 @@ def test_collapse_warnings_name_each_failure():
         found = collapse_warnings({**healthy, key: value})
         assert len(found) == 1 and words in found[0], key
     assert set(THRESHOLDS) <= set(healthy)
+
+
+def test_diagnose_draws_the_same_transitions_whatever_the_loaders_batch_size(tmp_path):
+    """Training validates with its loader's batch size and evaluate.py with another: both report
+    the same diagnostics for one checkpoint."""
+    torch.manual_seed(0)
+    cfg = COMPASConfig.tiny()
+    cfg.tokenizer = dataclasses.replace(cfg.tokenizer, image_size=20)
+    wm = make_compas_world_model(cfg, OneHot(20))
+    path = collect_dataset("shapes", tmp_path / "d", episodes=6, steps=10, image_size=20, seed=1, progress=False)
+    small, large = (diagnose(wm, load_dataset(path, batch_size=b), batch_size=16) for b in (4, 64))
+    assert all(small[k] == large[k] or (small[k] != small[k] and large[k] != large[k]) for k in small)

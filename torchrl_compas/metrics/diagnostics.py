@@ -23,6 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from torchrl_compas import keys as K
+from torchrl_compas.data.dataset import COMPASDataset
 from torchrl_compas.foreground import background_colour, foreground_pixels
 
 if TYPE_CHECKING:
@@ -118,6 +119,8 @@ def diagnose(
     vocab = wm.config.tokenizer.vocab_size
     was_training = wm.training
     wm.eval()
+    if isinstance(dataset, COMPASDataset):  # the same transitions whatever the caller's loader batch size
+        dataset = COMPASDataset(dataset.data, dataset.metadata, horizon=1, batch_size=batch_size)
     rng = torch.get_rng_state()
     try:
         rows = []
