@@ -23,6 +23,7 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
+from torchrl_compas.metrics.diagnostics import collapse_warnings
 from torchrl_compas.pretrained import CARD, CONFIG, WEIGHTS, from_checkpoint, save_pretrained
 from torchrl_compas.report import markdown_table
 from torchrl_compas.report.evaluation import read_metrics
@@ -72,10 +73,28 @@ def model_card(run: Path, saved: dict, title: str) -> str:
         lines += ["## Evaluation", "", markdown_table(result, title=f"{title}: HITS@1 / MRR", model_name=title)]
     else:
         lines += ["## Evaluation", "", "The run has no `metrics.json`: evaluate it with `recipes/evaluate.py`.", ""]
+    lines += _warnings_section(run, read_metrics(metrics) if metrics.is_file() else {})
     figures = [name for name in FIGURES if (run / name).is_file()]
     if figures:
         lines += ["## Figures", ""] + [f"![{name}]({name})" for name in figures] + [""]
     return "\n".join(lines)
+
+
+def _warnings_section(run: Path, result: dict) -> list[str]:
+    """The card's "Diagnostics and warnings": the final collapse diagnostics and their warnings, and
+    every warning the run printed while training (``train.log``), so a collapsed model's card says so."""
+    lines = ["## Diagnostics and warnings", ""]
+    diag = result.get("diagnostics")
+    if diag:
+        shown = {k: v for k, v in diag.items() if isinstance(v, (int, float))}
+        lines += ["| diagnostic | value |", "|---|---|"] + [f"| {k} | {v:.4g} |" for k, v in shown.items()] + [""]
+        final = collapse_warnings(diag)
+        lines += [f"- final: {w}" for w in final] or ["- final: none"]
+    log = run / "train.log"
+    text = log.read_text() if log.is_file() else ""
+    during = [line.strip() for line in text.splitlines() if line.startswith("warning")]
+    lines += [f"- {w}" for w in during] or ["- none while training"]
+    return lines + [""]
 
 
 def main() -> None:

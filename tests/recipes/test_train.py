@@ -110,6 +110,10 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
         assert torch.equal(v, saved["model"][k]), k
     card = (out / "README.md").read_text()
     assert "| copy baseline |" in card and saved["command"] in card and "![rollout.png](rollout.png)" in card
+    # the card carries the final diagnostics and every warning the run printed (a 6-step run has some)
+    assert "## Diagnostics and warnings" in card and "| tokens_distinct |" in card
+    warned = [line for line in log.splitlines() if line.startswith("warning")]
+    assert warned and all(w.strip() in card for w in warned)
     assert {"model.safetensors", "config.json", "config.yaml", "rollout.png"} <= {p.name for p in out.iterdir()}
     # an export never lands in a run folder, never replaces another unasked, never writes through a link
     export = [sys.executable, str(ROOT / "recipes" / "export.py")]
