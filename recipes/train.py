@@ -420,7 +420,10 @@ def main(cfg: DictConfig) -> None:
             tags = ["train/loss_transition", "train/loss_negative"] if cswm else ["train/loss_reconstruction",
                                                                                   "train/loss_next_tokens"]  # fmt: skip
             tags += ["val/hits_at_1"] if v.every > 0 else []
-            say(f"curves: {figures.save_figure(figures.curves_figure([run_dir], tags), run_dir / 'curves.png')}")
+            # a run that ended in its dVAE warm start logged no token loss: its curves show what it logged
+            tags = [t for t in tags if (run_dir / "logs" / "scalars" / f"{t}.csv").is_file()]
+            if tags:
+                say(f"curves: {figures.save_figure(figures.curves_figure([run_dir], tags), run_dir / 'curves.png')}")
     cleanup()
 
 
