@@ -35,14 +35,14 @@ from pathlib import Path
 import yaml
 
 from torchrl_compas.report.figures import curves_figure, save_figure, time_to_quality_figure
-from torchrl_compas.report.logs import quality_curve
+from torchrl_compas.report.logs import quality_curve, scalars_dir
 from torchrl_compas.training.runs import model_name
 
 DEFAULT_TAGS = ("train/loss_reconstruction", "train/loss_next_tokens", "val/hits_at_1")
 
 
 def _check_logs(runs: list[Path]) -> None:
-    missing = [str(r) for r in runs if not (r / "logs" / "scalars").is_dir()]
+    missing = [str(r) for r in runs if not scalars_dir(r).is_dir()]
     if missing:
         raise SystemExit(
             f"no CSV logs (RUN/logs/scalars) in {', '.join(missing)}: runs of recipes/train.py with logger=csv"

@@ -33,6 +33,7 @@ from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
 from torchrl_compas.models.code_split import split_dead_codes
 from torchrl_compas.pretrained import describe
 from torchrl_compas.report import figures, markdown_table, write_evaluation
+from torchrl_compas.report.logs import logged_tags
 from torchrl_compas.training.config import (
     MODEL_NAMES,
     TrainConfig,
@@ -421,7 +422,8 @@ def main(cfg: DictConfig) -> None:
                                                                                   "train/loss_next_tokens"]  # fmt: skip
             tags += ["val/hits_at_1"] if v.every > 0 else []
             # a run that ended in its dVAE warm start logged no token loss: its curves show what it logged
-            tags = [t for t in tags if (run_dir / "logs" / "scalars" / f"{t}.csv").is_file()]
+            logged = logged_tags(run_dir)
+            tags = [t for t in tags if t in logged]
             if tags:
                 say(f"curves: {figures.save_figure(figures.curves_figure([run_dir], tags), run_dir / 'curves.png')}")
     cleanup()

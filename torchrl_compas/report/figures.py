@@ -28,7 +28,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from torchrl_compas.metrics.pixels import fg_ari, mse
-from torchrl_compas.report.logs import read_scalars
+from torchrl_compas.report.logs import logged_tags, read_scalars
 
 SLOT_COLOURS = [
     (0.90, 0.10, 0.29), (0.24, 0.71, 0.29), (0.26, 0.39, 0.85), (1.00, 0.88, 0.10), (0.57, 0.12, 0.71),
@@ -297,7 +297,7 @@ def curves_figure(run_dirs: Sequence[str | Path], tags: Sequence[str], *, names:
     Raises:
         ValueError: a tag that none of the runs logged (the message lists the tags they did log).
     """
-    logged = {Path(run): _logged_tags(run) for run in run_dirs}
+    logged = {Path(run): logged_tags(run) for run in run_dirs}
     missing = [tag for tag in tags if not any(tag in run_tags for run_tags in logged.values())]
     if missing:
         found = sorted(set().union(*logged.values()))
@@ -324,12 +324,6 @@ def curves_figure(run_dirs: Sequence[str | Path], tags: Sequence[str], *, names:
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     return fig
-
-
-def _logged_tags(run_dir: str | Path) -> set[str]:
-    """The scalar tags of a run's CSV log: ``RUN/logs/scalars/train/loss.csv`` -> ``"train/loss"``."""
-    root = Path(run_dir) / "logs" / "scalars"
-    return {p.relative_to(root).with_suffix("").as_posix() for p in root.rglob("*.csv")} if root.is_dir() else set()
 
 
 @dataclass

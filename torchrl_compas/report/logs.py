@@ -5,11 +5,22 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def scalars_dir(run_dir: str | Path) -> Path:
+    """Where a run's CSV logger writes its scalars: ``RUN/logs/scalars`` (one ``TAG.csv`` per tag)."""
+    return Path(run_dir) / "logs" / "scalars"
+
+
+def logged_tags(run_dir: str | Path) -> set[str]:
+    """The scalar tags of a run's CSV log: ``RUN/logs/scalars/train/loss.csv`` -> ``"train/loss"``."""
+    root = scalars_dir(run_dir)
+    return {p.relative_to(root).with_suffix("").as_posix() for p in root.rglob("*.csv")} if root.is_dir() else set()
+
+
 def read_scalars(run_dir: str | Path, tag: str) -> list[tuple[int, float]]:
     """``[(step, value), ...]`` of one scalar of a run's CSV log (``logger=csv``), e.g.
     ``read_scalars(run, "val/hits_at_1_h5")``; a value logged twice at a step (a resumed run)
     keeps the last."""
-    path = Path(run_dir) / "logs" / "scalars" / f"{tag}.csv"
+    path = scalars_dir(run_dir) / f"{tag}.csv"
     if not path.exists():
         raise FileNotFoundError(
             f"No scalar log {str(path)!r}: was {str(run_dir)!r} trained with logger=csv"

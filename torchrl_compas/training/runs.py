@@ -15,6 +15,7 @@ from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import LATEST, PREVIOUS, load_checkpoint, save_checkpoint
 from torchrl_compas.modules import COMPASWorldModel
 from torchrl_compas.pretrained import description, from_checkpoint
+from torchrl_compas.report.logs import scalars_dir
 from torchrl_compas.training.config import MODEL_NAMES, check_split, collect_hint, dataset_path, is_cswm
 from torchrl_compas.training.helpers import action_spec_of
 
@@ -180,7 +181,7 @@ def truncate_scalar_logs(run_dir: str | Path, step: int) -> int:
     """Drop the rows after ``step`` from a run's CSV scalar logs (a resumed run logs the steps
     after its checkpoint again, and each step must appear once); returns the rows dropped."""
     dropped = 0
-    for path in sorted((Path(run_dir) / "logs" / "scalars").rglob("*.csv")):
+    for path in sorted(scalars_dir(run_dir).rglob("*.csv")):
         lines = path.read_text().splitlines()
         kept = [line for line in lines if line.strip() and int(float(line.split(",")[0])) <= step]
         if len(kept) != len(lines):
