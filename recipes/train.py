@@ -150,9 +150,13 @@ def main(cfg: DictConfig) -> None:
     if ctx.is_main and not cfg.resume and (run_dir / "train.log").exists():
         (run_dir / "train.log").write_text("")  # Hydra's log file; our lines go there too (a resume appends)
 
-    if cfg.resume:  # a resume of another config is refused before any data is collected
-        early = run_dir / (ckpt.LATEST if (run_dir / ckpt.LATEST).exists() else ckpt.PREVIOUS)
-        check_resumable(ckpt.load_checkpoint(early), cfg)
+    ckpt_path = run_dir / ckpt.LATEST
+    saved = None
+    if cfg.resume:  # read once; a resume of another config is refused before any data is collected
+        if not ckpt_path.exists():  # a kill between the two renames of a save leaves only the previous one
+            os.replace(run_dir / ckpt.PREVIOUS, ckpt_path)
+        saved = ckpt.load_checkpoint(ckpt_path, map_location=device)
+        check_resumable(saved, cfg)
 
     # Data: (t, t+1) transitions from the train split, held-out episodes for validation.
     train_ds = get_dataset(cfg, "train", ctx, cfg.optim.batch_size)
@@ -176,12 +180,8 @@ def main(cfg: DictConfig) -> None:
     # Resume: model, optimiser, scheduler, step and RNG states from the last checkpoint.
     step = 0
     train_seconds = 0.0  # wall time in training steps, without validation and checkpoints
-    ckpt_path = run_dir / ckpt.LATEST
-    if cfg.resume:
-        if not ckpt_path.exists():  # a kill between the two renames of a save leaves only the previous one
-            os.replace(run_dir / ckpt.PREVIOUS, ckpt_path)
-        saved = ckpt.load_checkpoint(ckpt_path, map_location=device)
-        check_resumable(saved, cfg, model_cfg)
+    if saved is not None:
+        check_resumable(saved, cfg, model_cfg)  # now with the architecture the data's action spec gives
         world_model.load_state_dict(saved["model"])
         optimizer.load_state_dict(saved["optimizer"])
         scheduler.load_state_dict(saved["scheduler"])
