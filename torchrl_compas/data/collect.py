@@ -253,7 +253,7 @@ def collect_dataset(
                     if written < episodes:
                         ep = _clean(torch.cat(chunks), written, steps)
                         if written == 0:  # the storage's size is known from its first rows
-                            check_free_space(path, ep.bytes() // steps * episodes * steps)
+                            check_free_space(path, ep.bytes() * episodes)  # every episode as large
                         buffer.extend(ep)
                         written += 1
                         if bar is not None:
