@@ -25,7 +25,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from torchrl_compas.data import collect_dataset, load_dataset, split_seed
+from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.data.collect import collection_setup
 from torchrl_compas.io import checkpoint as ckpt
 from torchrl_compas.metrics import evaluate
@@ -45,6 +45,7 @@ from torchrl_compas.training.config import (
     dataset_path,
     image_size,
     is_cswm,
+    split_spec,
 )
 from torchrl_compas.training.distributed import (
     average_gradients,
@@ -84,12 +85,12 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
                 f"No {split} dataset at {str(path)!r} and env.collect=false. Collect it with "
                 f"`{collect_hint(cfg, split)}`, or run with env.collect=true."
             )
-        episodes = cfg.env.train_episodes if split == "train" else cfg.env.eval_episodes
-        workers = collection_workers(cfg.env.workers, episodes * cfg.env.steps)
+        spec = split_spec(cfg, split)
+        workers = collection_workers(cfg.env.workers, spec["episodes"] * spec["steps"])
         setup = collection_setup(cfg.env.name, image_size(cfg), workers=workers, **collection_options(cfg))
         collect_dataset(
-            cfg.env.name, path, episodes=episodes, steps=cfg.env.steps, seed=split_seed(split, cfg.env.data_seed),
-            image_size=image_size(cfg), progress=cfg.progress, overwrite=cfg.env.overwrite, **setup,
+            cfg.env.name, path, **spec, image_size=image_size(cfg), progress=cfg.progress, overwrite=cfg.env.overwrite,
+            **setup,
         )  # fmt: skip
     if ctx.distributed:
         torch.distributed.barrier()

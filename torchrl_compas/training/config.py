@@ -326,27 +326,27 @@ def collection_workers(requested: int, frames: int) -> int:
     return max(1, min(int(requested), int(frames) // FRAMES_PER_WORKER))
 
 
+def split_spec(cfg: Any, split: str) -> dict[str, int]:
+    """``{"episodes", "steps", "seed"}`` of a training config's ``"train"`` or ``"eval"`` split:
+    what its folder is named after and its ``metadata.json`` must say."""
+    env = cfg["env"]
+    episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
+    return {"episodes": episodes, "steps": env["steps"], "seed": split_seed(split, int(env.get("data_seed", 0)))}
+
+
 def dataset_path(cfg: Any, split: str):
     """The folder of a training config's split: :func:`~torchrl_compas.data.splits.split_path`
     (``DATA_ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED``), the folder recipes/collect.py writes."""
-
     env = cfg["env"]
-    episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
-    seed = split_seed(split, int(env.get("data_seed", 0)))
-    return split_path(env["data_root"], env["name"], split, image_size=image_size(cfg), episodes=episodes,
-                      steps=env["steps"], seed=seed, **collection_options(cfg))  # fmt: skip
+    return split_path(env["data_root"], env["name"], split, image_size=image_size(cfg), **split_spec(cfg, split),
+                      **collection_options(cfg))  # fmt: skip
 
 
 def check_split(cfg: Any, split: str, metadata: dict[str, Any], path) -> None:
     """Refuse a dataset whose ``metadata.json`` does not describe the split the config names: other
     episodes (another seed), fewer or more of them, or other lengths, stored under the folder name
     :func:`dataset_path` gives (a copied or edited folder)."""
-    env = cfg["env"]
-    want = {
-        "episodes": env["train_episodes"] if split == "train" else env["eval_episodes"],
-        "steps": env["steps"],
-        "seed": split_seed(split, int(env.get("data_seed", 0))),
-    }
+    want = split_spec(cfg, split)
     differ = [f"{k} {metadata.get(k)!r} (the config wants {v!r})" for k, v in want.items() if metadata.get(k) != v]
     if differ:
         raise ValueError(
@@ -360,7 +360,7 @@ def collect_hint(cfg: Any, split: str) -> str:
     """The recipes/collect.py command that writes :func:`dataset_path`'s folder."""
 
     env = cfg["env"]
-    episodes = env["train_episodes"] if split == "train" else env["eval_episodes"]
+    episodes = split_spec(cfg, split)["episodes"]
     return collect_command(env["data_root"], env["name"], split, image_size=image_size(cfg), episodes=episodes,
                            steps=env["steps"], data_seed=int(env.get("data_seed", 0)),
                            **collection_options(cfg))  # fmt: skip
