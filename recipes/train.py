@@ -38,6 +38,7 @@ from torchrl_compas.training.config import (
     MODEL_NAMES,
     TrainConfig,
     check_config,
+    check_phases,
     check_split,
     collect_hint,
     collection_options,
@@ -117,6 +118,8 @@ def check_resumable(saved: dict, cfg: DictConfig, model_cfg=None) -> None:
     length = ("max_steps", "epochs")
     for k, value in now["optim"].items():
         old = then["optim"].get(k)
+        if k == "allow_dvae_only":  # a permission for the length, not part of the run
+            continue
         if old != value and (k not in length or now["optim"]["lr_schedule"] != "constant"):
             why = (
                 f" (lr_schedule={now['optim']['lr_schedule']} spreads its rates over the run's length)"
@@ -176,6 +179,7 @@ def main(cfg: DictConfig) -> None:
     params = [p for p in world_model.parameters() if p.requires_grad]
     transitions = train_ds.num_episodes * (train_ds.steps - 1)
     total_steps = int(o.max_steps) if o.max_steps is not None else math.ceil(o.epochs * transitions / o.batch_size)
+    check_phases(o, total_steps, cswm=cswm)  # optim.epochs: known only now
     optimizer, scheduler = make_optimizer(world_model, o, total_steps)
 
     # Resume: model, optimiser, scheduler, step and RNG states from the last checkpoint.

@@ -180,17 +180,17 @@ def test_a_divergence_names_a_checkpoint_that_is_good(tmp_path):
 def test_a_new_run_never_lands_on_an_old_one(tmp_path):
     assert _run(_args(tmp_path, "run", "optim.max_steps=4")).returncode == 0
     before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
-    again = _run(_args(tmp_path, "run", "optim.max_steps=2"))
+    again = _run(_args(tmp_path, "run", "optim.max_steps=3"))
     assert again.returncode != 0 and "already holds a run" in again.stderr and "overwrite=true" in again.stderr
     assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before  # untouched
-    fresh = _run(_args(tmp_path, "run", "optim.max_steps=2", "overwrite=true"))
+    fresh = _run(_args(tmp_path, "run", "optim.max_steps=3", "overwrite=true"))
     assert fresh.returncode == 0, fresh.stderr[-3000:]
-    assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["step"] == 2
+    assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["step"] == 3
     steps = [
         int(line.split(",")[0])
         for line in (tmp_path / "run" / "logs" / "scalars" / "train" / "loss.csv").read_text().split()
     ]
-    assert steps == [1, 2]  # the old run's rows are gone, not mixed in
+    assert steps == [1, 2, 3]  # the old run's step-4 row is gone, not mixed in
     res = _run(_args(tmp_path, "typo", "resume=true"))
     assert (
         res.returncode != 0
@@ -380,6 +380,7 @@ def test_cswm_model_files_carry_their_own_optimisation():
         ("optim.lr=inf", r"optim.lr must be a finite number >= 0; got inf"),
         ("optim.max_steps=null optim.epochs=0", r"optim.epochs must be > 0 when optim.max_steps is null; got 0"),
         ("optim.warmup_steps=-5", r"optim.warmup_steps and optim.slot_decoder_warmup_steps must be >= 0"),
+        ("optim.max_steps=2", r"the run's 2 steps .* end within the dVAE warm start, optim.dvae_warmup_steps=2"),
     ],
 )
 def test_config_errors_come_before_any_work(tmp_path, override, message):

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 from typing import get_args
 
+import pytest
 from omegaconf import OmegaConf
 
 from torchrl_compas.baselines.config import ATTENTIONS, ActionAttention
@@ -9,7 +10,7 @@ from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS
 from torchrl_compas.envs import ENV_NAMES
 from torchrl_compas.metrics.evaluate import DISTANCES, Distance
 from torchrl_compas.metrics.ranking import Ties
-from torchrl_compas.training.config import MODEL_NAMES, TrainConfig, choices, model_config
+from torchrl_compas.training.config import MODEL_NAMES, OptimConfig, TrainConfig, check_phases, choices, model_config
 
 
 def test_the_recipe_choices_are_the_library_definitions():
@@ -36,3 +37,15 @@ def test_model_overrides_reach_the_model_config():
     changed = model_config(cfg)
     assert changed.tokenizer.local_decoder and changed.tokenizer.image_size == 64
     assert changed.slots.appearance_keys and changed.slots.fixed_keys and changed.slots.init == "farthest"
+
+
+def test_a_run_that_ends_in_the_dvae_warm_start_is_refused_unless_asked():
+    """The transformer trains only after ``optim.dvae_warmup_steps``: a COMPAS run no longer than
+    that is refused (naming both settings), unless ``optim.allow_dvae_only``; C-SWM has no dVAE."""
+    optim = OptimConfig(dvae_warmup_steps=800)
+    with pytest.raises(ValueError, match=r"the run's 800 steps .*optim.dvae_warmup_steps=800.*allow_dvae_only=true"):
+        check_phases(optim, 800)
+    check_phases(optim, 801)  # one whole-model step
+    check_phases(optim, 20, cswm=True)
+    check_phases(OptimConfig(dvae_warmup_steps=800, allow_dvae_only=True), 20)
+    check_phases(OptimConfig(dvae_warmup_steps=0), 1)

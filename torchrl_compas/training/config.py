@@ -89,6 +89,7 @@ class OptimConfig:
     slot_decoder_warmup_steps: int = 0  # after the dVAE warm start, the mixture decoder trains alone for these steps
     codebook_steps: int | None = None  # the codebook term fades out linearly over these steps (None: constant)
     dvae_warmup_steps: int = 0  # the first steps train the dVAE alone (0: the paper, all from step 0)
+    allow_dvae_only: bool = False  # a tokenizer-only run: max_steps may end within the dVAE warm start
     freeze_dvae: bool = False  # the dVAE trains in its warm start only, its lr annealed over it (false: the paper)
     split_codes_every: int = 0  # dVAE warm start: unused codes take the worst-drawn cells every N steps (0: off)
     split_codes_max: int = 4  # codes split at most per check
@@ -273,6 +274,8 @@ def check_config(cfg: Any) -> None:
     parse_policy(cfg.env.policy, cfg.env.name)
     if cfg.optim.max_steps is not None and cfg.optim.max_steps < 1:
         raise ValueError(f"optim.max_steps must be >= 1 (or null: optim.epochs decides); got {cfg.optim.max_steps}.")
+    if cfg.optim.max_steps is not None:
+        check_phases(cfg.optim, int(cfg.optim.max_steps), cswm=is_cswm(cfg))
     if cfg.model.num_slots is not None and cfg.model.num_slots < 1:
         raise ValueError(f"model.num_slots must be >= 1 (or null for the preset's); got {cfg.model.num_slots}.")
     v, steps = cfg.validation, cfg.env.steps
@@ -294,6 +297,21 @@ def check_config(cfg: Any) -> None:
 
     check_image_size(cfg.env.name, image_size(cfg))
     cswm_config(cfg) if is_cswm(cfg) else model_config(cfg)
+
+
+def check_phases(optim: Any, total_steps: int, *, cswm: bool = False) -> None:
+    """Raise ``ValueError`` when a COMPAS run of ``total_steps`` steps ends within its dVAE warm start
+    (``optim.dvae_warmup_steps``): the slot encoder and transformer would never train, and the run's
+    report would rank an untrained model. ``optim.allow_dvae_only=true`` asks for such a run (a
+    tokenizer alone). C-SWM has no dVAE, so its runs pass."""
+    if cswm or optim.allow_dvae_only or total_steps > optim.dvae_warmup_steps:
+        return
+    raise ValueError(
+        f"the run's {total_steps} steps (optim.max_steps, or optim.epochs over the train split) end within the "
+        f"dVAE warm start, optim.dvae_warmup_steps={optim.dvae_warmup_steps}: the slot encoder and transformer "
+        f"would never train. Set optim.max_steps above {optim.dvae_warmup_steps}, lower optim.dvae_warmup_steps, "
+        f"or set optim.allow_dvae_only=true to train the dVAE alone on purpose."
+    )
 
 
 def image_size(cfg: Any) -> int:

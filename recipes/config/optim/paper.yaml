@@ -25,6 +25,7 @@ slot_decoder_warmup_steps: 0  # after the dVAE warm start, the mixture decoder f
 lr_schedule: constant # constant after the warmup (the paper) | cosine (to 0 at the last step)
 codebook_steps: null  # the codebook term fades out linearly over these steps (null: constant)
 dvae_warmup_steps: 0  # the first steps train the dVAE alone (0: the paper)
+allow_dvae_only: false  # true: a tokenizer-only run, max_steps may end within the dVAE warm start
 freeze_dvae: false   # true: the dVAE trains in its warm start only, its lr annealed over it (false: the paper, L_rec all along)
 split_codes_every: 0  # in the dVAE warm start, unused codes take the worst-drawn cells every this many steps (0: off, the paper)
 split_codes_max: 4    # codes split at most per check
