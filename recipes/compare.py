@@ -26,7 +26,7 @@ from torchrl_compas.metrics import evaluate
 from torchrl_compas.report import aggregate, comparison_table, figures
 from torchrl_compas.report.evaluation import read_metrics, same_protocol
 from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
-from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
+from torchrl_compas.training.runs import checkpoint_identity, is_export, load_run, model_name
 
 ENV_ORDER = ("pong", "trifinger_push", "trifinger_stack", "shapes")
 ENV_TITLES = {
@@ -51,7 +51,7 @@ def _cached(run: Path, protocol: dict, checkpoint: dict) -> dict | None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="One HITS@1 / MRR table per env over COMPAS and C-SWM runs.")
-    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("runs", nargs="+", type=Path, help="run folders of recipes/train.py or folders of export.py")
     parser.add_argument("--horizons", nargs="+", type=int, default=[1, 5, 10])
     parser.add_argument("--pool", type=int, default=None, help="episodes in the ranking pool (default: all)")
     parser.add_argument("--ties", choices=("pessimistic", "optimistic"), default="pessimistic")
@@ -67,7 +67,7 @@ def main() -> None:
     # (env, eval split) -> model -> results: a table only compares runs on the same eval episodes
     grouped: dict[tuple[str, str], dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for run in args.runs:
-        if not (run / "checkpoint.pt").exists():
+        if not (run / "checkpoint.pt").exists() and not is_export(run):
             continue  # e.g. the output folder itself under runs/*
         world_model, dataset, cfg = load_run(run, args.device, args.data_root)
         distance = args.cswm_distance if is_cswm(cfg) else "hungarian"
@@ -98,7 +98,7 @@ def main() -> None:
             f"1-step HITS@1 {result['model'][horizons[0]]['hits_at_1']:.2f}"
         )
     if not grouped:
-        raise SystemExit("No run folders (with checkpoint.pt) among the arguments.")
+        raise SystemExit("No run folders (with checkpoint.pt) or exported models among the arguments.")
 
     order = {name: i for i, name in enumerate(MODEL_NAMES.values())}
     tables, summary = [], {}

@@ -1,4 +1,4 @@
-"""Evaluate trained runs: ``python recipes/evaluate.py RUN_DIR [RUN_DIR ...]``.
+"""Evaluate trained runs or exported models: ``python recipes/evaluate.py RUN_DIR [RUN_DIR ...]``.
 
     python recipes/evaluate.py runs/pong-paper-seed0                       # metrics.json, report.md, figures
     python recipes/evaluate.py runs/pong-paper-seed{0,1,2} --out runs/pong  # mean ± std over seeds
@@ -6,6 +6,8 @@
 
 A run's own report (metrics.json, report.md, figures) is rewritten only under the protocol it was
 computed with; any other protocol writes RUN/eval/<protocol>/ (e.g. eval/pool30-optimistic-...).
+A folder of recipes/export.py is evaluated on the eval split its ``train_config.json`` names, and
+its report goes to EXPORT/evaluations/<protocol>/ (the export's own files stay as exported).
 
 Each run's checkpoint is read with ``torch.load(weights_only=True)``; its eval split is the one its
 config names (collected by the training run). Runs of several models or envs: recipes/compare.py.
@@ -23,7 +25,7 @@ from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
 from torchrl_compas.report import aggregate, markdown_table, write_evaluation
 from torchrl_compas.report.evaluation import protocol_folder, same_protocol
-from torchrl_compas.training.runs import checkpoint_identity, load_run, model_name
+from torchrl_compas.training.runs import checkpoint_identity, is_export, load_run, model_name
 
 
 def _same_protocol(metrics: Path, protocol: dict) -> bool:
@@ -39,7 +41,7 @@ def _same_protocol(metrics: Path, protocol: dict) -> bool:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="Evaluate COMPAS (or C-SWM) runs (HITS@1 / MRR at 1/5/10 steps).")
-    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("runs", nargs="+", type=Path, help="run folders of recipes/train.py or folders of export.py")
     parser.add_argument("--horizons", nargs="+", type=int, default=[1, 5, 10])
     parser.add_argument("--pool", type=int, default=None, help="episodes in the ranking pool (default: all)")
     parser.add_argument("--ties", choices=("pessimistic", "optimistic"), default="pessimistic")
@@ -77,11 +79,12 @@ def main() -> None:
         name = model_name(cfg)
         title = f"{name} on {cfg['env']['name']}"
         # the training-time report stays unless this is its protocol: others go to RUN/eval/<protocol>/
-        out = (
-            run
-            if _same_protocol(run / "metrics.json", result["protocol"])
-            else run / "eval" / protocol_folder(result["protocol"])
-        )
+        if is_export(run):
+            out = run / "evaluations" / protocol_folder(result["protocol"])
+        elif _same_protocol(run / "metrics.json", result["protocol"]):
+            out = run
+        else:
+            out = run / "eval" / protocol_folder(result["protocol"])
         paths = write_evaluation(out, result, world_model, dataset, title=title)
         results.append(result)
         print(markdown_table(result, title=f"{title} ({run})", model_name=name))

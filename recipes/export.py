@@ -2,10 +2,12 @@
 
     python recipes/export.py runs/shapes-small-seed0 exports/shapes-small-seed0
 
-OUT_DIR gets ``model.safetensors`` (the weights), ``config.json`` (what rebuilds the model), the
-run's ``config.yaml`` and figures, and a model card ``README.md``: the data, the evaluation
-protocol, the metrics table with the copy baseline, the figures and the training command. Load it
-anywhere, without the dataset and without unpickling anything::
+OUT_DIR gets ``model.safetensors`` (the weights), ``config.json`` (what rebuilds the model),
+``training.json`` (the run's resolved training config, step and command: its env and eval split,
+so that ``recipes/evaluate.py OUT_DIR`` and the other recipes take the export like a run), the
+run's figures, and a model card ``README.md``: the data, the evaluation protocol, the metrics table
+with the copy baseline, the figures and the training command. Load it anywhere, without the
+dataset and without unpickling anything::
 
     from torchrl_compas import COMPASWorldModel
     world_model = COMPASWorldModel.from_pretrained("exports/shapes-small-seed0")
@@ -17,6 +19,7 @@ description read the action spec from their eval dataset (``--data-root`` as in 
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 from pathlib import Path
 
@@ -27,10 +30,10 @@ from torchrl_compas.metrics.diagnostics import collapse_warnings
 from torchrl_compas.pretrained import CARD, CONFIG, WEIGHTS, from_checkpoint, save_pretrained
 from torchrl_compas.report import markdown_table
 from torchrl_compas.report.evaluation import read_metrics
-from torchrl_compas.training.runs import RUN_ARTIFACTS, load_run, model_name
+from torchrl_compas.training.runs import RUN_ARTIFACTS, TRAINING, load_run, model_name
 
 FIGURES = ("slot_masks.png", "rollout.png", "rollout.gif")
-EXPORT_FILES = (WEIGHTS, CONFIG, CARD, "config.yaml", *FIGURES)
+EXPORT_FILES = (WEIGHTS, CONFIG, CARD, TRAINING, "config.yaml", *FIGURES)
 """What an export folder holds (``--overwrite`` removes them first)."""
 RUN_FILES = tuple(n for n in RUN_ARTIFACTS if n.startswith("checkpoint") or n in ("logs", "metrics.json", "eval"))
 """What only a training run's folder holds: an export never goes there."""
@@ -61,10 +64,10 @@ def model_card(run: Path, saved: dict, title: str) -> str:
         "## Training",
         "",
         "```bash",
-        saved.get("command", "python recipes/train.py  # overrides not recorded: see config.yaml"),
+        *_commands(saved, f"python recipes/train.py  # overrides not recorded: see {TRAINING}"),
         "```",
         "",
-        "The resolved configuration is `config.yaml`.",
+        f"The resolved configuration is `{TRAINING}` (`config`).",
         "",
     ]
     metrics = run / "metrics.json"
@@ -78,6 +81,12 @@ def model_card(run: Path, saved: dict, title: str) -> str:
     if figures:
         lines += ["## Figures", ""] + [f"![{name}]({name})" for name in figures] + [""]
     return "\n".join(lines)
+
+
+def _commands(saved: dict, default: str) -> list[str]:
+    """The commands that made a checkpoint: training's (a string), then any refit's (a list)."""
+    command = saved.get("command", default)
+    return [command] if isinstance(command, str) else [str(c) for c in command]
 
 
 def _warnings_section(run: Path, result: dict) -> list[str]:
@@ -119,8 +128,8 @@ def main() -> None:
         )
     for name in present:  # the whole earlier export goes (its figures too); a symlink is removed, not followed
         (args.out / name).unlink()
-    figures = [name for name in (*FIGURES, "config.yaml") if (args.run / name).is_file()]
-    with tqdm(total=3 + len(figures), desc="export", unit="file", dynamic_ncols=True) as bar:
+    figures = [name for name in FIGURES if (args.run / name).is_file()]
+    with tqdm(total=4 + len(figures), desc="export", unit="file", dynamic_ncols=True) as bar:
         bar.set_postfix_str("reading the checkpoint")
         saved = load_checkpoint(checkpoint)
         if "world_model" in saved:
@@ -131,7 +140,10 @@ def main() -> None:
         bar.set_postfix_str("writing weights, config and model card")
         title = model_name(saved["config"])
         paths = save_pretrained(world_model, args.out, card=model_card(args.run, saved, title))
-        bar.update(2)
+        paths["training"] = args.out / TRAINING
+        record = {k: saved.get(k) for k in ("config", "step", "train_seconds", "command")}
+        paths["training"].write_text(json.dumps(record, indent=2) + "\n")
+        bar.update(3)
         for name in figures:
             bar.set_postfix_str(name)
             shutil.copy2(args.run / name, args.out / name)

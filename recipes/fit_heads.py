@@ -39,8 +39,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import COMPASDataset, load_dataset
-from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
-from torchrl_compas.pretrained import build, from_checkpoint
+from torchrl_compas.pretrained import build
 from torchrl_compas.training.config import dataset_path
 from torchrl_compas.training.heads import (
     encode_episodes,
@@ -50,7 +49,7 @@ from torchrl_compas.training.heads import (
     head_errors,
     rollout_errors,
 )
-from torchrl_compas.training.runs import RUN_ARTIFACTS, claim_run_dir, save_refitted_run
+from torchrl_compas.training.runs import RUN_ARTIFACTS, claim_run_dir, load_trained, save_refitted_run
 
 HEADS_REPORT = "heads.json"
 """What this recipe writes beside the refitted run's checkpoint."""
@@ -87,7 +86,7 @@ def fresh_slot_head(description: dict, world_model, layers: int, width: int) -> 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="Fit a run's reward and slot-space heads on its frozen slots.")
-    parser.add_argument("run", type=Path, help="a run folder of recipes/train.py")
+    parser.add_argument("run", type=Path, help="a run folder of recipes/train.py or a folder of export.py")
     parser.add_argument("--out", type=Path, default=None, help="the run folder to write (default: RUN-heads)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace what --out holds (a run, earlier heads); else it is refused")  # fmt: skip
@@ -118,11 +117,10 @@ def main() -> None:
     if args.steps < 1 or args.batch_size < 1 or args.horizon < 1 or not (args.lr > 0 and math.isfinite(args.lr)):
         raise SystemExit(f"--steps, --batch-size and --horizon must be >= 1 and --lr a finite number > 0; got "
                          f"{args.steps}, {args.batch_size}, {args.horizon}, {args.lr}.")  # fmt: skip
-    checkpoint = args.run / LATEST
-    if not checkpoint.is_file():
-        raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
-    saved = load_checkpoint(checkpoint)
-    world_model = from_checkpoint(saved, source=str(checkpoint)).eval()
+    try:  # a run folder or an exported one
+        world_model, saved = load_trained(args.run)
+    except FileNotFoundError as err:
+        raise SystemExit(str(err)) from None
     if args.new_slot_head is not None:
         saved["world_model"], world_model = fresh_slot_head(saved["world_model"], world_model, *args.new_slot_head)
     cfg = saved["config"]

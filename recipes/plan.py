@@ -56,7 +56,7 @@ from torchrl_compas.planning.stats import mean_ci, wilson_ci
 from torchrl_compas.report import write_evaluation
 from torchrl_compas.report.images import frame_strip, save_gif
 from torchrl_compas.training.config import collection_options
-from torchrl_compas.training.runs import load_run
+from torchrl_compas.training.runs import is_export, load_run
 
 PUSH_POLICIES = ("cem", "mppi", "random", "parked", "scripted")
 GOAL_POLICIES = ("beam", "random")
@@ -332,7 +332,7 @@ def _write(args, out: Path, text: str, results: dict, source: str, gifs: list) -
 def _common_options(p: argparse.ArgumentParser, policies: tuple[str, ...], planners_help: str, dynamics_help: str,
                     episodes_help: str) -> None:  # fmt: skip
     """The options both tasks take (their help texts, planners and heads are the task's)."""
-    p.add_argument("--run", type=Path, default=None, help="a run folder of recipes/train.py")
+    p.add_argument("--run", type=Path, default=None, help="a run folder of recipes/train.py or a folder of export.py")
     p.add_argument("--preset", choices=("tiny", "paper"), default="tiny", help="untrained model when no --run")
     p.add_argument("--planners", nargs="+", choices=policies, default=None, metavar="POLICY", help=planners_help)
     p.add_argument(
@@ -446,7 +446,12 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--goal-steps must be >= 1; got {args.goal_steps}.")
     if args.dynamics and "slots" in args.dynamics and world_model.slot_dynamics is None:
         raise SystemExit("--dynamics slots needs a model trained with the slot-space head (model.dynamics=slots).")
-    out = args.out or (args.run if args.run is not None else Path("runs/plan"))
+    if args.out is not None:
+        out = args.out
+    elif args.run is None:
+        out = Path("runs/plan")
+    else:  # beside a run's own report; an export's files stay as exported
+        out = args.run / "plans" if is_export(args.run) else args.run
     if push:
         push_main(args, world_model, frames, size, source, out, dataset)
     else:

@@ -56,6 +56,16 @@ def test_fit_heads_on_rollouts_with_a_fresh_larger_slot_head_improves_the_rollou
     replaced = _fit(str(run), "--steps", "1", "--batch-size", "4", "--out", str(out), "--overwrite")
     assert replaced.returncode == 0, replaced.stderr[-3000:]
     assert json.loads((out / "heads.json").read_text())["fitted_episodes"] == 4
+    # an exported run refits like the run itself, into a run folder of its own
+    export = tmp_path / "export"
+    exported = subprocess.run([sys.executable, str(ROOT / "recipes" / "export.py"), str(run), str(export)],
+                              capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
+    assert exported.returncode == 0, exported.stderr[-3000:]
+    refit = _fit(str(export), "--steps", "1", "--batch-size", "4", "--out", str(tmp_path / "from-export"))
+    assert refit.returncode == 0, refit.stderr[-3000:]
+    saved = torch.load(tmp_path / "from-export" / "checkpoint.pt", weights_only=True)
+    assert saved["step"] == 6 and saved["command"][-1].endswith("--out " + str(tmp_path / "from-export"))
+    assert saved["command"][0].startswith("python recipes/train.py")
     pong = collect_dataset("pong", tmp_path / "pong", episodes=1, steps=10, image_size=32, progress=False)
     other = _fit(str(run), "--steps", "1", "--out", str(tmp_path / "h2"), "--extra-train", str(pong))
     assert other.returncode != 0 and "holds pong data" in other.stderr and "trained on shapes" in other.stderr

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import shlex
@@ -19,6 +20,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
 from torchrl_compas import COMPASWorldModel
+from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import non_finite
 from torchrl_compas.report.logs import quality_curve
 from torchrl_compas.training.config import LOGGER_PACKAGES, TrainConfig, check_config
@@ -103,6 +105,17 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     exported = subprocess.run([sys.executable, str(ROOT / "recipes" / "export.py"), str(run), str(out)],
                               capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
     assert exported.returncode == 0, exported.stderr[-3000:]
+    # the export goes back into the recipes like its run: the same numbers on the eval split its
+    # training.json names, its report under evaluations/ (the export's files stay as exported)
+    evaluate = [sys.executable, str(ROOT / "recipes" / "evaluate.py"), str(out), "--horizons", "1", "3"]
+    evaluated = subprocess.run(evaluate, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert evaluated.returncode == 0, evaluated.stderr[-3000:]
+    again = json.loads(next((out / "evaluations").glob("*/metrics.json")).read_text())
+    trained = json.loads((run / "metrics.json").read_text())
+    for h in ("1", "3"):
+        assert again["model"][h] == pytest.approx(trained["model"][h]), h
+    assert again["checkpoint"] == {"step": 6, "sha256": file_sha256(out / "model.safetensors")}
+    assert not (out / "metrics.json").exists()
     shutil.rmtree(tmp_path / "data")  # no dataset from here on
 
     model = COMPASWorldModel.from_pretrained(out)
@@ -114,7 +127,7 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     assert "## Diagnostics and warnings" in card and "| tokens_distinct |" in card
     warned = [line for line in log.splitlines() if line.startswith("warning")]
     assert warned and all(w.strip() in card for w in warned)
-    assert {"model.safetensors", "config.json", "config.yaml", "rollout.png"} <= {p.name for p in out.iterdir()}
+    assert {"model.safetensors", "config.json", "training.json", "rollout.png"} <= {p.name for p in out.iterdir()}
     # an export never lands in a run folder, never replaces another unasked, never writes through a link
     export = [sys.executable, str(ROOT / "recipes" / "export.py")]
     weights = (out / "model.safetensors").read_bytes()

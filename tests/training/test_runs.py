@@ -1,15 +1,29 @@
 from __future__ import annotations
 
+import json
 import shutil
 
 import pytest
 import torch
 from tensordict import TensorDict
 from torch import nn
+from torchrl.data import OneHot
 
+from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.data import CorruptDataset, collect_dataset, split_path
+from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint, save_checkpoint
-from torchrl_compas.training.runs import claim_run_dir, load_run, lock_run_dir, save_refitted_run
+from torchrl_compas.pretrained import save_pretrained
+from torchrl_compas.training.runs import (
+    TRAINING,
+    checkpoint_identity,
+    claim_run_dir,
+    is_export,
+    load_run,
+    load_trained,
+    lock_run_dir,
+    save_refitted_run,
+)
 
 
 def _run_folder(tmp_path, data_root):
@@ -42,6 +56,35 @@ def test_load_run_follows_a_checkpoint_data_root_only_to_a_real_dataset(tmp_path
     assert not marker.exists()
 
 
+def test_an_exported_folder_loads_like_a_run_with_the_split_its_training_json_names(tmp_path):
+    """recipes/evaluate.py, compare.py, plan.py and fit_heads.py take an export where they take a
+    run: its weights (no pickle), its training config and step, its eval split."""
+    torch.manual_seed(0)
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(20)).eval()
+    export = tmp_path / "export"
+    save_pretrained(wm, export)
+    with pytest.raises(FileNotFoundError, match=r"without training.json, which names its env and eval split"):
+        load_run(export)  # weights and config alone are an export, but the recipes need to know its data
+    cfg = json.loads(json.dumps(torch.load(_run_folder(tmp_path, tmp_path / "data") / "checkpoint.pt")["config"]))
+    (export / TRAINING).write_text(json.dumps({"config": cfg, "step": 42, "train_seconds": 1.0, "command": "x"}))
+    split = split_path(tmp_path / "data", "shapes", "eval", image_size=20, episodes=3, steps=6, seed=1)
+    collect_dataset("shapes", split, episodes=3, steps=6, seed=1, image_size=20, progress=False)
+    assert is_export(export) and not is_export(tmp_path / "run")
+    loaded, dataset, got = load_run(export)
+    assert got == cfg and dataset.num_episodes == 3
+    for k, v in wm.state_dict().items():
+        assert torch.equal(loaded.state_dict()[k], v), k
+    assert checkpoint_identity(export) == {"step": 42, "sha256": file_sha256(export / "model.safetensors")}
+    model, saved = load_trained(export)  # fit_heads: a checkpoint-like record to refit and save as a run
+    assert saved["step"] == 42 and saved["config"] == cfg and saved["world_model"]["model"] == "compas"
+    assert all(torch.equal(saved["model"][k], v) for k, v in wm.state_dict().items())
+    (export / TRAINING).write_text("{}")
+    with pytest.raises(ValueError, match=r"training.json.* holds no training config"):
+        load_run(export)
+    with pytest.raises(FileNotFoundError, match=r"no exported model .* a folder of recipes/export.py"):
+        load_trained(tmp_path / "empty")
+
+
 class _Marker:
     def __init__(self, path):
         self.path = path
@@ -56,16 +99,20 @@ def test_save_refitted_run_keeps_the_run_but_its_optimiser_and_writes_the_new_we
     run.mkdir()
     (run / "config.yaml").write_text("env: {name: shapes}\n")
     save_checkpoint(run / LATEST, {"model": {"w": torch.zeros(2)}, "optimizer": {"x": 1}, "scheduler": {},
-                                   "rng": {}, "step": 7, "command": ["python recipes/train.py"]})  # fmt: skip
+                                   "rng": {}, "step": 7, "command": "python recipes/train.py"})  # fmt: skip
     net = nn.Linear(2, 1)
     save_refitted_run(run, out, net, command="python recipes/fit_heads.py run")
     saved = load_checkpoint(out / LATEST)
     assert set(saved) == {"model", "step", "command"} and saved["step"] == 7
     assert torch.equal(saved["model"]["weight"], net.weight.detach())
+    # training's command is one string (recipes/train.py), each refit appends one
     assert saved["command"] == ["python recipes/train.py", "python recipes/fit_heads.py run"]
     assert (out / "config.yaml").read_text() == "env: {name: shapes}\n"
+    save_refitted_run(out, tmp_path / "again", net, command="python recipes/fit_heads.py out")
+    assert load_checkpoint(tmp_path / "again" / LATEST)["command"][1:] == [
+        "python recipes/fit_heads.py run", "python recipes/fit_heads.py out"]  # fmt: skip
     save_refitted_run(run, tmp_path / "out2", net)  # no command: the run's commands as they were
-    assert load_checkpoint(tmp_path / "out2" / LATEST)["command"] == ["python recipes/train.py"]
+    assert load_checkpoint(tmp_path / "out2" / LATEST)["command"] == "python recipes/train.py"
 
 
 def test_a_run_folder_is_locked_while_a_training_holds_it(tmp_path):

@@ -1,8 +1,10 @@
-"""Reading trained run folders back (recipes/evaluate.py, recipes/compare.py)."""
+"""Reading trained models back, from run folders or exported folders (recipes/evaluate.py,
+recipes/compare.py, recipes/plan.py, recipes/fit_heads.py)."""
 
 from __future__ import annotations
 
 import fcntl
+import json
 import shutil
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -13,8 +15,9 @@ from torchrl_compas.baselines import CSWMWorldModel
 from torchrl_compas.data import load_dataset
 from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import LATEST, PREVIOUS, load_checkpoint, save_checkpoint
+from torchrl_compas.io.saved import CONFIG, WEIGHTS
 from torchrl_compas.modules import COMPASWorldModel
-from torchrl_compas.pretrained import description, from_checkpoint
+from torchrl_compas.pretrained import description, from_checkpoint, load_pretrained
 from torchrl_compas.report.logs import scalars_dir
 from torchrl_compas.training.config import MODEL_NAMES, check_split, collect_hint, dataset_path, is_cswm
 from torchrl_compas.training.helpers import action_spec_of
@@ -27,20 +30,26 @@ if TYPE_CHECKING:
 def load_run(
     run_dir: str | Path, device: str = "cpu", data_root: str | None = None
 ) -> tuple[SlotWorldModel, COMPASDataset, dict]:
-    """``(world_model, eval dataset, config)`` of a run folder written by recipes/train.py.
+    """``(world_model, eval dataset, config)`` of a run folder written by recipes/train.py, or of a
+    folder written by recipes/export.py (:func:`is_export`).
 
-    The checkpoint is read with ``torch.load(weights_only=True)``; the model (COMPAS or a C-SWM
-    baseline) is rebuilt from its saved configuration. ``data_root`` overrides the run's dataset
+    A run's checkpoint is read with ``torch.load(weights_only=True)``; the model (COMPAS or a C-SWM
+    baseline) is rebuilt from its saved configuration. An export's weights are read without pickle
+    and its training config from its ``training.json``. ``data_root`` overrides the run's dataset
     root, which is relative to the folder training ran in.
     """
     run_dir = Path(run_dir)
     path = run_dir / LATEST
-    if not path.exists():
+    if is_export(run_dir):
+        saved, cfg = None, export_training(run_dir)["config"]
+    elif not path.exists():
         raise FileNotFoundError(
-            f"No checkpoint at {str(path)!r}: is {str(run_dir)!r} a run folder of recipes/train.py?"
+            f"No checkpoint at {str(path)!r} and no exported model ({WEIGHTS} + {CONFIG}): is {str(run_dir)!r} a "
+            "run folder of recipes/train.py or a folder of recipes/export.py?"
         )
-    saved = load_checkpoint(path, map_location=device)
-    cfg = saved["config"]
+    else:
+        saved = load_checkpoint(path, map_location=device)
+        cfg = saved["config"]
     if data_root is not None:
         cfg["env"]["data_root"] = data_root
     split = dataset_path(cfg, "eval")
@@ -59,12 +68,68 @@ def load_run(
     # ever computed on the data the run names (about a second per 100 MB)
     dataset = load_dataset(split, env=cfg["env"]["name"], verify=True)
     check_split(cfg, "eval", dataset.metadata, split)
+    if saved is None:  # an export: its weights and description, read without pickle
+        return load_pretrained(run_dir, device=device), dataset, cfg
     if "world_model" not in saved:  # an older checkpoint: the action spec comes from the data
         spec = action_spec_of(dataset)
         kind = CSWMWorldModel.kind if is_cswm(cfg) else COMPASWorldModel.kind
         described = description(kind, saved["model_config"], spec.shape[-1], discrete=isinstance(spec, OneHot))
         saved = {**saved, "world_model": described}
     return from_checkpoint(saved).to(device).eval(), dataset, cfg
+
+
+TRAINING = "training.json"
+"""What an exported folder keeps of its run besides the weights (recipes/export.py writes it): the
+resolved training config (``config``: its env and eval split), ``step``, ``train_seconds`` and
+``command``, the fields of a checkpoint without its optimiser and RNG states."""
+
+
+def is_export(path: str | Path) -> bool:
+    """Whether ``path`` is a folder of recipes/export.py (``model.safetensors`` + ``config.json``)
+    rather than a training run (``checkpoint.pt``)."""
+    path = Path(path)
+    return path.is_dir() and (path / WEIGHTS).is_file() and (path / CONFIG).is_file() and not (path / LATEST).exists()
+
+
+def export_training(path: str | Path) -> dict[str, Any]:
+    """An exported folder's ``training.json``: ``{"config", "step", "train_seconds", "command"}``,
+    with ``config`` the plain dict of its checkpoint's (which env, image size and eval split the
+    model belongs to)."""
+    file = Path(path) / TRAINING
+    if not file.is_file():
+        raise FileNotFoundError(
+            f"{str(path)!r} is an exported model without {TRAINING}, which names its env and eval split: export "
+            "the run again with recipes/export.py, or load the model alone with load_pretrained()."
+        )
+    try:
+        record = json.loads(file.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{str(file)!r} is not valid JSON ({err}): export the run again.") from None
+    cfg = record.get("config") if isinstance(record, dict) else None
+    if not (isinstance(cfg, dict) and isinstance(cfg.get("env"), dict) and isinstance(cfg.get("model"), dict)):
+        raise ValueError(f"{str(file)!r} holds no training config of recipes/train.py (config.env, config.model).")
+    return record
+
+
+def load_trained(path: str | Path, *, device: str = "cpu") -> tuple[SlotWorldModel, dict[str, Any]]:
+    """``(world_model, checkpoint)`` of a run folder or an exported folder, without data: the
+    checkpoint dict (``config``, ``model``, ``world_model``, ``step``, ``command``, ...) is the
+    run's, or for an export the same fields rebuilt from its files (no optimiser, scheduler or
+    RNG states: a model to use or refit, not a run to resume)."""
+    path = Path(path)
+    if is_export(path):
+        world_model = load_pretrained(path, device=device)
+        record = export_training(path)
+        saved = {**record, "model": world_model.state_dict(), "world_model": json.loads((path / CONFIG).read_text())}
+        return world_model, saved
+    checkpoint = path / LATEST
+    if not checkpoint.is_file():
+        raise FileNotFoundError(
+            f"No checkpoint at {str(checkpoint)!r} and no exported model ({WEIGHTS} + {CONFIG}): is {str(path)!r} a "
+            "run folder of recipes/train.py or a folder of recipes/export.py?"
+        )
+    saved = load_checkpoint(checkpoint, map_location=device)
+    return from_checkpoint(saved, source=str(checkpoint)).to(device).eval(), saved
 
 
 def model_name(cfg: dict) -> str:
@@ -191,9 +256,11 @@ def truncate_scalar_logs(run_dir: str | Path, step: int) -> int:
 
 
 def checkpoint_identity(run_dir: str | Path) -> dict[str, Any]:
-    """``{"step", "sha256"}`` of a run's checkpoint: recorded in ``metrics.json`` so that a
-    report is reused only for the checkpoint it was computed from."""
+    """``{"step", "sha256"}`` of a run's checkpoint (of an export's weights): recorded in
+    ``metrics.json`` so that a report is reused only for the weights it was computed from."""
 
+    if is_export(run_dir):  # an export: the step it was exported at, its weights file
+        return {"step": int(export_training(run_dir)["step"]), "sha256": file_sha256(Path(run_dir) / WEIGHTS)}
     path = Path(run_dir) / LATEST
     return {"step": int(load_checkpoint(path)["step"]), "sha256": file_sha256(path)}
 
@@ -219,5 +286,6 @@ def save_refitted_run(
     state = {k: v for k, v in saved.items() if k not in ("optimizer", "scheduler", "rng")}
     state["model"] = world_model.state_dict()
     if command is not None:
-        state["command"] = list(saved.get("command", [])) + [command]
+        earlier = saved.get("command", [])  # training's is one string, a refit's a list of them
+        state["command"] = [earlier, command] if isinstance(earlier, str) else [*earlier, command]
     return save_checkpoint(out_dir / LATEST, state)
