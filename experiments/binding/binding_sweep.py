@@ -4,7 +4,7 @@ With ``slot_init=farthest`` and fixed keys, which tokens a slot takes depends on
 tokens (the dVAE) and the keys, never on a trained weight; so a run's dVAE is enough to measure
 the binding each (keys, K, key_position) would give, without training one model per setting.
 
-    python experiments/binding/binding_sweep.py /work/runs/s3/push-app --frames 400 \
+    python experiments/binding/binding_sweep.py runs/push-app --frames 400 \
         --settings random:8:0 appearance:8:0 appearance:7:0 appearance:8:0.5
 
 Prints the dVAE's token use and one JSON line per setting; ``--out`` also writes them as one JSON

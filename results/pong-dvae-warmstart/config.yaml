@@ -1,6 +1,6 @@
 env:
   name: pong
-  data_root: /work/data
+  data_root: data
   train_episodes: 60
   eval_episodes: 10
   steps: 100
@@ -64,5 +64,5 @@ precision: fp32
 compile: false
 threads: 1
 resume: false
-run_dir: /work/runs/pong_dvae_cb0.01
+run_dir: runs/pong_dvae_cb0.01
 progress: false

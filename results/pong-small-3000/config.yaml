@@ -1,6 +1,6 @@
 env:
   name: pong
-  data_root: /work/data
+  data_root: data
   train_episodes: 300
   eval_episodes: 100
   steps: 100
@@ -70,5 +70,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: true
-run_dir: /work/runs/pong_small
+run_dir: runs/pong_small
 progress: false

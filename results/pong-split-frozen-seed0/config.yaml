@@ -86,5 +86,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/s4/pong-frozen-seed0
+run_dir: runs/s4/pong-frozen-seed0
 progress: true

@@ -84,5 +84,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/s4/pong-full-seed0
+run_dir: runs/s4/pong-full-seed0
 progress: true

@@ -76,5 +76,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/J-fixed-K7-s0
+run_dir: runs/J-fixed-K7-s0
 progress: false

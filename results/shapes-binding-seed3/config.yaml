@@ -77,5 +77,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/final-s3
+run_dir: runs/final-s3
 progress: false

@@ -77,5 +77,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/final-s4
+run_dir: runs/final-s4
 progress: false

@@ -1,6 +1,6 @@
 env:
   name: shapes
-  data_root: /work/data
+  data_root: data
   train_episodes: 1000
   eval_episodes: 200
   steps: 100
@@ -67,5 +67,5 @@ precision: fp32
 compile: false
 threads: 1
 resume: false
-run_dir: /work/runs/long_cswm
+run_dir: runs/long_cswm
 progress: false

@@ -1,6 +1,6 @@
 env:
   name: shapes
-  data_root: /work/data
+  data_root: data
   train_episodes: 1000
   eval_episodes: 200
   steps: 100
@@ -71,5 +71,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/cswm_soft
+run_dir: runs/cswm_soft
 progress: false

@@ -80,5 +80,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/far-long-s0
+run_dir: runs/far-long-s0
 progress: true

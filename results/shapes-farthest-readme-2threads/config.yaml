@@ -1,6 +1,6 @@
 env:
   name: shapes
-  data_root: /work/runs/fresh-data
+  data_root: runs/fresh-data
   train_episodes: 1000
   eval_episodes: 200
   steps: 100
@@ -78,5 +78,5 @@ compile: false
 threads: null
 resume: false
 overwrite: false
-run_dir: /work/runs/readme-timing
+run_dir: runs/readme-timing
 progress: true

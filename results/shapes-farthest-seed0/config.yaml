@@ -78,5 +78,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/far-s0
+run_dir: runs/far-s0
 progress: true

@@ -78,5 +78,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/far-s3
+run_dir: runs/far-s3
 progress: true

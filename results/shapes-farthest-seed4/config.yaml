@@ -78,5 +78,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/far-s4
+run_dir: runs/far-s4
 progress: true

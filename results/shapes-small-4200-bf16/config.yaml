@@ -1,6 +1,6 @@
 env:
   name: shapes
-  data_root: /work/data
+  data_root: data
   train_episodes: 1000
   eval_episodes: 200
   steps: 100
@@ -64,5 +64,5 @@ precision: bf16
 compile: false
 threads: 1
 resume: false
-run_dir: /work/runs/q_lr5e-4
+run_dir: runs/q_lr5e-4
 progress: false

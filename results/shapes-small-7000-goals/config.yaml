@@ -1,6 +1,6 @@
 env:
   name: shapes
-  data_root: /work/data
+  data_root: data
   train_episodes: 1000
   eval_episodes: 200
   steps: 100
@@ -69,5 +69,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/shapes_long
+run_dir: runs/shapes_long
 progress: false

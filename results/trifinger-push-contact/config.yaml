@@ -1,6 +1,6 @@
 env:
   name: trifinger_push
-  data_root: /work/data
+  data_root: data
   train_episodes: 1000
   eval_episodes: 100
   steps: 100
@@ -71,5 +71,5 @@ compile: false
 threads: null
 resume: false
 overwrite: false
-run_dir: /work/runs/push_contact
+run_dir: runs/push_contact
 progress: false

@@ -1,6 +1,6 @@
 env:
   name: trifinger_push
-  data_root: /work/data
+  data_root: data
   train_episodes: 1000
   eval_episodes: 100
   steps: 100
@@ -69,5 +69,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/tf_push32
+run_dir: runs/tf_push32
 progress: false

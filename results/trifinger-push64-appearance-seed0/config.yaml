@@ -80,5 +80,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/s3/push64-app
+run_dir: runs/s3/push64-app
 progress: true

@@ -86,5 +86,5 @@ compile: false
 threads: 1
 resume: true
 overwrite: false
-run_dir: /work/runs/s5/push64-frozen
+run_dir: runs/s5/push64-frozen
 progress: true

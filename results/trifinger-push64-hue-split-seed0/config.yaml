@@ -85,5 +85,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: true
-run_dir: /work/runs/s4/push64-hue-full
+run_dir: runs/s4/push64-hue-full
 progress: true

@@ -45,7 +45,8 @@ class CSWMLoss(LossModule):
 
     Args:
         world_model: from :func:`~torchrl_compas.baselines.make_cswm_world_model`.
-        sigma, hinge: default to the model config's (C-SWM: 0.5 and 1.0).
+        sigma: the energy scale; defaults to the model config's (C-SWM: 0.5).
+        hinge: the margin of the negative term; defaults to the model config's (C-SWM: 1.0).
     """
 
     @dataclass

@@ -25,7 +25,8 @@ class SlotSpaceTransition(TensorDictModuleBase):
     Args:
         dynamics: any network ``(slots [B, K, D], action [B, A]) -> next slots [B, K, D]`` with
             an ``action_dim`` attribute (``A``).
-        slots_key, action_key: keys (the output is ``("next", slots_key)``).
+        slots_key: the slots read (the output is ``("next", slots_key)``).
+        action_key: the action read.
     """
 
     def __init__(

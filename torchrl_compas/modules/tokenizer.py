@@ -85,7 +85,7 @@ class TokenizerModule(TensorDictModuleBase):
         z, lead = fold(tokens, 1)
         return unfold(self.dvae.decode_tokens(z), lead)
 
-    def reconstruct(self, pixels: torch.Tensor, *, return_log_probs: bool = False):
+    def reconstruct(self, pixels: torch.Tensor, *, return_log_probs: bool = False) -> tuple[torch.Tensor, ...]:
         """Encode and decode frames.
 
         Args:
@@ -94,10 +94,10 @@ class TokenizerModule(TensorDictModuleBase):
                 (leading dims folded into ``B``; with their graph), e.g. for a codebook term.
 
         Returns:
-            ``(reconstruction [*, 3, H, W], tokens int64 [*, N], target float [*, 3, H, W])``: the
-            reconstruction keeps its graph to the dVAE parameters (Gumbel-softmax sample in
-            training mode, hard one-hot codes in eval mode); ``target`` is the checked input.
-            With ``return_log_probs``, the log-probabilities come fourth.
+            ``(reconstruction [*, 3, H, W], tokens int64 [*, N], target float [*, 3, H, W])``, and
+                with ``return_log_probs`` the log-probabilities fourth. The reconstruction keeps
+                its graph to the dVAE parameters (Gumbel-softmax sample in training mode, hard
+                one-hot codes in eval mode); ``target`` is the checked input.
         """
         target = self.to_float(pixels)
         x, lead = fold(target, 3)

@@ -21,7 +21,10 @@ class ActionSlotTransformerModule(TensorDictModuleBase):
 
     Args:
         transformer: the network.
-        slots_key, action_key, tokens_key, logits_key: keys read and written by ``forward``.
+        slots_key: the slots ``forward`` reads.
+        action_key: the action ``forward`` reads.
+        tokens_key: the tokens ``forward`` reads.
+        logits_key: the token logits ``forward`` writes.
         one_hot_actions: actions must be one-hot rows (a model built for a ``OneHot`` spec).
     """
 

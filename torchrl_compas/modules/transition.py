@@ -25,7 +25,9 @@ class COMPASTransition(TensorDictModuleBase):
     Args:
         transformer: the action-slot transformer module.
         slot_encoder: a TensorDict module ``tokens_key -> slots_key``.
-        slots_key, action_key, tokens_key: keys (the next-frame keys are ``("next", key)``).
+        slots_key: the slots read (the next frame's are written to ``("next", slots_key)``).
+        action_key: the action read.
+        tokens_key: the tokens (the next frame's are written to ``("next", tokens_key)``).
         greedy: argmax decoding (default) or sampling at ``temperature``.
         temperature: sampling temperature.
         generator: seeds sampling.

@@ -56,7 +56,8 @@ class ReturnMPPIPlanner(MPCPlannerBase):
             ``is_init`` is True (an episode's first step; our envs write it) start at 0 again.
             Candidates then explore around the plan being carried out, not the whole action box.
         generator: seeds the candidate noise (default: the global generator).
-        reward_key, action_key: keys.
+        reward_key: the imagined reward the candidates are ranked by.
+        action_key: the action the planner writes.
     """
 
     def __init__(

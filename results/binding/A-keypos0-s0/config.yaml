@@ -74,5 +74,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/A-keypos0-s0
+run_dir: runs/A-keypos0-s0
 progress: false

@@ -74,5 +74,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/C-key0-mix1-s0
+run_dir: runs/C-key0-mix1-s0
 progress: false

@@ -74,5 +74,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/D-key0-mix0.1-s0
+run_dir: runs/D-key0-mix0.1-s0
 progress: false

@@ -74,5 +74,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/E-key0-learned-s0
+run_dir: runs/E-key0-learned-s0
 progress: false

@@ -75,5 +75,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/F-key0-fixed-s0
+run_dir: runs/F-key0-fixed-s0
 progress: false

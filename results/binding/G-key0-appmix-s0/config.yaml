@@ -76,5 +76,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/G-key0-appmix-s0
+run_dir: runs/G-key0-appmix-s0
 progress: false

@@ -76,5 +76,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/H-fixed-appmix-s0
+run_dir: runs/H-fixed-appmix-s0
 progress: false

@@ -76,5 +76,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/I-fixed-appmix-K8-s0
+run_dir: runs/I-fixed-appmix-K8-s0
 progress: false

@@ -77,5 +77,5 @@ compile: false
 threads: 1
 resume: false
 overwrite: false
-run_dir: /work/runs/K-fixed-K7-appmix-warm-s0
+run_dir: runs/K-fixed-K7-appmix-warm-s0
 progress: false
