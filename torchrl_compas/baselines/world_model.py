@@ -12,7 +12,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
-from torchrl.modules import WorldModelWrapper
+from torchrl.modules import WorldModel, WorldModelWrapper
 
 from torchrl_compas import keys as K
 from torchrl_compas._checks import check_pixels, fold, get_key, unfold
@@ -23,6 +23,7 @@ from torchrl_compas.io.saved import action_spec_of, check_description, keys_of, 
 from torchrl_compas.keys import COMPASKeys, next_key
 from torchrl_compas.models import SlotRewardHead
 from torchrl_compas.modules.slot_transition import SlotSpaceTransition
+from torchrl_compas.modules.torchrl_world_model import as_torchrl_world_model
 from torchrl_compas.protocol import action_size_from_spec, roll_out, step_through
 
 
@@ -132,6 +133,13 @@ class CSWMWorldModel(WorldModelWrapper):
     def encode(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write ``slots [*, K, D]`` (and the feature maps) from ``pixels`` (in place)."""
         return self.encoder(tensordict)
+
+    def as_torchrl(self, *, decoder: bool = False) -> WorldModel:
+        """This model through TorchRL's own world-model API: a ``torchrl.modules.WorldModel``
+        whose ``encode`` is this model's object encoder (``pixels`` -> ``slots``, feature maps)
+        and whose ``step`` is its transition and reward head; C-SWM has no decoder. The modules
+        are this model's own (see :meth:`torchrl_compas.COMPASWorldModel.as_torchrl`)."""
+        return as_torchrl_world_model(self, self.encoder, decoder=decoder)
 
     def encode_pixels(self, pixels: torch.Tensor, generator=None) -> tuple[None, torch.Tensor]:
         """``pixels [*, C, H, W]`` -> ``(None, objects [*, K, D])`` (no tokens; deterministic)."""

@@ -12,6 +12,7 @@ from torchrl_compas.envs.pong import make_pong_env
 from torchrl_compas.envs.shapes import Shapes2DEnv
 from torchrl_compas.envs.sizes import check_image_size
 from torchrl_compas.envs.trifinger import make_trifinger_env
+from torchrl_compas.envs.world_model_env import TorchRLWorldModelEnv
 
 ENV_NAMES = ("pong", "trifinger_push", "trifinger_stack", "shapes")
 DEFAULT_IMAGE_SIZE = {"pong": 64, "trifinger_push": 96, "trifinger_stack": 96, "shapes": 64}
@@ -51,6 +52,7 @@ __all__ = [
     "DEFAULT_IMAGE_SIZE",
     "ENV_NAMES",
     "LABEL_NAMES",
+    "TorchRLWorldModelEnv",
     "check_image_size",
     "make_env",
 ]

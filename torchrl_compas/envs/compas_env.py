@@ -1,7 +1,8 @@
 """Imagination in a COMPAS world model as a TorchRL model-based env (for planners).
 
-TorchRL 0.14.1's own ``WorldModelEnv`` fails on unbatched envs; this one subclasses
-``ModelBasedEnvBase`` directly.
+It subclasses ``ModelBasedEnvBase`` directly and takes our world models as they are (frames to
+reset from, float actions for discrete models). TorchRL's own ``WorldModelEnv`` contract, over
+``world_model.as_torchrl()``, is :class:`~torchrl_compas.envs.TorchRLWorldModelEnv`.
 """
 
 from __future__ import annotations

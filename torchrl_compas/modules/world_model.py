@@ -10,7 +10,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import unravel_key
 from torchrl.data import TensorSpec
-from torchrl.modules import WorldModelWrapper
+from torchrl.modules import WorldModel, WorldModelWrapper
 
 from torchrl_compas._checks import get_key
 from torchrl_compas.config import COMPASConfig
@@ -20,6 +20,7 @@ from torchrl_compas.models import DVAE, ActionSlotTransformer, SlotDynamics, Slo
 from torchrl_compas.modules.slot_encoder import SlotEncoderModule, fixed_slot_init
 from torchrl_compas.modules.slot_transition import SlotSpaceTransition
 from torchrl_compas.modules.tokenizer import TokenizerModule
+from torchrl_compas.modules.torchrl_world_model import EncodeModule, as_torchrl_world_model
 from torchrl_compas.modules.transformer import ActionSlotTransformerModule
 from torchrl_compas.modules.transition import COMPASTransition
 from torchrl_compas.protocol import action_size_from_spec, roll_out, step_through
@@ -196,6 +197,31 @@ class COMPASWorldModel(WorldModelWrapper):
         pixels = get_key(tensordict, self.keys.pixels, "frames [*, 3, H, W]")
         tensordict.set(self.keys.tokens, self.tokenizer.encode(pixels))
         return self.slot_encoder(tensordict)
+
+    def as_torchrl(self, *, decoder: bool = True) -> WorldModel:
+        """This model through TorchRL's own world-model API: a ``torchrl.modules.WorldModel``
+        whose ``encode`` writes ``tokens``, ``slots`` and ``slot_attention`` from ``pixels`` (this
+        model's :meth:`encode`), whose ``step`` is this model's transition and reward head
+        (``("next", "tokens")``, ``("next", "slots")``, ``("next", "reward")``) and whose
+        ``decode`` writes the frames of ``tokens`` at ``keys.reconstruction``. Every module is this
+        model's own: training one trains the other. Roll it out and plan on it with
+        :class:`~torchrl_compas.envs.TorchRLWorldModelEnv` (TorchRL's ``WorldModelEnv``, fixed
+        for our specs) and TorchRL's planners; ``decoder=False`` for planning (TorchRL decodes
+        the current tokens at every step).
+
+        Examples:
+            >>> from tensordict import TensorDict
+            >>> from torchrl.data import OneHot
+            >>> from torchrl_compas import COMPASConfig, make_compas_world_model
+            >>> wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6)).eval()
+            >>> tw = wm.as_torchrl()
+            >>> td = tw.encode(TensorDict(pixels=torch.zeros(2, 3, 16, 16, dtype=torch.uint8), batch_size=[2]))
+            >>> td["slots"].shape, tw.decode(td)["reconstruction"].shape
+            (torch.Size([2, 3, 16]), torch.Size([2, 3, 16, 16]))
+        """
+        keys = self.keys
+        encoded = [keys.tokens, *self.slot_encoder.out_keys]
+        return as_torchrl_world_model(self, EncodeModule(self, encoded), decoder=decoder)
 
     def encode_pixels(
         self, pixels: torch.Tensor, generator: torch.Generator | int | None = None
