@@ -128,11 +128,13 @@ def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path
                 slots = stepping.step(slots, a).get("slots")
                 pics.append(world_model.render_slots(slots))
         pics = (torch.stack(pics).clamp(0, 1) * 255).round().to(torch.uint8)
-        rows.append(frame_strip(torch.cat([td.get("pixels")[None], goal[None], pics])))
+        captions = ["now", "goal", *(f"imagined {k + 1}" for k in range(len(pics)))]
+        rows.append(frame_strip(torch.cat([td.get("pixels")[None], goal[None], pics]), scale=3, captions=captions))
         td = step_mdp(real.step(td), keep_other=False)
     real.close()
     path = out / f"plan_push_mppi_{head}.gif"
-    save_gif(path, torch.stack(rows).permute(0, 3, 1, 2), fps=4, scale=3)
+    steps = [f"real step {i + 1} of {len(rows)}" for i in range(len(rows))]
+    save_gif(path, torch.stack(rows).permute(0, 3, 1, 2), fps=4, scale=1, captions=steps)
     return path
 
 
@@ -258,14 +260,19 @@ def shapes_gif(args, world_model, task, budget: int, size: int, out: Path, head:
         pics = imagined.get("pixels") if "pixels" in imagined.keys() else world_model.render_slots(imagined["slots"])
         pics = (pics.clamp(0, 1) * 255).round().to(torch.uint8)
         blank = torch.full((args.horizon - pics.shape[0], 3, size, size), 255, dtype=torch.uint8)
-        rows.append(frame_strip(torch.cat([td.get("pixels")[None], goal[None], pics, blank]), scale=3))
+        rows.append(frame_strip(torch.cat([td.get("pixels")[None], goal[None], pics, blank]), scale=3,
+                                captions=captions))  # fmt: skip
 
+    captions = ["now", "goal", *(f"imagined {k + 1}" for k in range(args.horizon))]
     ep = run_goal_episode(env, task, policy, budget, on_step=record)
     last = frame_strip(torch.cat([ep["frames"][-1:], goal[None], torch.full((args.horizon, 3, size, size), 255,
-                                                                            dtype=torch.uint8)]), scale=3)  # fmt: skip
+                                                                            dtype=torch.uint8)]), scale=3,
+                       captions=["end", "goal", *[""] * args.horizon])  # fmt: skip
     rows.append(last)
     path = out / f"plan_shapes_goal_{head}.gif"
-    save_gif(path, torch.stack(rows + [last]).permute(0, 3, 1, 2), fps=2, scale=1)
+    outcome = "reached" if ep["success"] else "not reached"
+    steps = [f"step {i + 1}" for i in range(len(rows) - 1)] + [f"end: goal {outcome}"] * 2
+    save_gif(path, torch.stack(rows + [last]).permute(0, 3, 1, 2), fps=2, scale=1, captions=steps)
     return path
 
 

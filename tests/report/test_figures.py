@@ -92,7 +92,18 @@ def test_curves_figure_draws_a_one_point_series_and_skips_a_run_without_the_tag(
     (point,) = fig.axes[0].lines  # only run a logged val/hits_at_1
     assert point.get_label() == "a" and point.get_marker() == "o" and list(point.get_ydata()) == [0.5]
     assert [line.get_label() for line in fig.axes[1].lines] == ["a", "b"]
-    assert all(line.get_marker() in (None, "None", "") for line in fig.axes[1].lines)  # lines of 2 points: no dots
+    assert all(line.get_marker() == "o" for line in fig.axes[1].lines)  # sparse lines: a dot per point
+    # readable titles and y labels, not raw tags
+    assert fig.axes[0].get_title() == "HITS@1 (validation)" and fig.axes[0].get_ylabel() == "HITS@1"
+    assert fig.axes[1].get_title() == "training loss (training batches)"
+
+
+def test_curves_figure_says_no_data_and_leaves_dense_lines_without_dots(tmp_path):
+    _log(tmp_path / "a", "train/loss", "".join(f"{i},{1 / i}\n" for i in range(1, 101)))
+    _log(tmp_path / "a", "val/mrr", "")  # logged, but no validation row yet
+    fig = curves_figure([tmp_path / "a"], ["train/loss", "val/mrr"])
+    assert fig.axes[0].lines[0].get_marker() in (None, "None", "")  # 100 points: a line
+    assert not fig.axes[1].lines and [t.get_text() for t in fig.axes[1].texts] == ["no data"]
 
 
 def test_curves_figure_names_a_tag_no_run_logged_and_the_logged_ones(tmp_path):

@@ -46,10 +46,16 @@ def make_env(name: str, image_size: int | None = None, *, seed: int | None = Non
     return make_trifinger_env(name.split("_")[1], size, seed=seed, **kwargs)
 
 
+DISTINCT_RESET_FRAME = frozenset({"pong"})
+"""Envs whose reset observation is unlike any later frame (ALE's Pong reset frame has an olive
+background): pictures of an episode start one step later unless asked
+(:func:`torchrl_compas.report.evaluation.episode_pictures`)."""
+
 __all__ = [
     "ActionSubspace",
     "COMPASEnv",
     "DEFAULT_IMAGE_SIZE",
+    "DISTINCT_RESET_FRAME",
     "ENV_NAMES",
     "LABEL_NAMES",
     "TorchRLWorldModelEnv",

@@ -12,6 +12,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas import keys as K
+from torchrl_compas.envs import DISTINCT_RESET_FRAME
 from torchrl_compas.metrics.diagnostics import collapse_warnings
 from torchrl_compas.report import figures
 from torchrl_compas.report.images import rollout_image, save_gif, save_png, slot_masks_image
@@ -214,22 +215,38 @@ def read_metrics(path) -> dict[str, Any]:
 
 
 @torch.no_grad()
-def episode_pictures(world_model: SlotWorldModel, dataset, steps: int = 10) -> dict[str, torch.Tensor]:
+def episode_pictures(
+    world_model: SlotWorldModel, dataset, steps: int = 10, start: int | None = None
+) -> dict[str, torch.Tensor]:
     """The pictures of eval episode 0 that reports and validation logs show.
 
+    Args:
+        world_model: the model.
+        dataset: the eval split.
+        steps: frames predicted (at most the episode's length after ``start``).
+        start: the pictured start frame; default 0, or 1 for envs whose reset observation is
+            unlike any later frame (:data:`~torchrl_compas.envs.DISTINCT_RESET_FRAME`: Pong's olive
+            reset frame, which would make the picture about a colour change).
+
     Returns:
-        ``frames [F, 3, H, W]`` (up to four frames of the first ``steps``), their time steps
+        ``frames [F, 3, H, W]`` (up to four frames of the ``steps`` from ``start``), their time steps
         ``frame_steps [F]`` and, when the dataset has them, ``labels [F, H, W]``; for a model with
         slot masks, their ``attention [F, K, N]``; for a model that predicts frames, ``start``
-        (frame 0), ``actions [T, A]``, ``real`` (frames 1..T, uint8), ``predicted`` (decoded, float
-        in [0, 1]) and ``side_by_side`` (real beside predicted, uint8 ``[T, 3, H, 2W]``), with
-        ``T = min(steps, episode length - 1)``.
+        (the start frame), ``start_step``, ``actions [T, A]``, ``real`` (the T frames after it,
+        uint8), ``predicted`` (decoded, float in [0, 1]) and ``side_by_side`` (real beside
+        predicted, uint8 ``[T, 3, H, 2W]``), with ``T = min(steps, episode length - 1 - start)``.
     """
 
     ep = dataset.episode(0)
-    steps = min(steps, dataset.steps - 1)
+    if start is None:
+        start = 1 if dataset.env in DISTINCT_RESET_FRAME else 0
+    if not 0 <= start < dataset.steps - 1:
+        raise ValueError(
+            f"start={start} must lie in [0, {dataset.steps - 1}) (the eval episodes have {dataset.steps} steps)."
+        )
+    steps = min(steps, dataset.steps - 1 - start)
     keys = world_model.keys
-    frame_steps = torch.arange(0, steps, max(1, steps // 4))[:4]
+    frame_steps = start + torch.arange(0, steps, max(1, steps // 4))[:4]
     frames = ep[K.PIXELS][frame_steps]
     out = {"frames": frames, "frame_steps": frame_steps}
     if "labels" in ep.keys():
@@ -240,12 +257,13 @@ def episode_pictures(world_model: SlotWorldModel, dataset, steps: int = 10) -> d
         out["slots"] = td.get(keys.slots)
     if world_model.has_decoder and world_model.predicts_tokens:
         # predicted frames exist only for token dynamics (not C-SWM, not the slot-space head)
-        actions = ep[K.ACTION][None, :steps].float()
-        start = TensorDict({keys.pixels: ep[K.PIXELS][:1]}, batch_size=[1])
-        tokens = world_model.rollout(start, actions).get(keys.tokens)
-        real, pred = ep[K.PIXELS][1 : steps + 1], world_model.decode(tokens[0]).cpu()
+        actions = ep[K.ACTION][None, start : start + steps].float()
+        first = TensorDict({keys.pixels: ep[K.PIXELS][start : start + 1]}, batch_size=[1])
+        tokens = world_model.rollout(first, actions).get(keys.tokens)
+        real, pred = ep[K.PIXELS][start + 1 : start + steps + 1], world_model.decode(tokens[0]).cpu()
         side_by_side = torch.cat([real, pred.clamp(0, 1).mul(255).round().to(torch.uint8)], dim=-1)
-        out.update(start=ep[K.PIXELS][0], actions=actions[0], real=real, predicted=pred, side_by_side=side_by_side)
+        out.update(start=ep[K.PIXELS][start], start_step=start, actions=actions[0], real=real, predicted=pred,
+                   side_by_side=side_by_side)  # fmt: skip
     return out
 
 
@@ -270,7 +288,8 @@ def write_evaluation(
         frames = pictures["frames"]
         if "attention" in pictures:
             attn = pictures["attention"]
-            paths["slot_masks"] = save_png(run_dir / "slot_masks.png", slot_masks_image(frames, attn))
+            image = slot_masks_image(frames, attn, steps=pictures["frame_steps"].tolist())
+            paths["slot_masks"] = save_png(run_dir / "slot_masks.png", image)
             lines += ["", "Slot attention (C-SWM: object feature maps) over frames of eval episode 0 "
                       "(frame, then each slot's mask):", "", "![slot masks](slot_masks.png)"]  # fmt: skip
             if labelled:
@@ -284,13 +303,16 @@ def write_evaluation(
                           "![slots](slots.png)"]  # fmt: skip
         if "real" in pictures:
             real, pred = pictures["real"], pictures["predicted"]
-            paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred))
-            paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", pictures["side_by_side"])
-            lines += ["", f"Eval episode 0, {len(real)} steps: real frames (top), predicted (bottom); "
-                      "rollout.gif plays them side by side:", "", "![rollout](rollout.png)"]  # fmt: skip
+            start = pictures["start_step"]
+            paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred, start=start))
+            steps = [f"t={start + k + 1}: {k + 1} steps from t={start}" for k in range(len(real))]
+            paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", pictures["side_by_side"], captions=steps,
+                                            panels=["ground truth", "prediction"])  # fmt: skip
+            lines += ["", f"Eval episode 0, {len(real)} steps from frame {start}: real frames (top), predicted "
+                      "(bottom); rollout.gif plays them side by side:", "", "![rollout](rollout.png)"]  # fmt: skip
             if labelled:
-                fig = figures.rollout_figure(real, pred, pictures["actions"], start=pictures["start"],
-                                             env=dataset.env, title=f"{title}: eval episode 0")  # fmt: skip
+                fig = figures.rollout_figure(real, pred, pictures["actions"], start=pictures["start"], env=dataset.env,
+                                             title=f"{title}: eval episode 0 from frame {start}")  # fmt: skip
                 paths["rollout_figure"] = figures.save_figure(fig, run_dir / "rollout_labelled.png")
                 lines += ["", "The same rollout, labelled: each column's step and action, and the pixel "
                           "error of the model and of copying the start frame:", "",

@@ -289,10 +289,61 @@ def _mean(per_horizon: dict, h: int, metric: str) -> float:
     return float(value[0] if isinstance(value, (list, tuple)) else value)
 
 
+TAG_NAMES = {
+    "loss": ("training loss", "loss"),
+    "loss_reconstruction": ("dVAE reconstruction loss L_rec", "MSE"),
+    "loss_current_tokens": ("current-frame token loss L_t", "cross-entropy (nats)"),
+    "loss_next_tokens": ("next-frame token loss L_t+1", "cross-entropy (nats)"),
+    "loss_reward": ("reward loss", "MSE"),
+    "loss_slot_dynamics": ("slot-space dynamics loss", "MSE"),
+    "loss_transition": ("C-SWM transition loss", "energy"),
+    "loss_negative": ("C-SWM negative (hinge) loss", "energy"),
+    "tau": ("Gumbel-softmax temperature", "tau"),
+    "samples_per_s": ("training speed", "samples / s"),
+    "train_minutes": ("training time", "minutes"),
+    "hits_at_1": ("HITS@1", "HITS@1"),
+    "copy_hits_at_1": ("copy baseline HITS@1", "HITS@1"),
+    "mrr": ("MRR", "MRR"),
+    "copy_mrr": ("copy baseline MRR", "MRR"),
+    "fg_ari": ("FG-ARI of the slot masks", "FG-ARI"),
+    "mbo": ("mean best overlap of the slot masks", "mBO"),
+    "own_slot_share": ("frames with every object in its own slot", "share of frames"),
+    "accuracy_next_tokens": ("next-frame token accuracy (teacher-forced)", "accuracy"),
+    "accuracy_current_tokens": ("current-frame token accuracy (teacher-forced)", "accuracy"),
+}
+"""Readable panel titles and y labels of logged tags, by the tag's last part (``train/loss_next_tokens``
+-> ``loss_next_tokens``); a horizon suffix ``_hN`` reads "at N steps"."""
+
+_SECTIONS = {"train": "training batches", "val": "validation", "time": "timing"}
+
+
+def tag_names(tag: str) -> tuple[str, str]:
+    """``(title, y label)`` of a logged tag, e.g. ``"val/hits_at_1_h5"`` -> ``("HITS@1 at 5 steps
+    (validation)", "HITS@1")``; a tag this table does not know is spelt out from its parts.
+
+    Examples:
+        >>> tag_names("train/loss_next_tokens")
+        ('next-frame token loss L_t+1 (training batches)', 'cross-entropy (nats)')
+        >>> tag_names("val/copy_hits_at_1_h10")
+        ('copy baseline HITS@1 at 10 steps (validation)', 'HITS@1')
+        >>> tag_names("val/slot_entropy")
+        ('slot entropy (validation)', 'slot entropy')
+    """
+    section, _, name = tag.rpartition("/")
+    horizon = ""
+    base, sep, suffix = name.rpartition("_h")
+    if sep and suffix.isdigit():
+        name, horizon = base, f" at {suffix} steps"
+    title, y_label = TAG_NAMES.get(name, (name.replace("_", " "), name.replace("_", " ")))
+    where = _SECTIONS.get(section, section.replace("/", " ") if section else "")
+    return f"{title}{horizon}" + (f" ({where})" if where else ""), y_label
+
+
 def curves_figure(run_dirs: Sequence[str | Path], tags: Sequence[str], *, names: Sequence[str] | None = None) -> Any:
     """The logged scalars ``tags`` (e.g. ``"train/loss_next_tokens"``) of each run against the step,
-    one panel per tag (``recipes/plot.py curves``). A run that did not log a tag is left out of its
-    panel; a series of one point is drawn as a marker.
+    one panel per tag (``recipes/plot.py curves``), titled and labelled by :func:`tag_names`. A run
+    that did not log a tag is left out of its panel; sparse series (validations: at most 40
+    points) get a marker at every point; a panel whose runs logged no points says "no data".
 
     Raises:
         ValueError: a tag that none of the runs logged (the message lists the tags they did log).
@@ -309,19 +360,26 @@ def curves_figure(run_dirs: Sequence[str | Path], tags: Sequence[str], *, names:
     fig, axes = plt.subplots(1, len(tags), figsize=(4.2 * len(tags), 3.3), squeeze=False)
     names = list(names) if names is not None else [Path(r).name for r in run_dirs]
     for ax, tag in zip(axes[0], tags, strict=True):
+        drawn = False
         for run, name in zip(run_dirs, names, strict=True):
             if tag not in logged[Path(run)]:  # a run that did not log this tag
                 continue
             points = read_scalars(run, tag)
             if points:
-                marker = "o" if len(points) == 1 else None  # one point: no line to see
-                ax.plot([s for s, _ in points], [v for _, v in points], marker=marker, label=name)
-        ax.set_title(tag, fontsize=9)
-        ax.set_xlabel("step")
+                marker = "o" if len(points) <= 40 else None  # validations: a dot per point
+                ax.plot([s for s, _ in points], [v for _, v in points], marker=marker, markersize=3, label=name)
+                drawn = True
+        title, y_label = tag_names(tag)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("training step")
+        ax.set_ylabel(y_label)
         ax.grid(alpha=0.3)
-        if tag.split("/")[-1].startswith("loss"):
+        if not drawn:
+            ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes, color="grey")
+        elif tag.split("/")[-1].startswith("loss") and all(v > 0 for line in ax.lines for v in line.get_ydata()):
             ax.set_yscale("log")
-    axes[0][0].legend(fontsize=7)
+        if drawn:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
 

@@ -1,23 +1,72 @@
-"""Image output through Pillow (PNG, looping GIF) and the frame layouts the reports draw."""
+"""Image output through Pillow (PNG, looping GIF) and the frame layouts the reports draw, every
+panel labelled on the image itself (what it shows: ground truth, prediction, goal, imagined step k,
+a slot), so a picture read on its own says what it is."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from functools import cache
 from pathlib import Path
 
+import numpy as np
 import torch
-from PIL import Image
+from PIL import Image, ImageDraw, ImageFont
+
+CAPTION = 12
+"""Height in pixels of a caption band (Pillow's default font)."""
 
 
-def frame_strip(frames: torch.Tensor, gap: int = 2, scale: int = 1) -> torch.Tensor:
+@cache
+def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
+    return ImageFont.load_default()
+
+
+def _text_width(text: str) -> int:
+    return int(ImageDraw.Draw(Image.new("RGB", (1, 1))).textlength(text, font=_font()))
+
+
+def caption_band(width: int, captions: Sequence[tuple[int, int, str]], height: int = CAPTION) -> torch.Tensor:
+    """A white band ``uint8 [height, width, 3]`` with each ``(x0, x1, text)`` centred over the
+    columns ``x0 .. x1`` in black (cut to fit when wider)."""
+    band = Image.new("RGB", (width, height), (255, 255, 255))
+    draw = ImageDraw.Draw(band)
+    for x0, x1, text in captions:
+        while text and _text_width(text) > x1 - x0 + 2:  # a caption never runs into the next panel
+            text = text[:-1]
+        x = x0 + max(0, (x1 - x0 - _text_width(text)) // 2)
+        draw.text((x, -1), text, fill=(0, 0, 0), font=_font())
+    return torch.from_numpy(np.asarray(band).copy())
+
+
+def label_rows(rows: Sequence[torch.Tensor], names: Sequence[str], gap: int = 2) -> torch.Tensor:
+    """Stack images ``uint8 [H_i, W, 3]`` with a white gap, each with its name in a white column
+    on its left: ``uint8 [sum H_i + gaps, L + W, 3]``."""
+    if len(rows) != len(names):
+        raise ValueError(f"{len(rows)} rows but {len(names)} names.")
+    left = max(_text_width(n) for n in names) + 6
+    out = []
+    for row, name in zip(rows, names, strict=True):
+        column = Image.new("RGB", (left, row.shape[0]), (255, 255, 255))
+        ImageDraw.Draw(column).text((2, max(0, row.shape[0] // 2 - 6)), name, fill=(0, 0, 0), font=_font())
+        labelled = torch.cat([torch.from_numpy(np.asarray(column).copy()), row], dim=1)
+        out += [labelled, torch.full((gap, labelled.shape[1], 3), 255, dtype=torch.uint8)]
+    return torch.cat(out[:-1])
+
+
+def frame_strip(
+    frames: torch.Tensor, gap: int = 2, scale: int = 1, captions: Sequence[str] | None = None
+) -> torch.Tensor:
     """Lay frames side by side.
 
     Args:
         frames: ``uint8 [T, 3, H, W]`` (or float in ``[0, 1]``).
         gap: white pixels between frames.
         scale: integer upscaling (nearest) for small frames.
+        captions: one per frame, drawn in a band of :data:`CAPTION` pixels above it.
 
     Returns:
-        ``uint8 [H * scale, T * (W * scale + gap) - gap, 3]``, ready for :func:`save_png`.
+        ``uint8 [H * scale, T * (W * scale + gap) - gap, 3]`` (``CAPTION`` rows more with
+        captions), ready for :func:`save_png`.
     """
     if frames.is_floating_point():
         frames = (frames.clamp(0, 1) * 255).round().to(torch.uint8)
@@ -28,6 +77,11 @@ def frame_strip(frames: torch.Tensor, gap: int = 2, scale: int = 1) -> torch.Ten
     out = torch.full((h, t * (w + gap) - gap, 3), 255, dtype=torch.uint8)
     for i in range(t):
         out[:, i * (w + gap) : i * (w + gap) + w] = frames[i].permute(1, 2, 0)
+    if captions is not None:
+        if len(captions) != t:
+            raise ValueError(f"{t} frames but {len(captions)} captions.")
+        spans = [(i * (w + gap), i * (w + gap) + w, c) for i, c in enumerate(captions)]
+        out = torch.cat([caption_band(out.shape[1], spans), out])
     return out
 
 
@@ -41,16 +95,21 @@ def save_png(path: str | Path, image: torch.Tensor) -> Path:
     return path
 
 
-def slot_masks_image(frames: torch.Tensor, attention: torch.Tensor, scale: int = 2) -> torch.Tensor:
+def slot_masks_image(
+    frames: torch.Tensor, attention: torch.Tensor, scale: int = 2, steps: Sequence[int] | None = None
+) -> torch.Tensor:
     """Slot attention maps over frames, as the paper's Figure 3: one row per frame, the frame then
-    each slot's mask applied to it.
+    each slot's mask applied to it; columns captioned ("frame", "slot 1", ...), rows named by
+    their time step.
 
     Args:
         frames: ``uint8 [T, 3, H, W]``.
         attention: ``[T, K, N]`` slot attention over the ``N = (H/4) * (W/4)`` tokens.
+        scale: integer upscaling of the frames.
+        steps: each row's time step in its episode (default ``0 .. T - 1``).
 
     Returns:
-        ``uint8 [T * H', (K + 1) * W', 3]``.
+        ``uint8 [CAPTION + T * H' + gaps, L + (K + 1) * W', 3]``.
     """
     t, _, h, w = frames.shape
     k, n = attention.shape[1:]
@@ -59,26 +118,63 @@ def slot_masks_image(frames: torch.Tensor, attention: torch.Tensor, scale: int =
     masks = torch.nn.functional.interpolate(masks.flatten(0, 1), size=(h, w), mode="nearest").view(t, k, 1, h, w)
     base = frames.float()[:, None]  # [T, 1, 3, H, W]
     shaded = (base * (0.15 + 0.85 * masks)).round().clamp(0, 255).to(torch.uint8)  # [T, K, 3, H, W]
-    rows = [frame_strip(torch.cat([frames[i : i + 1], shaded[i]]), scale=scale) for i in range(t)]
-    gap = torch.full((2, rows[0].shape[1], 3), 255, dtype=torch.uint8)
-    return torch.cat([r for row in rows for r in (row, gap)][:-1])
+    captions = ["frame", *(f"slot {j + 1}" for j in range(k))]  # over the first row only
+    rows = [
+        frame_strip(torch.cat([frames[i : i + 1], shaded[i]]), scale=scale, captions=captions if i == 0 else None)
+        for i in range(t)
+    ]
+    steps = list(range(t)) if steps is None else [int(s) for s in steps]
+    return label_rows(rows, [f"t={s}" for s in steps])
 
 
-def rollout_image(real: torch.Tensor, predicted: torch.Tensor, scale: int = 2) -> torch.Tensor:
-    """Real frames above predicted ones: ``[T, 3, H, W]`` each -> ``uint8`` image."""
-    top, bottom = frame_strip(real, scale=scale), frame_strip(predicted, scale=scale)
-    gap = torch.full((4, top.shape[1], 3), 255, dtype=torch.uint8)
-    return torch.cat([top, gap, bottom])
+def rollout_image(real: torch.Tensor, predicted: torch.Tensor, scale: int = 2, start: int = 0) -> torch.Tensor:
+    """Real frames above predicted ones, ``[T, 3, H, W]`` each -> a ``uint8 [H', W', 3]`` image:
+    rows "ground truth" and "prediction", columns captioned by their time step (``t+1`` is the
+    first prediction from frame ``start``)."""
+    steps = [f"t={start + k + 1}" for k in range(len(real))]
+    top = frame_strip(real, scale=scale, captions=steps)
+    bottom = frame_strip(predicted, scale=scale)
+    return label_rows([top, bottom], ["ground truth", "prediction"], gap=4)
 
 
-def save_gif(path: str | Path, frames: torch.Tensor, fps: int = 4, scale: int = 2) -> Path:
+def save_gif(
+    path: str | Path,
+    frames: torch.Tensor,
+    fps: int = 4,
+    scale: int = 2,
+    captions: Sequence[str] | None = None,
+    panels: Sequence[str] | None = None,
+) -> Path:
     """Write frames ``[T, 3, H, W]`` (``uint8``, or float in ``[0, 1]``) as a looping GIF (Pillow,
-    an adaptive palette per frame: exact for frames of at most 256 colours)."""
+    an adaptive palette per frame: exact for frames of at most 256 colours).
+
+    Args:
+        path: the file.
+        frames: ``[T, 3, H, W]``.
+        fps: frames per second.
+        scale: integer upscaling (nearest).
+        captions: one per frame (e.g. ``"step 3"``), in a band above it.
+        panels: names of equal-width panels laid side by side in every frame (e.g. ``["ground
+            truth", "prediction"]``), in a band above them.
+    """
     if frames.is_floating_point():
         frames = (frames.clamp(0, 1) * 255).round().to(torch.uint8)
     if frames.ndim != 4 or frames.shape[1] != 3 or frames.shape[0] == 0:
         raise ValueError(f"frames must be a non-empty [T, 3, H, W]; got {list(frames.shape)}.")
+    if captions is not None and len(captions) != len(frames):
+        raise ValueError(f"{len(frames)} frames but {len(captions)} captions.")
     frames = frames.repeat_interleave(scale, -1).repeat_interleave(scale, -2)
+    width = frames.shape[-1]
+    bands = []
+    if panels is not None:
+        step = width / len(panels)
+        spans = [(round(i * step), round((i + 1) * step), name) for i, name in enumerate(panels)]
+        bands.append(caption_band(width, spans).permute(2, 0, 1))
+    rows = []
+    for i, frame in enumerate(frames):
+        extra = [caption_band(width, [(0, width, captions[i])]).permute(2, 0, 1)] if captions is not None else []
+        rows.append(torch.cat([*extra, *bands, frame], dim=1))
+    frames = torch.stack(rows)
     images = [Image.fromarray(f.permute(1, 2, 0).contiguous().numpy(), mode="RGB") for f in frames]
     paletted = [im.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) for im in images]
     path = Path(path)

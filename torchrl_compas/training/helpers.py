@@ -186,7 +186,9 @@ def validation_media(world_model: SlotWorldModel, dataset: COMPASDataset, steps:
     if "side_by_side" in pictures:
         out["val/rollout"] = pictures["side_by_side"][None]
     if "attention" in pictures:
-        image = slot_masks_image(pictures["frames"], pictures["attention"].cpu())  # [H, W, 3]
+        image = slot_masks_image(
+            pictures["frames"], pictures["attention"].cpu(), steps=pictures["frame_steps"].tolist()
+        )
         out["val/slot_masks"] = image.permute(2, 0, 1)[None, None]
     return out
 
