@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -13,6 +12,7 @@ import pytest
 import torch
 from PIL import Image
 
+from torchrl_compas.cli import plan as plan_cli
 from torchrl_compas.planning import ReturnCEMPlanner, ReturnMPPIPlanner
 from torchrl_compas.planning import factory as planner_factory
 
@@ -21,11 +21,8 @@ PLAN = ROOT / "recipes" / "plan.py"
 
 
 def _plan_recipe():
-    """``recipes/plan.py`` imported as a module."""
-    spec = importlib.util.spec_from_file_location("plan_recipe", PLAN)
-    plan = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(plan)
-    return plan
+    """The ``compas-plan`` command's module (``recipes/plan.py`` runs its ``main``)."""
+    return plan_cli
 
 
 def _parse_error(plan, argv: list[str], capsys) -> str:

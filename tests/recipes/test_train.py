@@ -27,7 +27,7 @@ from torchrl_compas.training.config import LOGGER_PACKAGES, TrainConfig, check_c
 
 ROOT = Path(__file__).resolve().parents[2]
 TRAIN = ROOT / "recipes" / "train.py"
-CONFIG = ROOT / "recipes" / "config"
+CONFIG = ROOT / "torchrl_compas" / "cli" / "config"
 
 
 def _args(tmp: Path, run: str, *extra: str) -> list[str]:
@@ -163,7 +163,8 @@ def test_resume_gives_the_same_run(tmp_path):
     assert straight.returncode == 0, straight.stderr[-3000:]
     splits = (tmp_path / "straight" / "logs" / "scalars" / "train" / "codes_split.csv").read_text().split()
     assert float(splits[-1].split(",")[1]) > 0  # codes were split
-    first = _run(_args(tmp_path, "resumed", "optim.max_steps=3", *const))
+    # the first 3 steps lie within the warm start: allowed for this stand-in of a killed run
+    first = _run(_args(tmp_path, "resumed", "optim.max_steps=3", "optim.allow_dvae_only=true", *const))
     assert first.returncode == 0, first.stderr[-3000:]
     second = _run(_args(tmp_path, "resumed", "resume=true", *const))
     assert second.returncode == 0, second.stderr[-3000:]

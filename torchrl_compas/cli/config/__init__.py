@@ -1,0 +1,1 @@
+"""compas-train's Hydra configs (``train.yaml`` and its groups), shipped with the package."""
