@@ -193,7 +193,7 @@ def test_plan_recipe_refuses_planners_and_options_of_the_other_task(tmp_path, ca
 def test_plan_recipe_refuses_a_run_of_the_other_task_and_another_action_repeat(tmp_path, monkeypatch):
     plan = _plan_recipe()
     cfgs = {"push": {"env": {"name": "trifinger_push", "action_repeat": 4}}, "shapes": {"env": {"name": "shapes"}}}
-    monkeypatch.setattr(plan, "load_run", lambda run, device, data_root: (None, None, cfgs[Path(run).name]))
+    monkeypatch.setattr(plan, "load_run", lambda run, *args, **kwargs: (None, None, cfgs[Path(run).name]))
     push_run, shapes_run = tmp_path / "push", tmp_path / "shapes"
     with pytest.raises(
         SystemExit, match=r"plan.py push needs a trifinger_push run; .*shapes trained on shapes \(plan.py goals"

@@ -78,6 +78,11 @@ def test_an_exported_folder_loads_like_a_run_with_the_split_its_training_json_na
     model, saved = load_trained(export)  # fit_heads: a checkpoint-like record to refit and save as a run
     assert saved["step"] == 42 and saved["config"] == cfg and saved["world_model"]["model"] == "compas"
     assert all(torch.equal(saved["model"][k], v) for k, v in wm.state_dict().items())
+    shutil.rmtree(split)  # a missing eval split is collected on request: the episodes the run names
+    with pytest.raises(FileNotFoundError, match="collect it with --collect"):
+        load_run(export)
+    _, again, _ = load_run(export, collect=True)
+    assert torch.equal(again.data["pixels"], dataset.data["pixels"])
     (export / TRAINING).write_text("{}")
     with pytest.raises(ValueError, match=r"training.json.* holds no training config"):
         load_run(export)

@@ -55,6 +55,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--data-root", default=None, help="where the runs' datasets are (default: their config's)")
+    parser.add_argument("--collect", action="store_true", help="collect a missing eval split first (the run's own)")
     parser.add_argument("--out", type=Path, default=None, help="report folder (default: the first run's)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     args = parser.parse_args()
@@ -63,7 +64,10 @@ def main() -> None:
 
     results = []
     for run in args.runs:
-        world_model, dataset, cfg = load_run(run, args.device, args.data_root)
+        try:
+            world_model, dataset, cfg = load_run(run, args.device, args.data_root, collect=args.collect)
+        except FileNotFoundError as err:
+            raise SystemExit(str(err)) from None
         too_long = [h for h in args.horizons if h >= dataset.steps]
         if too_long:
             raise SystemExit(

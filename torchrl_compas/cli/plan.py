@@ -358,7 +358,8 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gif", action="store_true", help="write one episode's GIF")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--data-root", default=None)
+    p.add_argument("--data-root", default=None, help="where the run's datasets are (default: its config's)")
+    p.add_argument("--collect", action="store_true", help="collect a missing eval split first (the run's own)")
     p.add_argument("--out", type=Path, default=None, help="report folder (default: the run's, else runs/plan)")
 
 
@@ -423,7 +424,10 @@ def main(argv: list[str] | None = None) -> None:
 
     frames = dataset = None
     if args.run is not None:
-        world_model, dataset, cfg = load_run(args.run, args.device, args.data_root)
+        try:
+            world_model, dataset, cfg = load_run(args.run, args.device, args.data_root, collect=args.collect)
+        except FileNotFoundError as err:
+            raise SystemExit(str(err)) from None
         env = cfg["env"]["name"]
         if env != args.env:
             other = {"trifinger_push": "push", "shapes": "goals"}.get(env)

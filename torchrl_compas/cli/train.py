@@ -25,8 +25,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from torchrl_compas.data import collect_dataset, load_dataset
-from torchrl_compas.data.collect import collection_setup
+from torchrl_compas.data import load_dataset
 from torchrl_compas.io import checkpoint as ckpt
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
@@ -41,12 +40,8 @@ from torchrl_compas.training.config import (
     check_phases,
     check_split,
     collect_hint,
-    collection_options,
-    collection_workers,
     dataset_path,
-    image_size,
     is_cswm,
-    split_spec,
 )
 from torchrl_compas.training.distributed import (
     average_gradients,
@@ -67,7 +62,13 @@ from torchrl_compas.training.helpers import (
     validation_media,
 )
 from torchrl_compas.training.loop import schedule_step, train_step
-from torchrl_compas.training.runs import checkpoint_identity, claim_run_dir, lock_run_dir, truncate_scalar_logs
+from torchrl_compas.training.runs import (
+    checkpoint_identity,
+    claim_run_dir,
+    collect_split,
+    lock_run_dir,
+    truncate_scalar_logs,
+)
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
 
@@ -86,13 +87,7 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
                 f"No {split} dataset at {str(path)!r} and env.collect=false. Collect it with "
                 f"`{collect_hint(cfg, split)}`, or run with env.collect=true."
             )
-        spec = split_spec(cfg, split)
-        workers = collection_workers(cfg.env.workers, spec["episodes"] * spec["steps"])
-        setup = collection_setup(cfg.env.name, image_size(cfg), workers=workers, **collection_options(cfg))
-        collect_dataset(
-            cfg.env.name, path, **spec, image_size=image_size(cfg), progress=cfg.progress, overwrite=cfg.env.overwrite,
-            **setup,
-        )  # fmt: skip
+        collect_split(cfg, split, workers=cfg.env.workers, progress=cfg.progress, overwrite=cfg.env.overwrite)
     if ctx.distributed:
         torch.distributed.barrier()
     dataset = load_dataset(path, horizon=1, batch_size=batch_size, env=cfg.env.name)

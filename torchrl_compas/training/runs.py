@@ -12,14 +12,25 @@ from typing import IO, TYPE_CHECKING, Any
 from torchrl.data import OneHot
 
 from torchrl_compas.baselines import CSWMWorldModel
-from torchrl_compas.data import load_dataset
+from torchrl_compas.data import collect_dataset, load_dataset
+from torchrl_compas.data.collect import collection_setup
 from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import LATEST, PREVIOUS, load_checkpoint, save_checkpoint
 from torchrl_compas.io.saved import CONFIG, WEIGHTS
 from torchrl_compas.modules import COMPASWorldModel
 from torchrl_compas.pretrained import description, from_checkpoint, load_pretrained
 from torchrl_compas.report.logs import scalars_dir
-from torchrl_compas.training.config import MODEL_NAMES, check_split, collect_hint, dataset_path, is_cswm
+from torchrl_compas.training.config import (
+    MODEL_NAMES,
+    check_split,
+    collect_hint,
+    collection_options,
+    collection_workers,
+    dataset_path,
+    image_size,
+    is_cswm,
+    split_spec,
+)
 from torchrl_compas.training.helpers import action_spec_of
 
 if TYPE_CHECKING:
@@ -27,8 +38,20 @@ if TYPE_CHECKING:
     from torchrl_compas.protocol import SlotWorldModel
 
 
+def collect_split(cfg: Any, split: str, *, workers: int = 1, progress: bool = True, overwrite: bool = False) -> Path:
+    """Collect a training config's ``"train"`` or ``"eval"`` split into :func:`dataset_path`'s folder
+    (the episodes, seed, frame size and collection policy the config names); returns the folder."""
+    path = dataset_path(cfg, split)
+    spec = split_spec(cfg, split)
+    env = cfg["env"]["name"]
+    workers = collection_workers(workers, spec["episodes"] * spec["steps"])
+    setup = collection_setup(env, image_size(cfg), workers=workers, **collection_options(cfg))
+    collect_dataset(env, path, **spec, image_size=image_size(cfg), progress=progress, overwrite=overwrite, **setup)
+    return path
+
+
 def load_run(
-    run_dir: str | Path, device: str = "cpu", data_root: str | None = None
+    run_dir: str | Path, device: str = "cpu", data_root: str | None = None, *, collect: bool = False
 ) -> tuple[SlotWorldModel, COMPASDataset, dict]:
     """``(world_model, eval dataset, config)`` of a run folder written by recipes/train.py, or of a
     folder written by recipes/export.py (:func:`is_export`).
@@ -36,7 +59,8 @@ def load_run(
     A run's checkpoint is read with ``torch.load(weights_only=True)``; the model (COMPAS or a C-SWM
     baseline) is rebuilt from its saved configuration. An export's weights are read without pickle
     and its training config from its ``training.json``. ``data_root`` overrides the run's dataset
-    root, which is relative to the folder training ran in.
+    root, which is relative to the folder training ran in; ``collect`` collects a missing eval
+    split first (random policy, the run's seed: the same episodes as the run's own).
     """
     run_dir = Path(run_dir)
     path = run_dir / LATEST
@@ -53,6 +77,8 @@ def load_run(
     if data_root is not None:
         cfg["env"]["data_root"] = data_root
     split = dataset_path(cfg, "eval")
+    if collect and not (split / "metadata.json").is_file():  # the split the run names, collected afresh
+        collect_split(cfg, "eval")
     if not (split / "metadata.json").is_file():
         # the checkpoint's data_root is a plain string from the run folder: it is followed only to
         # a real dataset (load_dataset then checks its env and storage, and never unpickles)
@@ -62,7 +88,7 @@ def load_run(
         raise FileNotFoundError(
             f"The eval split of run {str(run_dir)!r} is not at {str(split.resolve())!r} (from {origin}, "
             f"relative to {str(Path.cwd())!r}). Pass the folder that holds it with --data-root (data_root=), "
-            f"or collect it: {collect_hint(cfg, 'eval')}"
+            f"collect it with --collect, or: {collect_hint(cfg, 'eval')}"
         )
     # the eval split is checked byte for byte against its collection's checksums: a report is only
     # ever computed on the data the run names (about a second per 100 MB)
