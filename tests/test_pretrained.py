@@ -97,3 +97,15 @@ def test_an_export_that_does_not_hold_together_is_refused_naming_the_file_and_th
     save_file({**state, name: torch.full_like(state[name], float("nan"))}, weights)
     with pytest.raises(ValueError, match=r"non-finite weights in 1 tensors \(\S*encoder"):  # a shared tensor, once
         load_pretrained(tmp_path / "m")
+
+
+def test_a_config_edited_to_huge_sizes_is_refused_before_anything_is_allocated(tmp_path):
+    """The shapes a config.json describes are checked against the weights' header on the meta
+    device first: a vocabulary of 10**9 (64 GB of embeddings) is refused, not allocated."""
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    save_pretrained(wm, tmp_path / "m")
+    config = json.loads((tmp_path / "m" / "config.json").read_text())
+    config["model_config"]["tokenizer"]["vocab_size"] = 10**9
+    (tmp_path / "m" / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=r"\[1000000000, 16\]: the weights and the config do not belong together"):
+        load_pretrained(tmp_path / "m")

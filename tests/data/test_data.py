@@ -234,3 +234,18 @@ def test_any_env_and_short_episodes_are_dropped(tmp_path):
         for t in range(14):
             moved = Shapes2DEnv(32).move(ep["positions"][t], int(ep["action"][t].float().argmax()))
             assert torch.equal(moved, ep["positions"][t + 1])
+
+
+def test_writing_into_a_loaded_dataset_never_changes_its_files(shapes_ds):
+    """The storage is mapped copy-on-write: an in-place edit through the public API changes this
+    process's tensors only, and the files (and so every later load) keep what was collected."""
+    files = sorted((shapes_ds / "storage").rglob("*.memmap"))
+    before = {f: f.read_bytes() for f in files}
+    ds = load_dataset(shapes_ds)
+    pixels = ds.data["pixels"]
+    old = int(pixels[0, 0, 0, 0])
+    pixels[0, 0, 0, 0] = (old + 1) % 256
+    assert int(ds.data["pixels"][0, 0, 0, 0]) == (old + 1) % 256  # the process's copy changed
+    ds.episode(1)["pixels"].zero_()
+    assert {f: f.read_bytes() for f in files} == before
+    assert int(load_dataset(shapes_ds).data["pixels"][0, 0, 0, 0]) == old

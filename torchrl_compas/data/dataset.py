@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -186,12 +189,29 @@ def load_dataset(
     if verify:
         verify_checksums(path / STORAGE, metadata.get("checksums"))
     try:
-        data = TensorDict.load_memmap(path / STORAGE, allow_pickle=False)
+        with _private_mappings():  # the files stay as collected, whatever is done to the tensors
+            data = TensorDict.load_memmap(path / STORAGE, allow_pickle=False)
     except Exception as err:
         raise CorruptDataset(f"Corrupt storage in {str(path / STORAGE)!r} ({err}). {again}.") from err
     _check_against_metadata(path, data, metadata, again)
     n = int(metadata["episodes"]) * int(metadata["steps"])
     return COMPASDataset(data[:n], metadata, horizon=horizon, batch_size=batch_size)
+
+
+@contextmanager
+def _private_mappings() -> Iterator[None]:
+    """Within the block, tensordict maps memmap files privately (copy-on-write): an in-place write
+    to a loaded dataset's tensors (``ds.episode(0)["pixels"][0] = 0``) changes this process's
+    copy, never the file on disk. tensordict 0.14 maps a file shared whenever the file is
+    writable (``tensordict.memmap._is_writable``) and has no read-only option; the mapping stays
+    lazy either way (pages are read when touched)."""
+    memmap = sys.modules["tensordict.memmap"]  # the module, not tensordict.memmap the function
+    writable = memmap._is_writable
+    memmap._is_writable = lambda filename: False
+    try:
+        yield
+    finally:
+        memmap._is_writable = writable
 
 
 def _check_against_metadata(path: Path, data: TensorDictBase, metadata: dict[str, Any], again: str) -> None:

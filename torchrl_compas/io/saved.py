@@ -147,6 +147,16 @@ def check_finite(state: dict[str, torch.Tensor], *, source: str) -> None:
         )
 
 
+def _on_meta(build: Build, description: dict[str, Any]) -> nn.Module | None:
+    """The model ``description`` builds, on the meta device (shapes and dtypes, no storage), or None
+    for a family whose construction computes on its tensors (C-SWM's encoder runs ``nonzero``)."""
+    try:
+        with torch.device("meta"):
+            return build(description)
+    except (NotImplementedError, RuntimeError):
+        return None
+
+
 def load_saved(path: str | Path, build: Build, *, device: str | torch.device = "cpu") -> nn.Module:
     """The trained model (eval mode, on ``device``) in ``path``: an exported folder
     (``config.json`` + ``model.safetensors``), a run folder of ``recipes/train.py``, or its
@@ -158,6 +168,9 @@ def load_saved(path: str | Path, build: Build, *, device: str | torch.device = "
         if not (path / WEIGHTS).is_file():
             raise FileNotFoundError(f"{str(path)!r} has {CONFIG} but no {WEIGHTS}: export it again.")
         check_description(description, source=repr(str(path / CONFIG)))
+        probe = _on_meta(build, description)  # shapes without memory: a 1 kB edit cannot allocate GBs
+        if probe is not None:
+            check_weights_file(path / WEIGHTS, probe)
         model = build(description)
         check_weights_file(path / WEIGHTS, model)
         load_model(model, str(path / WEIGHTS), strict=True)
