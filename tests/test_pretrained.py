@@ -109,3 +109,13 @@ def test_a_config_edited_to_huge_sizes_is_refused_before_anything_is_allocated(t
     (tmp_path / "m" / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match=r"\[1000000000, 16\]: the weights and the config do not belong together"):
         load_pretrained(tmp_path / "m")
+
+
+def test_a_cswm_config_edited_to_huge_sizes_is_refused_too(tmp_path):
+    cswm = make_cswm_world_model(CSWMConfig.tiny(), OneHot(20))
+    save_pretrained(cswm, tmp_path / "c")
+    config = json.loads((tmp_path / "c" / "config.json").read_text())
+    config["model_config"]["hidden_dim"] = 10**7
+    (tmp_path / "c" / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=r"the weights and the config do not belong together"):
+        load_pretrained(tmp_path / "c")

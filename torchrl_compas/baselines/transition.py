@@ -57,7 +57,9 @@ class TransitionGNN(nn.Module):
         self.node_mlp = nn.Sequential(
             nn.Linear(node_in, f), nn.ReLU(), nn.Linear(f, f), nn.LayerNorm(f), nn.ReLU(), nn.Linear(f, d)
         )
-        src, dst = torch.where(~torch.eye(num_objects, dtype=torch.bool))
+        # the edge list is data, not a parameter: built on the CPU, also when the model is built
+        # on the meta device (shapes only: loading checks a config against its weights that way)
+        src, dst = torch.where(~torch.eye(num_objects, dtype=torch.bool, device="cpu"))
         self.register_buffer("src", src, persistent=False)
         self.register_buffer("dst", dst, persistent=False)
 
