@@ -49,7 +49,7 @@ from torchrl_compas.training.heads import (
     head_errors,
     rollout_errors,
 )
-from torchrl_compas.training.runs import RUN_ARTIFACTS, claim_run_dir, load_trained, save_refitted_run
+from torchrl_compas.training.runs import RUN_ARTIFACTS, claim_run_dir, load_trained, lock_run_dir, save_refitted_run
 
 HEADS_REPORT = "heads.json"
 """What this recipe writes beside the refitted run's checkpoint."""
@@ -117,6 +117,8 @@ def main() -> None:
     if args.steps < 1 or args.batch_size < 1 or args.horizon < 1 or not (args.lr > 0 and math.isfinite(args.lr)):
         raise SystemExit(f"--steps, --batch-size and --horizon must be >= 1 and --lr a finite number > 0; got "
                          f"{args.steps}, {args.batch_size}, {args.horizon}, {args.lr}.")  # fmt: skip
+    if args.max_abs_reward is not None and not (math.isfinite(args.max_abs_reward) and args.max_abs_reward > 0):
+        raise SystemExit(f"--max-abs-reward must be a finite number > 0; got {args.max_abs_reward}.")
     try:  # a run folder or an exported one
         world_model, saved = load_trained(args.run)
     except FileNotFoundError as err:
@@ -130,6 +132,10 @@ def main() -> None:
     out = args.out or args.run.with_name(args.run.name + "-heads")
     if out.resolve() == args.run.resolve():
         raise SystemExit("--out must differ from RUN: the trained run is kept as it is.")
+    try:  # one writer per folder: a training or another fit into --out is refused with its pid
+        lock = lock_run_dir(out)  # noqa: F841 - held until the process ends
+    except RuntimeError as err:
+        raise SystemExit(str(err)) from None
     present = [name for name in (*RUN_ARTIFACTS, HEADS_REPORT) if (out / name).exists()]
     if present and not args.overwrite:  # checked before any work: a run is never replaced unasked
         raise SystemExit(
@@ -186,13 +192,16 @@ def main() -> None:
     if extra is not None:
         report["extra_eval"], report["extra_eval_before"] = str(args.extra_eval), measure(extra)
     fit = dict(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, progress=True)
-    if args.horizon == 1:
-        report["last_losses"] = fit_heads(world_model, episode_transitions(train), **fit)
-    elif world_model.slot_dynamics is None:
+    if args.horizon > 1 and world_model.slot_dynamics is None:
         raise SystemExit(f"--horizon {args.horizon} rolls out the slot-space head, which {args.run} has not "
                          "(model.dynamics=slots); use --horizon 1.")  # fmt: skip
-    else:
-        report["last_losses"] = fit_heads_rollout(world_model, train, horizon=args.horizon, **fit)
+    try:
+        if args.horizon == 1:
+            report["last_losses"] = fit_heads(world_model, episode_transitions(train), **fit)
+        else:
+            report["last_losses"] = fit_heads_rollout(world_model, train, horizon=args.horizon, **fit)
+    except FloatingPointError as err:  # a diverged fit stops here, as training does: nothing is written
+        raise SystemExit(str(err)) from None
     report["after"] = measure(held)
     if extra is not None:
         report["extra_eval_after"] = measure(extra)

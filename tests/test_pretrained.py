@@ -119,3 +119,14 @@ def test_a_cswm_config_edited_to_huge_sizes_is_refused_too(tmp_path):
     (tmp_path / "c" / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match=r"the weights and the config do not belong together"):
         load_pretrained(tmp_path / "c")
+
+
+def test_a_folder_with_a_checkpoint_loads_the_checkpoint_even_beside_an_export(tmp_path):
+    """load_pretrained on a run folder is the run's latest checkpoint, whatever else lies there."""
+    run = tmp_path / "run"
+    old = _perturbed(make_compas_world_model(COMPASConfig.tiny(), OneHot(6)))
+    save_pretrained(old, run)  # a stale export planted in the run folder
+    torch.manual_seed(5)
+    new = make_compas_world_model(COMPASConfig.tiny(), OneHot(6)).eval()
+    save_checkpoint(run / "checkpoint.pt", {"model": new.state_dict(), "world_model": describe(new), "step": 9})
+    _same_state(load_pretrained(run), new)

@@ -63,6 +63,19 @@ def test_fitting_the_heads_learns_a_known_reward_and_dynamics_and_nothing_else()
         fit_heads(wm, fit, steps=0)
 
 
+def test_a_fit_whose_loss_turns_non_finite_stops_before_the_step():
+    """As training does: a NaN reward target (or a diverging rate) stops the fit with the step,
+    and the heads keep the last finite weights."""
+    wm = _model()
+    bad = _known_transitions(64)
+    bad["reward"][3] = float("nan")
+    before = {n: p.detach().clone() for n, p in wm.reward_model.named_parameters()}
+    with pytest.raises(FloatingPointError, match=r"the heads' loss is nan at fitting step 0"):
+        fit_heads(wm, bad, steps=5, batch_size=64, lr=1e-3)
+    for n, p in wm.reward_model.named_parameters():
+        assert torch.equal(p, before[n]), n
+
+
 def _shapes_episodes_and_model(tmp_path):
     """3 Shapes episodes of 5 steps at 20 px, and a tiny slot-head model that reads them."""
     path = collect_dataset("shapes", tmp_path / "s", episodes=3, steps=5, seed=0, image_size=20, progress=False)

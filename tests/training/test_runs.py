@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import pytest
@@ -90,6 +91,15 @@ def test_an_exported_folder_loads_like_a_run_with_the_split_its_training_json_na
         load_trained(tmp_path / "empty")
 
 
+def test_a_training_never_lands_in_an_export_folder(tmp_path):
+    export = tmp_path / "export"
+    save_pretrained(make_compas_world_model(COMPASConfig.tiny(), OneHot(6)), export)
+    for overwrite in (False, True):  # not even overwrite=true deletes an export
+        with pytest.raises(FileExistsError, match=r"holds an exported model \(model.safetensors, config.json\)"):
+            claim_run_dir(export, resume=False, overwrite=overwrite)
+    assert (export / "model.safetensors").is_file()
+
+
 class _Marker:
     def __init__(self, path):
         self.path = path
@@ -122,10 +132,16 @@ def test_save_refitted_run_keeps_the_run_but_its_optimiser_and_writes_the_new_we
 
 def test_a_run_folder_is_locked_while_a_training_holds_it(tmp_path):
     held = lock_run_dir(tmp_path / "run")
-    with pytest.raises(RuntimeError, match=r"Another training is running in .*run.* \(it holds .lock\)"):
+    with pytest.raises(
+        RuntimeError, match=rf"Another process \(pid {os.getpid()}\) is running in .*run.* \(it holds .lock\)"
+    ):
         lock_run_dir(tmp_path / "run")
     held.close()  # the process ends (or is killed): the lock goes with it
     lock_run_dir(tmp_path / "run").close()
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "linked").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(RuntimeError, match="is a symbolic link"):
+        lock_run_dir(tmp_path / "linked")
 
 
 @pytest.mark.parametrize(

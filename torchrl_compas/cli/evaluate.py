@@ -56,12 +56,16 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--data-root", default=None, help="where the runs' datasets are (default: their config's)")
     parser.add_argument("--collect", action="store_true", help="collect a missing eval split first (the run's own)")
-    parser.add_argument("--out", type=Path, default=None, help="report folder (default: the first run's)")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="report folder of the mean over several runs (required with several)"
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     args = parser.parse_args()
     if args.threads is not None:
         torch.set_num_threads(args.threads)
 
+    if len(args.runs) > 1 and args.out is None:  # the mean would otherwise replace the first run's own report
+        raise SystemExit("Several runs: name the folder for their mean with --out (e.g. --out runs/pong-seeds).")
     results = []
     for run in args.runs:
         try:
@@ -96,7 +100,7 @@ def main() -> None:
         print(f"report: {paths['report']}")
     if len(results) > 1:
         agg = aggregate(results)
-        out = args.out or args.runs[0]
+        out = args.out
         paths = write_evaluation(out, agg, title=f"{name} on {cfg['env']['name']}")
         print(markdown_table(agg, title=f"{name}, {len(results)} runs", model_name=name))
         print(f"report: {paths['report']}")

@@ -30,7 +30,7 @@ from torchrl_compas.metrics.diagnostics import collapse_warnings
 from torchrl_compas.pretrained import CARD, CONFIG, WEIGHTS, from_checkpoint, save_pretrained
 from torchrl_compas.report import markdown_table
 from torchrl_compas.report.evaluation import read_metrics
-from torchrl_compas.training.runs import RUN_ARTIFACTS, TRAINING, load_run, model_name
+from torchrl_compas.training.runs import RUN_ARTIFACTS, TRAINING, load_run, lock_run_dir, model_name
 
 FIGURES = ("slot_masks.png", "rollout.png", "rollout.gif")
 EXPORT_FILES = (WEIGHTS, CONFIG, CARD, TRAINING, "config.yaml", *FIGURES)
@@ -118,6 +118,10 @@ def main() -> None:
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
     if args.out.resolve() == args.run.resolve():
         raise SystemExit("OUT must differ from RUN: an export goes into a folder of its own.")
+    try:  # one writer per folder: another export or a training into OUT is refused with its pid
+        lock = lock_run_dir(args.out)  # noqa: F841 - held until the process ends
+    except RuntimeError as err:
+        raise SystemExit(str(err)) from None
     runs = [name for name in RUN_FILES if (args.out / name).exists()]
     if runs:  # an export inside a run folder would shadow the run's own checkpoint (load_pretrained)
         raise SystemExit(f"{args.out} holds a training run ({', '.join(runs)}): export into a folder of its own.")

@@ -163,7 +163,7 @@ def load_saved(path: str | Path, build: Build, *, device: str | torch.device = "
     ``checkpoint.pt``. Exported folders are read without pickle; checkpoints with
     ``torch.load(weights_only=True)``."""
     path = Path(path)
-    if (path / CONFIG).is_file():
+    if (path / CONFIG).is_file() and not (path / LATEST).is_file():  # a run folder: its own checkpoint
         description = json.loads((path / CONFIG).read_text())
         if not (path / WEIGHTS).is_file():
             raise FileNotFoundError(f"{str(path)!r} has {CONFIG} but no {WEIGHTS}: export it again.")

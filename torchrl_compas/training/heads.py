@@ -143,8 +143,13 @@ def _fit(world_model, batch_loss, *, steps: int, lr: float, seed: int, progress:
         bar = tqdm(total=steps, desc=desc, unit="step", dynamic_ncols=True, mininterval=1.0)
     losses: dict[str, float] = {}
     with torch.enable_grad():
-        for _ in range(steps):
+        for step in range(steps):
             loss, losses = batch_loss(gen)
+            if not torch.isfinite(loss):  # as training stops: never a step (or a saved head) from it
+                raise FloatingPointError(
+                    f"the heads' loss is {loss.item()} at fitting step {step}: lower the learning rate (lr={lr}) or "
+                    "check the data's rewards; nothing was saved."
+                )
             optimizer_step(loss, opt, sched)
             if bar is not None:
                 bar.update(1)

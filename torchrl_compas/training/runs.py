@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import fcntl
 import json
+import os
 import shutil
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -198,16 +199,26 @@ def lock_run_dir(run_dir: str | Path) -> IO[str]:
         RuntimeError: another process holds the lock.
     """
     run_dir = Path(run_dir)
+    if run_dir.is_symlink() or (run_dir / LOCK).is_symlink():
+        raise RuntimeError(
+            f"{str(run_dir)!r} (or its {LOCK}) is a symbolic link: a run folder must be a folder of its own."
+        )
     run_dir.mkdir(parents=True, exist_ok=True)
-    handle = open(run_dir / LOCK, "a")  # noqa: SIM115 - held open on purpose: the lock lives with the file
+    handle = open(run_dir / LOCK, "a+")  # noqa: SIM115 - held open on purpose: the lock lives with the file
     try:
         fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "unknown"
         handle.close()
         raise RuntimeError(
-            f"Another training is running in {str(run_dir)!r} (it holds {LOCK}): wait for it to end, or pick a new "
-            "run_dir=..."
+            f"Another process (pid {holder}) is running in {str(run_dir)!r} (it holds {LOCK}): wait for it to end, or "
+            "pick another folder."
         ) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")  # who holds it, for the next one's message
+    handle.flush()
     return handle
 
 
@@ -233,6 +244,11 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete:
     run_dir = Path(run_dir)
     if resume and overwrite:
         raise ValueError("resume=true and overwrite=true contradict each other: pick one.")
+    exported = [name for name in (WEIGHTS, CONFIG, TRAINING) if (run_dir / name).exists()]
+    if exported:  # never trained into, never deleted by overwrite=true
+        raise FileExistsError(
+            f"{str(run_dir)!r} holds an exported model ({', '.join(exported)}), not a run: pick another run_dir=..."
+        )
     if resume:
         if not (run_dir / LATEST).exists() and not (run_dir / PREVIOUS).exists():
             left = [name for name in RUN_ARTIFACTS if (run_dir / name).exists()]
