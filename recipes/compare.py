@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 
 from torchrl_compas.metrics import evaluate
+from torchrl_compas.metrics.evaluate import data_record
 from torchrl_compas.report import aggregate, comparison_table, figures
 from torchrl_compas.report.evaluation import read_metrics, same_protocol
 from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
@@ -37,15 +38,16 @@ ENV_TITLES = {
 }
 
 
-def _cached(run: Path, protocol: dict, checkpoint: dict) -> dict | None:
+def _cached(run: Path, protocol: dict, checkpoint: dict, data: dict) -> dict | None:
     """The run's metrics.json when it was computed under ``protocol`` from ``checkpoint``, the
-    :func:`checkpoint_identity` (step, SHA-256) of the checkpoint now in the run folder; None
-    otherwise."""
+    :func:`checkpoint_identity` (step, SHA-256) of the checkpoint now in the run folder, on
+    ``data`` (:func:`~torchrl_compas.metrics.evaluate.data_record` of the split now loaded: the same
+    split name, episodes and storage checksums); None otherwise."""
     path = run / "metrics.json"
     if not path.exists():
         return None
     result = read_metrics(path)
-    same = same_protocol(result.get("protocol", {}), protocol)
+    same = same_protocol(result.get("protocol", {}), protocol) and result.get("data") == data
     return result if same and result.get("checkpoint") == checkpoint else None
 
 
@@ -86,7 +88,7 @@ def main() -> None:
             "distance_rule": distance,
         }
         identity = checkpoint_identity(run)
-        result = None if args.fresh else _cached(run, protocol, identity)
+        result = None if args.fresh else _cached(run, protocol, identity, data_record(dataset))
         if result is None:
             result = evaluate(world_model, dataset, horizons=horizons, pool_size=pool, ties=args.ties,
                               distance=distance, seed=args.seed, device=args.device, progress=True)  # fmt: skip

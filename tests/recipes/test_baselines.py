@@ -100,13 +100,15 @@ def test_reports_follow_the_checkpoint(tmp_path):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["checkpoint"]["step"] == 3 and len(metrics["checkpoint"]["sha256"]) == 64
     protocol = {k: metrics["protocol"][k] for k in ("pool_size", "ties", "seed", "horizons", "distance_rule")}
-    assert (
-        compare._cached(run, protocol, checkpoint_identity(run)) is not None
-    )  # the report of the checkpoint in the folder
+    data = metrics["data"]  # the report names its split (relative to the data root) and its storage's checksums
+    assert data["split"] == "shapes-32px/eval-2x10-seed1" and data["episodes"] == 2 and data["checksums"]
+    assert compare._cached(run, protocol, checkpoint_identity(run), data) is not None  # the checkpoint's report
+    other = {**data, "checksums": {k: "0" * 64 for k in data["checksums"]}}  # the same name, other episodes
+    assert compare._cached(run, protocol, checkpoint_identity(run), other) is None
     # the run moves on without a final evaluation: its metrics.json now belongs to an older checkpoint
     res = _run(_args(tmp_path, "run", "resume=true", const, "validation.final_eval=false"))
     assert res.returncode == 0, res.stderr[-3000:]
     assert json.loads((run / "metrics.json").read_text())["checkpoint"]["step"] == 3
-    assert compare._cached(run, protocol, checkpoint_identity(run)) is None  # re-evaluated, not reused
+    assert compare._cached(run, protocol, checkpoint_identity(run), data) is None  # re-evaluated, not reused
     bad = _script("evaluate.py", run, "--horizons", 1, 200)
     assert bad.returncode != 0 and "horizons must be below 10" in bad.stderr

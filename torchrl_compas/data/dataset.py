@@ -39,13 +39,16 @@ class COMPASDataset:
             (``[batch_size * (horizon + 1)]`` rows per ``sample()``; :meth:`sample` reshapes them).
     """
 
-    def __init__(self, data: TensorDictBase, metadata: dict[str, Any], horizon: int = 1, batch_size: int = 32) -> None:
+    def __init__(
+        self, data: TensorDictBase, metadata: dict[str, Any], horizon: int = 1, batch_size: int = 32, name: str = ""
+    ) -> None:
         if not isinstance(horizon, int) or horizon < 1:
             raise ValueError(f"horizon must be an int >= 1; got {horizon!r}.")
         if horizon + 1 > metadata["steps"]:
             raise ValueError(f"horizon + 1 = {horizon + 1} steps do not fit in episodes of {metadata['steps']} steps.")
         self.data = data
         self.metadata = metadata
+        self.name = name  # the split, relative to its data root (load_dataset: "ENV-SIZEpx/SPLIT-...")
         self.horizon = horizon
         self.batch_size = batch_size
         self.steps = int(metadata["steps"])
@@ -195,7 +198,8 @@ def load_dataset(
         raise CorruptDataset(f"Corrupt storage in {str(path / STORAGE)!r} ({err}). {again}.") from err
     _check_against_metadata(path, data, metadata, again)
     n = int(metadata["episodes"]) * int(metadata["steps"])
-    return COMPASDataset(data[:n], metadata, horizon=horizon, batch_size=batch_size)
+    name = f"{path.parent.name}/{path.name}"  # names the split on any machine (no absolute path)
+    return COMPASDataset(data[:n], metadata, horizon=horizon, batch_size=batch_size, name=name)
 
 
 @contextmanager

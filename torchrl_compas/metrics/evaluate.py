@@ -42,6 +42,15 @@ def draw_starts(num_episodes: int, steps: int, max_horizon: int, seed: int) -> t
     return torch.randint(0, steps - max_horizon, (num_episodes,), generator=g)
 
 
+def data_record(dataset: COMPASDataset) -> dict[str, Any]:
+    """What a report was computed on: the split's name relative to its data root, its env,
+    episodes, steps and collection seed, and the SHA-256 of each storage file recorded at
+    collection (so a cached report is reused only for the same data)."""
+    meta = dataset.metadata
+    return {"split": dataset.name, "env": meta.get("env"), "episodes": dataset.num_episodes, "steps": dataset.steps,
+            "seed": meta.get("seed"), "checksums": meta.get("checksums")}  # fmt: skip
+
+
 @torch.no_grad()
 def evaluate(
     world_model: SlotWorldModel,
@@ -160,6 +169,7 @@ def evaluate(
             "distance_rule": distance,
             "distance": DISTANCES[distance],
         },
+        "data": data_record(dataset),
         "model": {},
         "copy": {},
     }
