@@ -395,6 +395,9 @@ def test_cswm_model_files_carry_their_own_optimisation():
         ("optim.max_steps=null optim.epochs=0", r"optim.epochs must be > 0 when optim.max_steps is null; got 0"),
         ("optim.warmup_steps=-5", r"optim.warmup_steps and optim.slot_decoder_warmup_steps must be >= 0"),
         ("optim.max_steps=2", r"the run's 2 steps .* end within the dVAE warm start, optim.dvae_warmup_steps=2"),
+        ("optim.tau_end=inf", r"optim.tau_end=inf: every number of the config must be finite"),
+        ("model.position_std=nan", r"model.position_std=nan: every number of the config must be finite"),
+        ("optim.reward_coef=-1", r"optim.reward_coef=-1.0: loss coefficients must be >= 0"),
     ],
 )
 def test_config_errors_come_before_any_work(tmp_path, override, message):

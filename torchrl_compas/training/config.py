@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, get_args
 
 from torchrl_compas.baselines import CSWMConfig
@@ -244,6 +244,16 @@ def check_config(cfg: Any) -> None:
     if cfg.optim.batch_size < 1:
         raise ValueError(f"optim.batch_size must be >= 1; got {cfg.optim.batch_size}.")
     o = cfg.optim
+    floats = {f.name: getattr(o, f.name) for f in fields(OptimConfig)}
+    floats.update({f"model.{f.name}": getattr(cfg.model, f.name) for f in fields(ModelConfig)})
+    floats = {k: v for k, v in floats.items() if isinstance(v, float)}
+    bad = {k: v for k, v in floats.items() if not math.isfinite(v)}
+    if bad:  # inf or nan anywhere makes a run meaningless (optim.epochs is checked above)
+        names = ", ".join(f"{k if k.startswith('model.') else 'optim.' + k}={v}" for k, v in bad.items())
+        raise ValueError(f"{names}: every number of the config must be finite.")
+    coefs = [k for k in floats if k.endswith("_coef") and floats[k] < 0]
+    if coefs:
+        raise ValueError(f"{', '.join(f'optim.{k}={floats[k]}' for k in coefs)}: loss coefficients must be >= 0.")
     if not (o.tau_start > 0 and o.tau_end > 0) or o.tau_steps < 1:
         raise ValueError(
             f"the Gumbel temperature schedule needs optim.tau_start > 0, optim.tau_end > 0 and "
