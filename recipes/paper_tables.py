@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import statistics
 import subprocess
 import sys
@@ -45,6 +46,8 @@ TITLES = {"push": "TriFinger Push (Table 1)", "stack": "TriFinger Stack (Table 2
 MODELS = ("cswm", "cswm_hard", "cswm_soft", "compas")
 NAMES = {"cswm": "C-SWM", "cswm_hard": "C-SWM hard attention", "cswm_soft": "C-SWM soft attention", "compas": "COMPAS"}
 HORIZONS = (1, 5, 10)
+FIGURES = ("config.yaml", "slots.png", "rollout_labelled.png", "slot_masks.png", "rollout.png")
+"""What a run's results folder keeps of its run folder besides the numbers (small files)."""
 PROTOCOLS = {
     "honest": {"pool_size": None, "ties": "pessimistic"},
     "paper": {"pool_size": 30, "ties": "optimistic"},
@@ -201,6 +204,9 @@ def evaluate_run(run: Path, out: Path, *, seed: int = 0, log=print) -> dict[str,
                       command=saved_run.get("command"))  # fmt: skip
         out.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(result, indent=2, default=float) + "\n")
+    for name in FIGURES:  # the pictures of the run's own report, beside its numbers
+        if (run / name).is_file():
+            shutil.copy2(run / name, out / name)
     return results
 
 
