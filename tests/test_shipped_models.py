@@ -19,8 +19,8 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
 @torch.no_grad()
-def _ranked(world_model, env: str, size: int, tmp_path, horizons: list[int]) -> dict:
-    split = collect_dataset(env, tmp_path / env, episodes=60, steps=12, seed=1234, image_size=size, progress=False)
+def _ranked(world_model, env: str, size: int, tmp_path, horizons: list[int], steps: int = 12) -> dict:
+    split = collect_dataset(env, tmp_path / env, episodes=60, steps=steps, seed=1234, image_size=size, progress=False)
     dataset = load_dataset(split, env=env)
     return evaluate(world_model, dataset, horizons=horizons, pool_size=None, ties="pessimistic", seed=0)
 
@@ -36,7 +36,8 @@ def test_the_shipped_shapes_compas_beats_copy_on_fresh_episodes(tmp_path):
 def test_the_shipped_pong_cswm_beats_copy_on_fresh_episodes(tmp_path):
     pytest.importorskip("ale_py")
     world_model = load_pretrained(MODELS / "pong-cswm", expect=CSWMWorldModel)
-    result = _ranked(world_model, "pong", world_model.config.image_size, tmp_path, [1, 5])
+    # start steps over 40-step episodes: a Pong episode's first frames have no ball in play yet
+    result = _ranked(world_model, "pong", world_model.config.image_size, tmp_path, [1, 5], steps=40)
     for h in (1, 5):
         model, copy = result["model"][h]["hits_at_1"], result["copy"][h]["hits_at_1"]
         assert model >= copy + 0.1, (h, model, copy)

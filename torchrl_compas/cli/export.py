@@ -30,7 +30,7 @@ from torchrl_compas.metrics.diagnostics import collapse_warnings
 from torchrl_compas.pretrained import CARD, CONFIG, WEIGHTS, from_checkpoint, save_pretrained
 from torchrl_compas.report import markdown_table
 from torchrl_compas.report.evaluation import read_metrics
-from torchrl_compas.training.runs import RUN_ARTIFACTS, TRAINING, load_run, lock_run_dir, model_name
+from torchrl_compas.training.runs import LOCK, RUN_ARTIFACTS, TRAINING, load_run, lock_run_dir, model_name
 
 FIGURES = ("slot_masks.png", "rollout.png", "rollout.gif")
 EXPORT_FILES = (WEIGHTS, CONFIG, CARD, TRAINING, "config.yaml", *FIGURES)
@@ -51,7 +51,8 @@ def model_card(run: Path, saved: dict, title: str) -> str:
         "",
         "```python",
         "from torchrl_compas.pretrained import load_pretrained",
-        "world_model = load_pretrained('.')  # model.safetensors + config.json: no dataset, no pickle",
+        "",
+        'world_model = load_pretrained(".")  # model.safetensors + config.json: no dataset, no pickle',
         "```",
         "",
         "## Data",
@@ -152,6 +153,7 @@ def main() -> None:
             bar.set_postfix_str(name)
             shutil.copy2(args.run / name, args.out / name)
             bar.update(1)
+    (args.out / LOCK).unlink(missing_ok=True)  # the export is whole: no lock file left among its files
     print(f"exported {args.run} to {args.out}: {', '.join(p.name for p in paths.values())} ({CARD} is the model card)")
 
 
