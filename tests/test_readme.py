@@ -43,7 +43,7 @@ def _python_snippets() -> list[tuple[str, str]]:
 def test_every_python_snippet_runs_as_written(tmp_path, monkeypatch):
     """Each snippet is self-contained: it runs on its own, in a fresh namespace, from an empty folder."""
     snippets = _python_snippets()
-    assert sum(where.startswith("README.md") for where, _ in snippets) >= 6 and len(snippets) >= 7
+    assert sum(where.startswith("README.md") for where, _ in snippets) >= 5 and len(snippets) >= 8
     monkeypatch.chdir(tmp_path)
     for i, (where, code) in enumerate(snippets):
         try:
