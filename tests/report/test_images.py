@@ -6,7 +6,9 @@ import torch
 from PIL import Image, ImageSequence
 
 from torchrl_compas.report.images import (
+    ASCII_ARROWS,
     CAPTION,
+    action_label,
     caption_band,
     frame_strip,
     rollout_image,
@@ -60,6 +62,9 @@ def test_every_panel_is_labelled_on_the_image(tmp_path):
         frame_strip(frames, captions=["a", "b"])
     rollout = rollout_image(frames, frames, start=4)
     assert rollout.shape[1] > plain.shape[1] and (rollout[:, : rollout.shape[1] - plain.shape[1]] < 128).any()
+    with_actions = rollout_image(frames, frames, start=4, actions=torch.eye(20)[[0, 5, 9]], env="shapes")
+    assert with_actions.shape[0] == rollout.shape[0] + CAPTION  # a caption band of actions
+    assert action_label(torch.eye(20)[5], "shapes", ASCII_ARROWS) == "obj 1 >"
     masks = slot_masks_image(frames, torch.full((3, 2, 4), 0.5), steps=[0, 5, 9])
     assert masks.shape[0] == CAPTION + 3 * 16 + 2 * 2
     path = save_gif(tmp_path / "c.gif", frames, scale=1, captions=["1", "2", "3"], panels=["truth", "prediction"])

@@ -304,7 +304,8 @@ def write_evaluation(
         if "real" in pictures:
             real, pred = pictures["real"], pictures["predicted"]
             start = pictures["start_step"]
-            paths["rollout"] = save_png(run_dir / "rollout.png", rollout_image(real, pred, start=start))
+            image = rollout_image(real, pred, start=start, actions=pictures["actions"], env=dataset.env)
+            paths["rollout"] = save_png(run_dir / "rollout.png", image)
             steps = [f"t={start + k + 1}: {k + 1} steps from t={start}" for k in range(len(real))]
             paths["rollout_gif"] = save_gif(run_dir / "rollout.gif", pictures["side_by_side"], captions=steps,
                                             panels=["ground truth", "prediction"])  # fmt: skip

@@ -28,6 +28,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from torchrl_compas.metrics.pixels import fg_ari, mse
+from torchrl_compas.report.images import action_label
 from torchrl_compas.report.logs import logged_tags, read_scalars
 
 SLOT_COLOURS = [
@@ -39,8 +40,6 @@ SLOT_COLOURS = [
 SVG_RC = {"svg.hashsalt": "torchrl_compas", "svg.fonttype": "none"}
 """rcParams :func:`save_figure` writes SVGs under: element ids from a fixed salt (not a random one),
 text as ``<text>`` (searchable, small) rather than glyph paths."""
-
-_ARROWS = "↑→↓←"  # Shapes directions: up, right, down, left (envs/shapes.py DIRECTIONS)
 
 
 def available() -> bool:
@@ -65,26 +64,6 @@ def _image(frame: torch.Tensor) -> Any:
     if frame.dtype == torch.uint8:
         x = x / 255.0
     return x.clamp(0, 1).permute(1, 2, 0).numpy()
-
-
-def action_label(action: torch.Tensor, env: str | None = None) -> str:
-    """A short label for one action ``[A]``: object and arrow on 2D Shapes (one-hot of
-    ``4 * object + direction``), the index for other discrete actions, the norm for continuous ones.
-
-    Examples:
-        >>> action_label(torch.eye(20)[9], "shapes"), action_label(torch.eye(6)[2], "pong")
-        ('obj 2 →', 'a=2')
-        >>> action_label(torch.tensor([0.3, -0.4]), "trifinger_push")
-        '|a|=0.50'
-    """
-    a = action.detach().float().cpu()
-    discrete = bool(((a == 0) | (a == 1)).all()) and float(a.sum()) == 1.0
-    if not discrete:
-        return f"|a|={float(a.norm()):.2f}"
-    index = int(a.argmax())
-    if env == "shapes":
-        return f"obj {index // 4} {_ARROWS[index % 4]}"
-    return f"a={index}"
 
 
 def rollout_figure(

@@ -15,6 +15,11 @@ from PIL import Image, ImageDraw, ImageFont
 CAPTION = 12
 """Height in pixels of a caption band (Pillow's default font)."""
 
+ARROWS = "↑→↓←"
+"""2D Shapes' directions (up, right, down, left: envs/shapes.py DIRECTIONS) in action labels."""
+ASCII_ARROWS = "^>v<"
+"""The same in ASCII, which every font draws."""
+
 
 @cache
 def _font() -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
@@ -127,12 +132,46 @@ def slot_masks_image(
     return label_rows(rows, [f"t={s}" for s in steps])
 
 
-def rollout_image(real: torch.Tensor, predicted: torch.Tensor, scale: int = 2, start: int = 0) -> torch.Tensor:
+def action_label(action: torch.Tensor, env: str | None = None, arrows: str = ARROWS) -> str:
+    """A short label for one action ``[A]``: object and arrow on 2D Shapes (one-hot of
+    ``4 * object + direction``), the index for other discrete actions, the norm for continuous ones.
+    ``arrows`` spell the four directions (:data:`ASCII_ARROWS` for the bitmap font of the PNGs).
+
+    Examples:
+        >>> action_label(torch.eye(20)[9], "shapes"), action_label(torch.eye(6)[2], "pong")
+        ('obj 2 →', 'a=2')
+        >>> action_label(torch.tensor([0.3, -0.4]), "trifinger_push")
+        '|a|=0.50'
+    """
+    a = action.detach().float().cpu()
+    discrete = bool(((a == 0) | (a == 1)).all()) and float(a.sum()) == 1.0
+    if not discrete:
+        return f"|a|={float(a.norm()):.2f}"
+    index = int(a.argmax())
+    if env == "shapes":
+        return f"obj {index // 4} {arrows[index % 4]}"
+    return f"a={index}"
+
+
+def rollout_image(
+    real: torch.Tensor,
+    predicted: torch.Tensor,
+    scale: int = 2,
+    start: int = 0,
+    actions: torch.Tensor | None = None,
+    env: str | None = None,
+) -> torch.Tensor:
     """Real frames above predicted ones, ``[T, 3, H, W]`` each -> a ``uint8 [H', W', 3]`` image:
-    rows "ground truth" and "prediction", columns captioned by their time step (``t+1`` is the
-    first prediction from frame ``start``)."""
+    rows "ground truth" and "prediction", columns captioned by their time step (``t=start+1`` is
+    the first prediction from frame ``start``) and, given ``actions [T, A]``, the action that led
+    to each (:func:`action_label` for ``env``)."""
     steps = [f"t={start + k + 1}" for k in range(len(real))]
     top = frame_strip(real, scale=scale, captions=steps)
+    if actions is not None:
+        labels = [action_label(a, env, ASCII_ARROWS) for a in actions]
+        w = real.shape[-1] * scale
+        band = caption_band(top.shape[1], [(k * (w + 2), k * (w + 2) + w, lab) for k, lab in enumerate(labels)])
+        top = torch.cat([top[:CAPTION], band, top[CAPTION:]])
     bottom = frame_strip(predicted, scale=scale)
     return label_rows([top, bottom], ["ground truth", "prediction"], gap=4)
 
