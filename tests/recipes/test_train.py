@@ -112,8 +112,8 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     assert evaluated.returncode == 0, evaluated.stderr[-3000:]
     again = json.loads(next((out / "evaluations").glob("*/metrics.json")).read_text())
     trained = json.loads((run / "metrics.json").read_text())
-    for h in ("1", "3"):
-        assert again["model"][h] == pytest.approx(trained["model"][h]), h
+    for h in ("1", "3"):  # to float rounding: the two processes may run other thread counts
+        assert again["model"][h] == pytest.approx(trained["model"][h], rel=1e-4, abs=1e-6), h
     assert again["checkpoint"] == {"step": 6, "sha256": file_sha256(out / "model.safetensors")}
     assert not (out / "metrics.json").exists()
     shutil.rmtree(tmp_path / "data")  # no dataset from here on
