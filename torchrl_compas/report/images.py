@@ -85,9 +85,14 @@ def frame_strip(
     if captions is not None:
         if len(captions) != t:
             raise ValueError(f"{t} frames but {len(captions)} captions.")
-        spans = [(i * (w + gap), i * (w + gap) + w, c) for i, c in enumerate(captions)]
-        out = torch.cat([caption_band(out.shape[1], spans), out])
+        out = torch.cat([caption_band(out.shape[1], panel_spans(captions, w, gap)), out])
     return out
+
+
+def panel_spans(captions: Sequence[str], width: int, gap: int = 2) -> list[tuple[int, int, str]]:
+    """``(x0, x1, caption)`` of each panel of a :func:`frame_strip` whose panels are ``width``
+    pixels wide (after scaling) with ``gap`` pixels between them: :func:`caption_band`'s input."""
+    return [(i * (width + gap), i * (width + gap) + width, c) for i, c in enumerate(captions)]
 
 
 def save_png(path: str | Path, image: torch.Tensor) -> Path:
@@ -169,8 +174,7 @@ def rollout_image(
     top = frame_strip(real, scale=scale, captions=steps)
     if actions is not None:
         labels = [action_label(a, env, ASCII_ARROWS) for a in actions]
-        w = real.shape[-1] * scale
-        band = caption_band(top.shape[1], [(k * (w + 2), k * (w + 2) + w, lab) for k, lab in enumerate(labels)])
+        band = caption_band(top.shape[1], panel_spans(labels, real.shape[-1] * scale))
         top = torch.cat([top[:CAPTION], band, top[CAPTION:]])
     bottom = frame_strip(predicted, scale=scale)
     return label_rows([top, bottom], ["ground truth", "prediction"], gap=4)

@@ -68,10 +68,7 @@ def load_run(
     if is_export(run_dir):
         saved, cfg = None, export_training(run_dir)["config"]
     elif not path.exists():
-        raise FileNotFoundError(
-            f"No checkpoint at {str(path)!r} and no exported model ({WEIGHTS} + {CONFIG}): is {str(run_dir)!r} a "
-            "run folder of recipes/train.py or a folder of recipes/export.py?"
-        )
+        raise _no_model(run_dir)
     else:
         saved = load_checkpoint(path, map_location=device)
         cfg = saved["config"]
@@ -151,12 +148,17 @@ def load_trained(path: str | Path, *, device: str = "cpu") -> tuple[SlotWorldMod
         return world_model, saved
     checkpoint = path / LATEST
     if not checkpoint.is_file():
-        raise FileNotFoundError(
-            f"No checkpoint at {str(checkpoint)!r} and no exported model ({WEIGHTS} + {CONFIG}): is {str(path)!r} a "
-            "run folder of recipes/train.py or a folder of recipes/export.py?"
-        )
+        raise _no_model(path)
     saved = load_checkpoint(checkpoint, map_location=device)
     return from_checkpoint(saved, source=str(checkpoint)).to(device).eval(), saved
+
+
+def _no_model(path: Path) -> FileNotFoundError:
+    """The error for a folder that is neither a run nor an export."""
+    return FileNotFoundError(
+        f"No checkpoint at {str(path / LATEST)!r} and no exported model ({WEIGHTS} + {CONFIG}): is {str(path)!r} a "
+        "run folder of recipes/train.py or a folder of recipes/export.py?"
+    )
 
 
 def model_name(cfg: dict) -> str:
