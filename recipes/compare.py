@@ -22,12 +22,13 @@ from pathlib import Path
 
 import torch
 
+from torchrl_compas.io.files import write_text
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.evaluate import data_record
 from torchrl_compas.report import aggregate, comparison_table, figures
 from torchrl_compas.report.evaluation import read_metrics, same_protocol
 from torchrl_compas.training.config import MODEL_NAMES, dataset_path, is_cswm
-from torchrl_compas.training.runs import checkpoint_identity, is_export, load_run, model_name
+from torchrl_compas.training.runs import checkpoint_identity, claim_report_folder, is_export, load_run, model_name
 
 ENV_ORDER = ("pong", "trifinger_push", "trifinger_stack", "shapes")
 ENV_TITLES = {
@@ -64,7 +65,12 @@ def main() -> None:
     parser.add_argument("--data-root", default=None, help="where the runs' datasets are (default: their config's)")
     parser.add_argument("--fresh", action="store_true", help="re-evaluate even when a run's metrics.json matches")
     parser.add_argument("--out", type=Path, default=Path("runs/compare"), help="folder for compare.md / compare.json")
+    parser.add_argument("--overwrite", action="store_true", help="replace an earlier report in --out")
     args = parser.parse_args()
+    try:  # before any evaluation: never among a run's files, never over an earlier report unasked
+        claim_report_folder(args.out, ("compare.md", "compare.json"), overwrite=args.overwrite)
+    except FileExistsError as err:
+        raise SystemExit(str(err)) from None
 
     # (env, eval split) -> model -> results: a table only compares runs on the same eval episodes
     grouped: dict[tuple[str, str], dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
@@ -119,8 +125,8 @@ def main() -> None:
     text = "\n".join(tables)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "compare.md").write_text("# COMPAS and C-SWM baselines\n\n" + text)
-    (args.out / "compare.json").write_text(json.dumps(summary, indent=2, default=list))
+    write_text(args.out / "compare.md", "# COMPAS and C-SWM baselines\n\n" + text)
+    write_text(args.out / "compare.json", json.dumps(summary, indent=2, default=list))
     print(f"report: {args.out / 'compare.md'}")
 
 

@@ -39,8 +39,10 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import COMPASDataset, load_dataset
+from torchrl_compas.io.files import write_text
+from torchrl_compas.io.saved import CONFIG, WEIGHTS
 from torchrl_compas.pretrained import build
-from torchrl_compas.training.config import dataset_path
+from torchrl_compas.training.config import check_split, dataset_path
 from torchrl_compas.training.heads import (
     encode_episodes,
     episode_transitions,
@@ -49,7 +51,14 @@ from torchrl_compas.training.heads import (
     head_errors,
     rollout_errors,
 )
-from torchrl_compas.training.runs import RUN_ARTIFACTS, claim_run_dir, load_trained, lock_run_dir, save_refitted_run
+from torchrl_compas.training.runs import (
+    RUN_ARTIFACTS,
+    TRAINING,
+    claim_run_dir,
+    load_trained,
+    lock_run_dir,
+    save_refitted_run,
+)
 
 HEADS_REPORT = "heads.json"
 """What this recipe writes beside the refitted run's checkpoint."""
@@ -132,6 +141,9 @@ def main() -> None:
     out = args.out or args.run.with_name(args.run.name + "-heads")
     if out.resolve() == args.run.resolve():
         raise SystemExit("--out must differ from RUN: the trained run is kept as it is.")
+    exported = [name for name in (WEIGHTS, CONFIG, TRAINING) if (out / name).exists()]
+    if exported:  # an export is never a run folder, --overwrite or not
+        raise SystemExit(f"--out {out} holds an exported model ({', '.join(exported)}), not a run: pick another --out.")
     try:  # one writer per folder: a training or another fit into --out is refused with its pid
         lock = lock_run_dir(out)  # noqa: F841 - held until the process ends
     except RuntimeError as err:
@@ -157,12 +169,21 @@ def main() -> None:
     def encoded(dataset) -> TensorDict:
         return encode_episodes(world_model, dataset, seed=args.seed, progress=True)
 
-    parts = [encoded(load_dataset(dataset_path(cfg, "train"))), *(encoded(d) for d in extra_train)]
+    def own(split: str) -> COMPASDataset:  # the run's own split, as its config names it
+        path = dataset_path(cfg, split)
+        dataset = load_dataset(path, env=cfg["env"]["name"], verify=split == "eval")
+        try:
+            check_split(cfg, split, dataset.metadata, path)
+        except ValueError as err:
+            raise SystemExit(str(err)) from None
+        return dataset
+
+    parts = [encoded(own("train")), *(encoded(d) for d in extra_train)]
     if len({p["action"].shape[1] for p in parts}) > 1:
         lengths = [p["action"].shape[1] + 1 for p in parts]
         raise SystemExit(f"--extra-train datasets must have the train split's episode length; got {lengths} steps.")
     train = torch.cat(parts)
-    held = encoded(load_dataset(dataset_path(cfg, "eval")))
+    held = encoded(own("eval"))
     extra = encoded(extra_eval) if extra_eval is not None else None
     report: dict = {"run": str(args.run), "steps": args.steps, "horizon": args.horizon, "batch_size": args.batch_size,
                     "lr": args.lr, "max_abs_reward": limit, "extra_train": [str(p) for p in args.extra_train],
@@ -211,7 +232,7 @@ def main() -> None:
         claim_run_dir(out, resume=False, overwrite=True)
         (out / HEADS_REPORT).unlink(missing_ok=True)
     save_refitted_run(args.run, out, world_model, saved=saved, command=" ".join(["python", *sys.argv]))
-    (out / HEADS_REPORT).write_text(json.dumps(report, indent=2))
+    write_text(out / HEADS_REPORT, json.dumps(report, indent=2))
     for when in [w for w in ("before", "after", "extra_eval_before", "extra_eval_after") if w in report]:
         e = report[when]
         line = f"{when}: reward R^2 {e['reward_r2']:.3f} (RMSE {e['reward_rmse']:.4f})"

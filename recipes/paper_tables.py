@@ -37,7 +37,9 @@ from typing import Any
 import torch
 
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
+from torchrl_compas.io.files import write_text
 from torchrl_compas.metrics import evaluate
+from torchrl_compas.metrics.evaluate import data_record
 from torchrl_compas.training.runs import checkpoint_identity, load_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -174,26 +176,25 @@ def train(run: Path, overrides: list[str], log) -> float:
 
 
 def evaluate_run(run: Path, out: Path, *, seed: int = 0, log=print) -> dict[str, dict[str, Any]]:
-    """Both protocols' results of one run, written to ``out/metrics-PROTOCOL.json`` (reused while
-    the run's checkpoint is unchanged)."""
+    """Both protocols' results of one run, written to ``out/metrics-PROTOCOL.json``: reused while
+    the run's checkpoint, the eval seed and the eval split (its name, episodes and checksums, the
+    split verified byte for byte on loading) are unchanged."""
     identity = checkpoint_identity(run)
     saved_run = load_checkpoint(run / LATEST)
-    episodes = int(saved_run["config"]["env"]["eval_episodes"])
-    results, loaded = {}, None
+    world_model, dataset, _ = load_run(run)
+    data = data_record(dataset)
+    results = {}
     for name, protocol in PROTOCOLS.items():
         path = out / f"metrics-{name}.json"
         candidates = [path, run / "metrics.json"] if name == "honest" else [path]  # training's own report
         for candidate in candidates:
             if candidate.is_file():
                 saved = json.loads(candidate.read_text())
-                same = saved.get("checkpoint") == identity and _matches(saved, protocol, episodes)
-                if same and sorted(int(h) for h in saved["model"]) == list(HORIZONS):
+                same = saved.get("checkpoint") == identity and saved.get("data") == data
+                if same and _matches(saved, protocol, dataset.num_episodes, seed):
                     results[name] = saved
                     break
         if name not in results:
-            if loaded is None:
-                loaded = load_run(run)
-            world_model, dataset, _ = loaded
             with torch.no_grad():
                 results[name] = evaluate(world_model, dataset, horizons=list(HORIZONS), seed=seed, **protocol)
             results[name]["checkpoint"] = identity
@@ -203,18 +204,20 @@ def evaluate_run(run: Path, out: Path, *, seed: int = 0, log=print) -> dict[str,
         result.update(train_minutes=saved_run.get("train_seconds", 0.0) / 60, run=str(run),
                       command=saved_run.get("command"))  # fmt: skip
         out.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result, indent=2, default=float) + "\n")
+        write_text(path, json.dumps(result, indent=2, default=float) + "\n")
     for name in FIGURES:  # the pictures of the run's own report, beside its numbers
         if (run / name).is_file():
             shutil.copy2(run / name, out / name)
     return results
 
 
-def _matches(saved: dict[str, Any], protocol: dict[str, Any], episodes: int) -> bool:
-    """Whether a saved result was computed under ``protocol`` (a pool of None: all ``episodes``)."""
+def _matches(saved: dict[str, Any], protocol: dict[str, Any], episodes: int, seed: int) -> bool:
+    """Whether a saved result was computed under ``protocol`` (a pool of None: all ``episodes``)
+    with eval seed ``seed``, at every horizon of the tables."""
     p = saved.get("protocol", {})
     pool = episodes if protocol["pool_size"] is None else protocol["pool_size"]
-    return p.get("pool_size") == pool and p.get("ties") == protocol["ties"]
+    same = p.get("pool_size") == pool and p.get("ties") == protocol["ties"] and p.get("seed") == seed
+    return same and sorted(int(h) for h in saved.get("model", {})) == list(HORIZONS)
 
 
 def _mean_std(values: list[float]) -> str:
@@ -280,7 +283,7 @@ def main(argv: list[str] | None = None) -> None:
     elif not out.is_dir():
         raise SystemExit(f"--tables-only: no results at {out}; run without --tables-only first.")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "table.md").write_text(table(args.env, out, tuple(m for m in MODELS if m in args.models)))
+    write_text(out / "table.md", table(args.env, out))
     print((out / "table.md").read_text())
     print(f"table: {out / 'table.md'}")
 

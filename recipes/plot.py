@@ -34,6 +34,7 @@ from pathlib import Path
 
 import yaml
 
+from torchrl_compas.io.files import write_text
 from torchrl_compas.report.figures import curves_figure, save_figure, time_to_quality_figure
 from torchrl_compas.report.logs import quality_curve, scalars_dir
 from torchrl_compas.training.runs import model_name
@@ -49,6 +50,13 @@ def _check_logs(runs: list[Path]) -> None:
         )
 
 
+def _claim(a: argparse.Namespace, outs: list[Path]) -> None:
+    """Refuse to replace an existing output without ``--overwrite``."""
+    present = [str(o) for o in outs if o.exists() or o.is_symlink()]
+    if present and not a.overwrite:
+        raise SystemExit(f"{', '.join(present)} already exists: pass --overwrite to replace it, or pick another --out.")
+
+
 def curves(a: argparse.Namespace) -> None:
     """``RUN/logs/scalars`` of each run, one panel per tag."""
     _check_logs(a.runs)
@@ -57,6 +65,7 @@ def curves(a: argparse.Namespace) -> None:
         fig = curves_figure(a.runs, a.tags)
     except ValueError as err:  # a tag that no run logged
         raise SystemExit(f"plot.py curves: {err}") from err
+    _claim(a, [out])
     print(f"curves: {save_figure(fig, out)}")
 
 
@@ -80,10 +89,11 @@ def quality(a: argparse.Namespace, p: argparse.ArgumentParser) -> None:
             points[str(run)] = {"label": a.labels[i] if a.labels else model_name(cfg), **quality_curve(run, horizon)}
         ties = "/".join(sorted(tie_rules))
     title = a.title or f"{horizon}-step HITS@1 vs training time" + (f" (ties {ties})" if ties else "")
+    _claim(a, [a.out] + ([a.out.with_suffix(".json")] if a.points is None else []))
     save_figure(time_to_quality_figure(list(points.values()), horizon, title=title), a.out)
     if a.points is None:
         saved = {"horizon": horizon, "ties": ties, "runs": points}
-        a.out.with_suffix(".json").write_text(json.dumps(saved, indent=1))
+        write_text(a.out.with_suffix(".json"), json.dumps(saved, indent=1))
         print(f"wrote {a.out} and {a.out.with_suffix('.json')}")
     else:
         print(f"wrote {a.out} from {a.points}")
@@ -97,6 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     c.add_argument("runs", nargs="+", type=Path, help="run folders of recipes/train.py (logger=csv)")
     c.add_argument("--tags", nargs="+", default=list(DEFAULT_TAGS), help="logged scalar tags, one panel each")
     c.add_argument("--out", type=Path, default=None, help="default: RUN/curves.png for one run, else curves.png")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     q = sub.add_parser("quality", help="HITS@1 at one horizon against training minutes (SVG and JSON)")
     q.add_argument("runs", nargs="*", type=Path, help="run folders of recipes/train.py (logger=csv)")
     q.add_argument("--points", type=Path, default=None, help="draw a JSON this command wrote instead of runs")
@@ -104,6 +115,7 @@ def main(argv: list[str] | None = None) -> None:
     q.add_argument("--labels", nargs="*", default=None, help="legend names, one per run (default: the model's)")
     q.add_argument("--out", type=Path, default=Path("docs/time_to_quality.svg"))
     q.add_argument("--title", default=None)
+    q.add_argument("--overwrite", action="store_true", help="replace an existing --out (and its .json)")
     a = p.parse_args(argv)
     if a.chart == "curves":
         curves(a)

@@ -130,3 +130,37 @@ def test_a_folder_with_a_checkpoint_loads_the_checkpoint_even_beside_an_export(t
     new = make_compas_world_model(COMPASConfig.tiny(), OneHot(6)).eval()
     save_checkpoint(run / "checkpoint.pt", {"model": new.state_dict(), "world_model": describe(new), "step": 9})
     _same_state(load_pretrained(run), new)
+
+
+def test_a_checkpoint_whose_tensors_disagree_with_its_description_is_refused_before_loading(tmp_path):
+    """``load_state_dict`` casts: an int32 tensor would truncate float weights, an edited size would
+    allocate first. Both are named from the checkpoint, before the model is built."""
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    state = wm.state_dict()
+    name = next(k for k, v in state.items() if v.is_floating_point())
+    save_checkpoint(tmp_path / "r" / "checkpoint.pt", {"model": {**state, name: state[name].to(torch.int32)},
+                                                       "world_model": describe(wm)})  # fmt: skip
+    with pytest.raises(ValueError, match=rf"checkpoint\.pt'?: tensor '{re.escape(name)}' is torch.int32"):
+        load_pretrained(tmp_path / "r")
+    huge = describe(wm)
+    huge["model_config"]["tokenizer"]["vocab_size"] = 10**9
+    save_checkpoint(tmp_path / "h" / "checkpoint.pt", {"model": state, "world_model": huge})
+    with pytest.raises(ValueError, match=r"\[1000000001, 32\]: the weights and the description do not belong"):
+        load_pretrained(tmp_path / "h")
+
+
+def test_a_mistyped_or_unreadable_config_json_names_the_file(tmp_path):
+    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
+    save_pretrained(wm, tmp_path / "m")
+    config = tmp_path / "m" / "config.json"
+    good = json.loads(config.read_text())
+    config.write_text(json.dumps({**good, "has_slot_masks": "yes"}))
+    with pytest.raises(ValueError, match=r"config\.json'?: 'has_slot_masks' must be true or false; got 'yes'"):
+        load_pretrained(tmp_path / "m")
+    bogus = {**good, "model_config": {**good["model_config"], "bogus": 1}}
+    config.write_text(json.dumps(bogus))
+    with pytest.raises(ValueError, match=r"config\.json'?: its description's 'model_config' does not build .*bogus"):
+        load_pretrained(tmp_path / "m")
+    config.write_text("{")
+    with pytest.raises(ValueError, match=r"config\.json'? is not valid JSON"):
+        load_pretrained(tmp_path / "m")

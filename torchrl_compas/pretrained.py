@@ -15,9 +15,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import SafetensorError
 from safetensors.torch import save_model
 
 from torchrl_compas.baselines import CSWMWorldModel
+from torchrl_compas.io.files import atomic_output, disk_full_error, write_text
 from torchrl_compas.io.saved import CARD, CONFIG, FORMAT, WEIGHTS, check_description, load_saved
 from torchrl_compas.io.saved import from_checkpoint as _from_checkpoint
 from torchrl_compas.keys import COMPASKeys
@@ -121,11 +123,15 @@ def save_pretrained(world_model: SlotWorldModel, folder: str | Path, *, card: st
     folder.mkdir(parents=True, exist_ok=True)
     paths = {"weights": folder / WEIGHTS, "config": folder / CONFIG}
     model = _as_built(world_model)
-    save_model(model, str(paths["weights"]), metadata={"format": FORMAT})
-    paths["config"].write_text(json.dumps(describe(model), indent=2) + "\n")
+    need = sum(t.numel() * t.element_size() for t in model.state_dict().values())
+    try:
+        with atomic_output(paths["weights"], need_bytes=need) as tmp:
+            save_model(model, str(tmp), metadata={"format": FORMAT})
+    except SafetensorError as err:  # safetensors' own I/O errors (a full disk) are not OSErrors
+        raise disk_full_error(paths["weights"], err, need) from err
+    write_text(paths["config"], json.dumps(describe(model), indent=2) + "\n")
     if card is not None:
-        paths["card"] = folder / CARD
-        paths["card"].write_text(card)
+        paths["card"] = write_text(folder / CARD, card)
     return paths
 
 

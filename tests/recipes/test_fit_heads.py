@@ -66,6 +66,9 @@ def test_fit_heads_on_rollouts_with_a_fresh_larger_slot_head_improves_the_rollou
     saved = torch.load(tmp_path / "from-export" / "checkpoint.pt", weights_only=True)
     assert saved["step"] == 6 and saved["command"][-1].endswith("--out " + str(tmp_path / "from-export"))
     assert saved["command"][0].startswith("python recipes/train.py")
+    into_export = _fit(str(run), "--steps", "1", "--out", str(export), "--overwrite")  # an export is not a run
+    assert into_export.returncode != 0 and "holds an exported model (model.safetensors" in into_export.stderr
+    assert (export / "model.safetensors").is_file() and not (export / "checkpoint.pt").exists()
     pong = collect_dataset("pong", tmp_path / "pong", episodes=1, steps=10, image_size=32, progress=False)
     other = _fit(str(run), "--steps", "1", "--out", str(tmp_path / "h2"), "--extra-train", str(pong))
     assert other.returncode != 0 and "holds pong data" in other.stderr and "trained on shapes" in other.stderr

@@ -25,10 +25,12 @@ def pt():
     return module
 
 
-def _result(hits: float, copy: float, pool: int, ties: str, fg_ari: float | None = None) -> dict:
-    horizons = {str(h): {"mrr": hits + 0.1, "hits_at_1": hits} for h in (1, 5, 10)}
-    copies = {str(h): {"mrr": copy + 0.1, "hits_at_1": copy} for h in (1, 5, 10)}
-    out = {"protocol": {"pool_size": pool, "ties": ties}, "model": horizons, "copy": copies, "train_minutes": 40.0}
+def _result(hits: float, copy: float, pool: int, ties: str, fg_ari: float | None = None, seed: int = 0,
+            horizons: tuple[int, ...] = (1, 5, 10)) -> dict:  # fmt: skip
+    model = {str(h): {"mrr": hits + 0.1, "hits_at_1": hits} for h in horizons}
+    copies = {str(h): {"mrr": copy + 0.1, "hits_at_1": copy} for h in horizons}
+    protocol = {"pool_size": pool, "ties": ties, "seed": seed}
+    out = {"protocol": protocol, "model": model, "copy": copies, "train_minutes": 40.0}
     if fg_ari is not None:
         out["binding"] = {"fg_ari": fg_ari}
     return out
@@ -52,12 +54,15 @@ def test_the_table_gives_mean_and_std_over_seeds_beside_the_papers_numbers(pt, t
     assert all(line.count("|") == 11 for line in text.splitlines() if line.startswith("|"))  # 10 columns
 
 
-def test_a_saved_result_is_reused_only_under_its_own_protocol(pt):
+def test_a_saved_result_is_reused_only_under_its_own_protocol_and_eval_seed(pt):
     honest, paper = pt.PROTOCOLS["honest"], pt.PROTOCOLS["paper"]
-    assert pt._matches(_result(0.5, 0.1, 200, "pessimistic"), honest, episodes=200)
-    assert not pt._matches(_result(0.5, 0.1, 30, "pessimistic"), honest, episodes=200)  # a smaller pool
-    assert not pt._matches(_result(0.5, 0.1, 200, "optimistic"), honest, episodes=200)
-    assert pt._matches(_result(0.5, 0.1, 30, "optimistic"), paper, episodes=200)
+    assert pt._matches(_result(0.5, 0.1, 200, "pessimistic"), honest, episodes=200, seed=0)
+    assert not pt._matches(_result(0.5, 0.1, 30, "pessimistic"), honest, episodes=200, seed=0)  # a smaller pool
+    assert not pt._matches(_result(0.5, 0.1, 200, "optimistic"), honest, episodes=200, seed=0)
+    assert pt._matches(_result(0.5, 0.1, 30, "optimistic"), paper, episodes=200, seed=0)
+    # training's own report ranks from the run's seed: other start steps, not the table's eval seed 0
+    assert not pt._matches(_result(0.5, 0.1, 200, "pessimistic", seed=1), honest, episodes=200, seed=0)
+    assert not pt._matches(_result(0.5, 0.1, 200, "pessimistic", horizons=(1, 5)), honest, episodes=200, seed=0)
 
 
 def test_every_run_of_a_table_shares_its_data_and_evaluates_the_paper_horizons(pt):
@@ -91,6 +96,13 @@ def test_the_recipe_trains_evaluates_skips_and_rewrites_its_tables(tmp_path):
     again = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stdout.count("trained, skipped") == 2 and "evaluated" not in again.stdout
+    assert (out / "table.md").read_text() == table
+    saved = json.loads((out / "cswm-seed0" / "metrics-paper.json").read_text())  # as if other data: evaluated again
+    saved["data"]["checksums"] = {"pixels.memmap": "0" * 64}
+    (out / "cswm-seed0" / "metrics-paper.json").write_text(json.dumps(saved))
+    third = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    assert third.returncode == 0, third.stderr[-3000:]
+    assert third.stdout.count("evaluated") == 1 and "cswm-seed0: evaluated (paper)" in third.stdout
     assert (out / "table.md").read_text() == table
     (out / "table.md").unlink()
     only = subprocess.run([*args[:4], "--tables-only", "--models", "compas", "cswm", "--out", str(tmp_path / "out")],

@@ -205,5 +205,22 @@ def test_plan_recipe_refuses_a_run_of_the_other_task_and_another_action_repeat(t
         plan.main(["goals", "--run", str(push_run)])
     with pytest.raises(SystemExit, match=r"--action-repeat 2 but .*push trained on data with env.action_repeat=4"):
         plan.main(["push", "--run", str(push_run), "--action-repeat", "2"])
-    with pytest.raises(SystemExit, match="--init-std must be > 0; got 0.0"):
+    with pytest.raises(SystemExit, match="--init-std must be a finite number > 0; got 0.0"):
         plan.main(["push", "--init-std", "0"])
+    with pytest.raises(SystemExit, match="--init-std must be a finite number > 0; got inf"):
+        plan.main(["push", "--run", str(push_run), "--init-std", "inf"])  # before the run is loaded
+
+
+def test_plan_recipe_never_writes_among_a_runs_files_nor_over_an_earlier_report(tmp_path, monkeypatch):
+    plan = _plan_recipe()
+    monkeypatch.setattr(plan, "load_run", lambda *a, **k: pytest.fail("the refusal comes before the run is loaded"))
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"")
+    with pytest.raises(SystemExit, match=r"--out .*run holds a run or an exported model \(checkpoint\.pt\)"):
+        plan.main(["goals", "--run", str(run), "--out", str(run)])
+    (run / "plans").mkdir()
+    (run / "plans" / "plan.md").write_text("an earlier report")
+    with pytest.raises(SystemExit, match=r"plans already holds a report \(plan\.md\): pass --overwrite"):
+        plan.main(["goals", "--run", str(run)])  # the default report folder: RUN/plans
+    assert (run / "plans" / "plan.md").read_text() == "an earlier report"

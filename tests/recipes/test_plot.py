@@ -91,3 +91,9 @@ def test_curves_writes_into_the_run_and_names_a_missing_tag(tmp_path, capsys):
         _plot().main(["curves", str(run)])  # the default tags include the dVAE's loss
     with pytest.raises(SystemExit, match="no CSV logs"):
         _plot().main(["curves", str(tmp_path / "empty")])
+    drawn = (run / "curves.png").read_bytes()
+    with pytest.raises(SystemExit, match=r"curves\.png already exists: pass --overwrite"):
+        _plot().main(["curves", str(run), "--tags", "val/hits_at_1"])
+    assert (run / "curves.png").read_bytes() == drawn
+    _plot().main(["curves", str(run), "--tags", "val/hits_at_1", "--overwrite"])
+    assert (run / "curves.png").read_bytes() != drawn

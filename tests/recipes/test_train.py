@@ -6,8 +6,10 @@ import importlib.util
 import json
 import os
 import re
+import resource
 import shlex
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -150,6 +152,17 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     assert outside.read_text() == "keep" and not (out / "README.md").is_symlink()
     gif = out / "rollout.gif"  # the old export's file is gone (the run has none, or the export copies its own)
     assert not gif.exists() or gif.read_bytes() == (run / "rollout.gif").read_bytes()
+
+    # the disk fills up mid-export (a per-process file-size limit; SIGXFSZ ignored, so writes fail):
+    # the error names the file and the free space, and no half export is left behind
+    def full_disk():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
+
+    full = subprocess.run([*export, str(run), str(tmp_path / "full")], capture_output=True, text=True, cwd=ROOT,
+                          preexec_fn=full_disk)  # fmt: skip
+    assert full.returncode != 0 and "Could not write" in full.stderr and "MB are free" in full.stderr, full.stderr
+    assert not (tmp_path / "full").exists()
 
 
 @pytest.mark.slow

@@ -15,9 +15,11 @@ from torchrl_compas.data import CorruptDataset, collect_dataset, split_path
 from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint, save_checkpoint
 from torchrl_compas.pretrained import save_pretrained
+from torchrl_compas.training.config import check_split
 from torchrl_compas.training.runs import (
     TRAINING,
     checkpoint_identity,
+    claim_report_folder,
     claim_run_dir,
     is_export,
     load_run,
@@ -181,3 +183,38 @@ def test_load_run_refuses_eval_frames_changed_after_collection(tmp_path):
     frames.write_bytes(bytes(data))
     with pytest.raises(CorruptDataset, match="checksum|SHA-256|sha256"):
         load_run(run)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        ({"image_size": 32}, r"image_size 32 \(the config wants 20\)"),
+        ({"policy": "expert"}, r"policy 'expert' \(the config wants 'random'\)"),
+        ({"env_kwargs": {"action_repeat": 4}}, r"env_kwargs \{'action_repeat': 4\} \(the config wants \{\}\)"),
+        ({"env": "pong"}, r"env 'pong' \(the config wants 'shapes'\)"),
+    ],
+)
+def test_a_split_collected_otherwise_is_refused_under_the_configs_name(tmp_path, edit, message):
+    cfg = {"env": {"name": "shapes", "data_root": "data", "train_episodes": 3, "eval_episodes": 3, "steps": 6,
+                   "data_seed": 0}, "model": {"preset": "tiny", "image_size": 20}}  # fmt: skip
+    good = {"env": "shapes", "image_size": 20, "policy": "random", "env_kwargs": {}, "episodes": 3, "steps": 6,
+            "seed": 0}  # fmt: skip
+    check_split(cfg, "train", good, "data/shapes-20px/train-3x6-seed0")
+    with pytest.raises(ValueError, match=r"train split at .* is not the one its name and the config say.*" + message):
+        check_split(cfg, "train", {**good, **edit}, "data/shapes-20px/train-3x6-seed0")
+
+
+def test_a_report_folder_is_never_a_runs_or_an_exports_and_never_overwritten_unasked(tmp_path):
+    for name in ("checkpoint.pt", "model.safetensors", "training.json"):
+        folder = tmp_path / name.split(".")[0]
+        folder.mkdir()
+        (folder / name).write_bytes(b"")
+        with pytest.raises(FileExistsError, match=rf"holds a run or an exported model \({name}\)"):
+            claim_report_folder(folder, ("plan.md",), overwrite=True)
+    out = tmp_path / "plans"
+    assert claim_report_folder(out, ("plan.md", "plan.json"), overwrite=False) == out  # nothing there yet
+    out.mkdir()
+    (out / "plan.json").write_text("{}")
+    with pytest.raises(FileExistsError, match=r"already holds a report \(plan\.json\): pass --overwrite"):
+        claim_report_folder(out, ("plan.md", "plan.json"), overwrite=False)
+    claim_report_folder(out, ("plan.md", "plan.json"), overwrite=True)

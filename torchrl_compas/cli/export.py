@@ -26,6 +26,7 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
+from torchrl_compas.io.files import atomic_output, write_text
 from torchrl_compas.metrics.diagnostics import collapse_warnings
 from torchrl_compas.pretrained import CARD, CONFIG, WEIGHTS, from_checkpoint, save_pretrained
 from torchrl_compas.report import markdown_table
@@ -119,6 +120,7 @@ def main() -> None:
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
     if args.out.resolve() == args.run.resolve():
         raise SystemExit("OUT must differ from RUN: an export goes into a folder of its own.")
+    created = not args.out.exists()
     try:  # one writer per folder: another export or a training into OUT is refused with its pid
         lock = lock_run_dir(args.out)  # noqa: F841 - held until the process ends
     except RuntimeError as err:
@@ -134,6 +136,21 @@ def main() -> None:
     for name in present:  # the whole earlier export goes (its figures too); a symlink is removed, not followed
         (args.out / name).unlink()
     figures = [name for name in FIGURES if (args.run / name).is_file()]
+    try:
+        paths = _write_export(args, checkpoint, figures)
+    except BaseException:  # a full disk, a kill, a bad checkpoint: no half export is left behind
+        for name in EXPORT_FILES:
+            (args.out / name).unlink(missing_ok=True)
+        (args.out / LOCK).unlink(missing_ok=True)
+        if created and not any(args.out.iterdir()):
+            args.out.rmdir()
+        raise
+    (args.out / LOCK).unlink(missing_ok=True)  # the export is whole: no lock file left among its files
+    print(f"exported {args.run} to {args.out}: {', '.join(p.name for p in paths.values())} ({CARD} is the model card)")
+
+
+def _write_export(args: argparse.Namespace, checkpoint: Path, figures: list[str]) -> dict[str, Path]:
+    """Write the export's files into ``args.out`` (each one atomically); returns their paths."""
     with tqdm(total=4 + len(figures), desc="export", unit="file", dynamic_ncols=True) as bar:
         bar.set_postfix_str("reading the checkpoint")
         saved = load_checkpoint(checkpoint)
@@ -147,14 +164,14 @@ def main() -> None:
         paths = save_pretrained(world_model, args.out, card=model_card(args.run, saved, title))
         paths["training"] = args.out / TRAINING
         record = {k: saved.get(k) for k in ("config", "step", "train_seconds", "command")}
-        paths["training"].write_text(json.dumps(record, indent=2) + "\n")
+        write_text(paths["training"], json.dumps(record, indent=2) + "\n")
         bar.update(3)
         for name in figures:
             bar.set_postfix_str(name)
-            shutil.copy2(args.run / name, args.out / name)
+            with atomic_output(args.out / name) as tmp:
+                shutil.copy2(args.run / name, tmp)
             bar.update(1)
-    (args.out / LOCK).unlink(missing_ok=True)  # the export is whole: no lock file left among its files
-    print(f"exported {args.run} to {args.out}: {', '.join(p.name for p in paths.values())} ({CARD} is the model card)")
+    return paths
 
 
 if __name__ == "__main__":

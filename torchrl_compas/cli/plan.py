@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 from functools import partial
 from pathlib import Path
 
@@ -49,6 +50,7 @@ from torchrl_compas.envs import COMPASEnv, make_env
 from torchrl_compas.envs.shapes import Shapes2DEnv
 from torchrl_compas.envs.trifinger import push_goal_frame
 from torchrl_compas.envs.trifinger_expert import LOW, ParkedFingers, PushExpert, one_fingertip_subspace
+from torchrl_compas.io.files import write_text
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.planning import GoalBeamPlanner, control, goal_planning_policy, make_planner, planning_policy
 from torchrl_compas.planning.shapes_goals import goal_reaching, make_goal_tasks, run_goal_episode
@@ -56,7 +58,7 @@ from torchrl_compas.planning.stats import mean_ci, wilson_ci
 from torchrl_compas.report import write_evaluation
 from torchrl_compas.report.images import frame_strip, save_gif
 from torchrl_compas.training.config import collection_options
-from torchrl_compas.training.runs import is_export, load_run
+from torchrl_compas.training.runs import claim_report_folder, load_run
 
 PUSH_POLICIES = ("cem", "mppi", "random", "parked", "scripted")
 GOAL_POLICIES = ("beam", "random")
@@ -330,9 +332,9 @@ def shapes_main(args, world_model, size: int, source: str, out: Path) -> None:
 def _write(args, out: Path, text: str, results: dict, source: str, gifs: list) -> None:
     print(text)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "plan.md").write_text(text)
+    write_text(out / "plan.md", text)
     report = {"config": vars(args) | {"run": source, "out": str(out)}, "results": results, "gifs": gifs}
-    (out / "plan.json").write_text(json.dumps(report, indent=2, default=str))
+    write_text(out / "plan.json", json.dumps(report, indent=2, default=str))
     print(f"report: {out / 'plan.md'}" + "".join(f"\ngif: {g}" for g in gifs))
 
 
@@ -360,7 +362,8 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--data-root", default=None, help="where the run's datasets are (default: its config's)")
     p.add_argument("--collect", action="store_true", help="collect a missing eval split first (the run's own)")
-    p.add_argument("--out", type=Path, default=None, help="report folder (default: the run's, else runs/plan)")
+    p.add_argument("--out", type=Path, default=None, help="report folder (default: RUN/plans, else runs/plan)")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier report in the report folder")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -421,6 +424,20 @@ def main(argv: list[str] | None = None) -> None:
     for name in positive:
         if getattr(args, name) is not None and getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')} must be >= 1; got {getattr(args, name)}.")
+    if push and not (args.init_std > 0 and math.isfinite(args.init_std)):
+        raise SystemExit(f"--init-std must be a finite number > 0; got {args.init_std}.")
+    if not push and any(n < 1 for n in args.goal_steps):
+        raise SystemExit(f"--goal-steps must be >= 1; got {args.goal_steps}.")
+    if args.out is not None:
+        out = args.out
+    elif args.run is None:
+        out = Path("runs/plan")
+    else:  # a run's or an export's own plans/ folder: its files stay as they are
+        out = args.run / "plans"
+    try:  # before any work: never among a run's files, never over an earlier report unasked
+        claim_report_folder(out, ("plan.md", "plan.json"), overwrite=args.overwrite)
+    except FileExistsError as err:
+        raise SystemExit(str(err)) from None
 
     frames = dataset = None
     if args.run is not None:
@@ -452,18 +469,8 @@ def main(argv: list[str] | None = None) -> None:
             args.action_repeat = 1 if args.action_repeat is None else args.action_repeat
         world_model, size = _untrained(args)
         source = f"untrained {args.preset} model"
-    if push and not args.init_std > 0:
-        raise SystemExit(f"--init-std must be > 0; got {args.init_std}.")
-    if not push and any(n < 1 for n in args.goal_steps):
-        raise SystemExit(f"--goal-steps must be >= 1; got {args.goal_steps}.")
     if args.dynamics and "slots" in args.dynamics and world_model.slot_dynamics is None:
         raise SystemExit("--dynamics slots needs a model trained with the slot-space head (model.dynamics=slots).")
-    if args.out is not None:
-        out = args.out
-    elif args.run is None:
-        out = Path("runs/plan")
-    else:  # beside a run's own report; an export's files stay as exported
-        out = args.run / "plans" if is_export(args.run) else args.run
     if push:
         push_main(args, world_model, frames, size, source, out, dataset)
     else:

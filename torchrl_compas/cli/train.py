@@ -27,6 +27,7 @@ from tqdm.auto import tqdm
 
 from torchrl_compas.data import load_dataset
 from torchrl_compas.io import checkpoint as ckpt
+from torchrl_compas.io.files import write_text
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
 from torchrl_compas.models.code_split import split_dead_codes
@@ -202,7 +203,7 @@ def main(cfg: DictConfig) -> None:
         run_dir.mkdir(parents=True, exist_ok=True)
         if step > 0:  # resumed: the steps after the checkpoint are logged again, each step once
             truncate_scalar_logs(run_dir, step)
-        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
         logger = make_logger(cfg.logger.backend, str(run_dir), cfg.logger.project)
         if logger is not None and step == 0:
             logger.log_hparams(flat_hparams(OmegaConf.to_container(cfg, resolve=True)))

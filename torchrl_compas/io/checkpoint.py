@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from torchrl_compas.io.files import refuse_symlink
+
 LATEST = "checkpoint.pt"
 PREVIOUS = "checkpoint.prev.pt"
 """The checkpoint before :data:`LATEST`, kept until a later one has given a finite loss."""
@@ -81,12 +83,13 @@ def save_checkpoint(path: str | Path, state: dict[str, Any], keep_previous: bool
             (after the new one is written), so one older checkpoint survives.
 
     Raises:
+        FileExistsError: ``path`` (or its temporary name) is a symbolic link.
         OSError: the write failed (e.g. a full disk): the message names the file, the free space
             and the space needed; the previous checkpoint is left as it was.
     """
-    path = Path(path)
+    path = refuse_symlink(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = refuse_symlink(path.with_name(path.name + ".tmp"))
     try:
         torch.save(state, tmp)
         with open(tmp, "rb") as f:

@@ -72,6 +72,8 @@ def check_description(description: dict[str, Any], kind: str | None = None, *, s
             raise ValueError(f"{source}: the description has no {name!r} ({what}).")
         if not ok(description[name]):
             raise ValueError(f"{source}: {name!r} must be {what}; got {description[name]!r}.")
+    if "has_slot_masks" in description and not isinstance(description["has_slot_masks"], bool):
+        raise ValueError(f"{source}: 'has_slot_masks' must be true or false; got {description['has_slot_masks']!r}.")
     if kind is not None and description.get("model") != kind:
         raise ValueError(
             f"{source} holds a {description.get('model')!r} model, not a {kind!r} one: load it with the "
@@ -101,9 +103,36 @@ def from_checkpoint(saved: dict[str, Any], build: Build, *, source: str = "the c
         )
     check_description(saved["world_model"], source=source)
     check_finite(saved["model"], source=source)
-    model = build(saved["world_model"])
+    probe = _on_meta(build, saved["world_model"], source=source)
+    if probe is not None:  # shapes and dtypes before any allocation
+        check_state(saved["model"], probe, source=source)
+    model = _build(build, saved["world_model"], source=source)
+    check_state(saved["model"], model, source=source)
     model.load_state_dict(saved["model"])
     return model
+
+
+def _build(build: Build, description: dict[str, Any], *, source: str) -> nn.Module:
+    """``build(description)``, with a bad ``model_config`` field named with the file it came from."""
+    try:
+        return build(description)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{source}: its description's 'model_config' does not build a model: {err}") from err
+
+
+def check_state(state: dict[str, Any], model: nn.Module, *, source: str) -> None:
+    """Refuse a state dict whose tensors differ from ``model``'s in dtype or shape (``load_state_dict``
+    would cast an int32 tensor into float weights without a word)."""
+    expected = model.state_dict()
+    for name, tensor in state.items():
+        want = expected.get(name)
+        if want is None or not torch.is_tensor(tensor):
+            continue  # strict loading names unexpected or missing tensors
+        if tensor.dtype != want.dtype or tensor.shape != want.shape:
+            raise ValueError(
+                f"{source}: tensor {name!r} is {tensor.dtype} {list(tensor.shape)}, but the model its description "
+                f"builds has {want.dtype} {list(want.shape)}: the weights and the description do not belong together."
+            )
 
 
 def check_weights_file(path: Path, model: nn.Module) -> None:
@@ -147,12 +176,12 @@ def check_finite(state: dict[str, torch.Tensor], *, source: str) -> None:
         )
 
 
-def _on_meta(build: Build, description: dict[str, Any]) -> nn.Module | None:
+def _on_meta(build: Build, description: dict[str, Any], *, source: str) -> nn.Module | None:
     """The model ``description`` builds, on the meta device (shapes and dtypes, no storage), or None
     for a family whose construction computes on its tensors (C-SWM's encoder runs ``nonzero``)."""
     try:
         with torch.device("meta"):
-            return build(description)
+            return _build(build, description, source=source)
     except (NotImplementedError, RuntimeError):
         return None
 
@@ -164,14 +193,18 @@ def load_saved(path: str | Path, build: Build, *, device: str | torch.device = "
     ``torch.load(weights_only=True)``."""
     path = Path(path)
     if (path / CONFIG).is_file() and not (path / LATEST).is_file():  # a run folder: its own checkpoint
-        description = json.loads((path / CONFIG).read_text())
+        source = repr(str(path / CONFIG))
+        try:
+            description = json.loads((path / CONFIG).read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
+            raise ValueError(f"{source} is not valid JSON ({err}): export the model again.") from None
         if not (path / WEIGHTS).is_file():
             raise FileNotFoundError(f"{str(path)!r} has {CONFIG} but no {WEIGHTS}: export it again.")
-        check_description(description, source=repr(str(path / CONFIG)))
-        probe = _on_meta(build, description)  # shapes without memory: a 1 kB edit cannot allocate GBs
+        check_description(description, source=source)
+        probe = _on_meta(build, description, source=source)  # shapes without memory: a 1 kB edit cannot allocate GBs
         if probe is not None:
             check_weights_file(path / WEIGHTS, probe)
-        model = build(description)
+        model = _build(build, description, source=source)
         check_weights_file(path / WEIGHTS, model)
         load_model(model, str(path / WEIGHTS), strict=True)
         check_finite(model.state_dict(), source=repr(str(path / WEIGHTS)))

@@ -13,6 +13,7 @@ from tensordict import TensorDict
 
 from torchrl_compas import keys as K
 from torchrl_compas.envs import DISTINCT_RESET_FRAME
+from torchrl_compas.io.files import write_text
 from torchrl_compas.metrics.diagnostics import collapse_warnings
 from torchrl_compas.report import figures
 from torchrl_compas.report.images import rollout_image, save_gif, save_png, slot_masks_image
@@ -276,7 +277,7 @@ def write_evaluation(
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     paths = {"metrics": run_dir / "metrics.json", "report": run_dir / "report.md"}
-    paths["metrics"].write_text(json.dumps(_jsonable(result), indent=2))
+    write_text(paths["metrics"], json.dumps(_jsonable(result), indent=2))
     lines = [f"# {title}: evaluation", "", markdown_table(result, title=title, model_name=title)]
     if "fg_ari" in result and "binding" not in result:  # reports written before the binding metrics
         lines += [f"FG-ARI of the slot masks against the object label maps: {_cell(result['fg_ari'])}", ""]
@@ -323,5 +324,5 @@ def write_evaluation(
         paths["horizon_figure"] = figures.save_figure(fig, run_dir / "metrics_vs_horizon.png")
         lines += ["", "HITS@1 and MRR against the horizon (copy baseline dashed):", "",
                   "![metrics against the horizon](metrics_vs_horizon.png)"]  # fmt: skip
-    paths["report"].write_text("\n".join(lines) + "\n")
+    write_text(paths["report"], "\n".join(lines) + "\n")
     return paths

@@ -27,6 +27,7 @@ from typing import Any
 import torch
 from scipy.optimize import linear_sum_assignment
 
+from torchrl_compas.io.files import atomic_output
 from torchrl_compas.metrics.pixels import fg_ari, mse
 from torchrl_compas.report.images import action_label
 from torchrl_compas.report.logs import logged_tags, read_scalars
@@ -465,11 +466,14 @@ def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
     written under :data:`SVG_RC` without a date: the same figure gives the same bytes."""
     plt = _plt()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() == ".svg":
-        with plt.rc_context(SVG_RC):
-            fig.savefig(path, bbox_inches="tight", metadata={"Date": None})
-    else:
-        fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
+    kind = path.suffix.lower().lstrip(".") or "png"
+    try:
+        with atomic_output(path) as tmp:
+            if kind == "svg":
+                with plt.rc_context(SVG_RC):
+                    fig.savefig(tmp, format=kind, bbox_inches="tight", metadata={"Date": None})
+            else:
+                fig.savefig(tmp, format=kind, dpi=dpi, bbox_inches="tight")
+    finally:
+        plt.close(fig)
     return path

@@ -12,6 +12,8 @@ import numpy as np
 import torch
 from PIL import Image, ImageDraw, ImageFont
 
+from torchrl_compas.io.files import atomic_output
+
 CAPTION = 12
 """Height in pixels of a caption band (Pillow's default font)."""
 
@@ -99,10 +101,9 @@ def save_png(path: str | Path, image: torch.Tensor) -> Path:
     """Write ``uint8 [H, W, 3]`` as an 8-bit RGB PNG (Pillow)."""
     if image.dtype != torch.uint8 or image.ndim != 3 or image.shape[-1] != 3:
         raise ValueError(f"image must be uint8 [H, W, 3]; got {image.dtype} {list(image.shape)}.")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(image.contiguous().numpy(), mode="RGB").save(path, format="PNG", optimize=True)
-    return path
+    with atomic_output(path) as tmp:
+        Image.fromarray(image.contiguous().numpy(), mode="RGB").save(tmp, format="PNG", optimize=True)
+    return Path(path)
 
 
 def slot_masks_image(
@@ -220,8 +221,7 @@ def save_gif(
     frames = torch.stack(rows)
     images = [Image.fromarray(f.permute(1, 2, 0).contiguous().numpy(), mode="RGB") for f in frames]
     paletted = [im.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) for im in images]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    paletted[0].save(path, format="GIF", save_all=True, append_images=paletted[1:], loop=0,
-                     duration=max(10, round(1000 / fps)), disposal=1, optimize=False)  # fmt: skip
-    return path
+    with atomic_output(path) as tmp:
+        paletted[0].save(tmp, format="GIF", save_all=True, append_images=paletted[1:], loop=0,
+                         duration=max(10, round(1000 / fps)), disposal=1, optimize=False)  # fmt: skip
+    return Path(path)

@@ -372,10 +372,14 @@ def dataset_path(cfg: Any, split: str):
 
 def check_split(cfg: Any, split: str, metadata: dict[str, Any], path) -> None:
     """Refuse a dataset whose ``metadata.json`` does not describe the split the config names: other
-    episodes (another seed), fewer or more of them, or other lengths, stored under the folder name
-    :func:`dataset_path` gives (a copied or edited folder)."""
-    want = split_spec(cfg, split)
-    differ = [f"{k} {metadata.get(k)!r} (the config wants {v!r})" for k, v in want.items() if metadata.get(k) != v]
+    episodes (another seed), fewer or more of them, other lengths, another env, image size, policy
+    or action repeat, stored under the folder name :func:`dataset_path` gives (a copied or edited
+    folder)."""
+    options = collection_options(cfg)
+    want = {**split_spec(cfg, split), "env": cfg["env"]["name"], "image_size": image_size(cfg),
+            "policy": options["policy"], "env_kwargs": repeat_kwargs(options["action_repeat"])}  # fmt: skip
+    got = {**metadata, "env_kwargs": metadata.get("env_kwargs") or {}}  # collections before env_kwargs: none
+    differ = [f"{k} {got.get(k)!r} (the config wants {v!r})" for k, v in want.items() if got.get(k) != v]
     if differ:
         raise ValueError(
             f"The {split} split at {str(path)!r} is not the one its name and the config say: its metadata.json has "

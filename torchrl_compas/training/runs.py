@@ -17,6 +17,7 @@ from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.data.collect import collection_setup
 from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import LATEST, PREVIOUS, load_checkpoint, save_checkpoint
+from torchrl_compas.io.files import write_text
 from torchrl_compas.io.saved import CONFIG, WEIGHTS
 from torchrl_compas.modules import COMPASWorldModel
 from torchrl_compas.pretrained import description, from_checkpoint, load_pretrained
@@ -183,8 +184,13 @@ RUN_ARTIFACTS = (
     "curves.png",
     "rollout.gif",
     "eval",
+    "plans",
+    "heads.json",
 )
-"""What recipes/train.py writes into a run folder (and ``overwrite=true`` deletes)."""
+"""What recipes/train.py writes into a run folder, with the reports later recipes add to it (evaluate.py's
+``eval/``, plan.py's ``plans/``, fit_heads.py's ``heads.json``): ``overwrite=true`` deletes them all.
+``train.log`` is not among them: Hydra opens it before the run folder is claimed, and a new run
+empties it."""
 
 
 LOCK = ".lock"
@@ -286,6 +292,31 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete:
                 target.unlink()
 
 
+def claim_report_folder(out: str | Path, outputs: tuple[str, ...], *, overwrite: bool) -> Path:
+    """Check, before any work, that a report recipe (plan.py, compare.py, plot.py) may write
+    ``outputs`` into ``out``: never into a run or an export folder itself (their reports go to
+    their ``plans/`` or ``evaluations/`` folders), and never over an earlier report unless
+    ``overwrite`` (``--overwrite``). Returns ``out``.
+
+    Raises:
+        FileExistsError: ``out`` holds a run or an export, or an earlier report without ``overwrite``.
+    """
+    out = Path(out)
+    owned = [name for name in (LATEST, PREVIOUS, "config.yaml", WEIGHTS, CONFIG, TRAINING) if (out / name).exists()]
+    if owned:
+        raise FileExistsError(
+            f"--out {out} holds a run or an exported model ({', '.join(owned)}): reports never land among its files. "
+            f"Leave --out out (a run's reports go to {out / 'plans'}), or pick another folder."
+        )
+    present = [name for name in outputs if (out / name).exists() or (out / name).is_symlink()]
+    if present and not overwrite:
+        raise FileExistsError(
+            f"--out {out} already holds a report ({', '.join(present)}): pass --overwrite to replace it, or pick "
+            "another --out."
+        )
+    return out
+
+
 def truncate_scalar_logs(run_dir: str | Path, step: int) -> int:
     """Drop the rows after ``step`` from a run's CSV scalar logs (a resumed run logs the steps
     after its checkpoint again, and each step must appear once); returns the rows dropped."""
@@ -295,7 +326,7 @@ def truncate_scalar_logs(run_dir: str | Path, step: int) -> int:
         kept = [line for line in lines if line.strip() and int(float(line.split(",")[0])) <= step]
         if len(kept) != len(lines):
             dropped += len(lines) - len(kept)
-            path.write_text("".join(line + "\n" for line in kept))
+            write_text(path, "".join(line + "\n" for line in kept))
     return dropped
 
 
