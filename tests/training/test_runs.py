@@ -192,13 +192,15 @@ def test_load_run_refuses_eval_frames_changed_after_collection(tmp_path):
         ({"policy": "expert"}, r"policy 'expert' \(the config wants 'random'\)"),
         ({"env_kwargs": {"action_repeat": 4}}, r"env_kwargs \{'action_repeat': 4\} \(the config wants \{\}\)"),
         ({"env": "pong"}, r"env 'pong' \(the config wants 'shapes'\)"),
+        # 18 frames collect in one process whatever env.workers says; two would draw other episodes
+        ({"workers": 2}, r"workers 2 \(the config wants 1\).*collect\.py .*--workers 1 --overwrite"),
     ],
 )
 def test_a_split_collected_otherwise_is_refused_under_the_configs_name(tmp_path, edit, message):
     cfg = {"env": {"name": "shapes", "data_root": "data", "train_episodes": 3, "eval_episodes": 3, "steps": 6,
-                   "data_seed": 0}, "model": {"preset": "tiny", "image_size": 20}}  # fmt: skip
+                   "data_seed": 0, "workers": 2}, "model": {"preset": "tiny", "image_size": 20}}  # fmt: skip
     good = {"env": "shapes", "image_size": 20, "policy": "random", "env_kwargs": {}, "episodes": 3, "steps": 6,
-            "seed": 0}  # fmt: skip
+            "seed": 0, "workers": 1}  # fmt: skip
     check_split(cfg, "train", good, "data/shapes-20px/train-3x6-seed0")
     with pytest.raises(ValueError, match=r"train split at .* is not the one its name and the config say.*" + message):
         check_split(cfg, "train", {**good, **edit}, "data/shapes-20px/train-3x6-seed0")

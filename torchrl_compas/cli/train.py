@@ -88,7 +88,7 @@ def get_dataset(cfg: DictConfig, split: str, ctx, batch_size: int):
                 f"No {split} dataset at {str(path)!r} and env.collect=false. Collect it with "
                 f"`{collect_hint(cfg, split)}`, or run with env.collect=true."
             )
-        collect_split(cfg, split, workers=cfg.env.workers, progress=cfg.progress, overwrite=cfg.env.overwrite)
+        collect_split(cfg, split, progress=cfg.progress, overwrite=cfg.env.overwrite)
     if ctx.distributed:
         torch.distributed.barrier()
     dataset = load_dataset(path, horizon=1, batch_size=batch_size, env=cfg.env.name)

@@ -89,10 +89,13 @@ def collect_command(
     data_seed: int,
     action_repeat: int = 1,
     policy: str = "random",
+    workers: int | None = None,
 ) -> str:
-    """The ``recipes/collect.py`` command that writes exactly :func:`split_path`'s folder."""
+    """The ``recipes/collect.py`` command that writes exactly :func:`split_path`'s folder (with
+    ``workers``: those collector processes, whose count the episodes depend on)."""
     extra = f" --action-repeat {action_repeat}" if int(action_repeat) != 1 else ""
     extra += f" --policy {policy}" if policy != "random" else ""
+    extra += f" --workers {workers}" if workers is not None else ""
     return (
         f"python recipes/collect.py --env {env} --split {split} --root {root} --image-size {image_size} "
         f"--episodes {episodes} --steps {steps} --data-seed {data_seed}{extra}"

@@ -372,12 +372,15 @@ def dataset_path(cfg: Any, split: str):
 
 def check_split(cfg: Any, split: str, metadata: dict[str, Any], path) -> None:
     """Refuse a dataset whose ``metadata.json`` does not describe the split the config names: other
-    episodes (another seed), fewer or more of them, other lengths, another env, image size, policy
-    or action repeat, stored under the folder name :func:`dataset_path` gives (a copied or edited
-    folder)."""
+    episodes (another seed or worker count), fewer or more of them, other lengths, another env,
+    image size, policy or action repeat, stored under the folder name :func:`dataset_path` gives (a
+    copied or edited folder, or a split collected with other ``--workers``)."""
     options = collection_options(cfg)
     want = {**split_spec(cfg, split), "env": cfg["env"]["name"], "image_size": image_size(cfg),
             "policy": options["policy"], "env_kwargs": repeat_kwargs(options["action_repeat"])}  # fmt: skip
+    workers = split_workers(cfg, split)
+    if workers is not None and "workers" in metadata:  # TorchRL's workers draw their own episodes
+        want["workers"] = workers
     got = {**metadata, "env_kwargs": metadata.get("env_kwargs") or {}}  # collections before env_kwargs: none
     differ = [f"{k} {got.get(k)!r} (the config wants {v!r})" for k, v in want.items() if got.get(k) != v]
     if differ:
@@ -388,6 +391,19 @@ def check_split(cfg: Any, split: str, metadata: dict[str, Any], path) -> None:
         )
 
 
+def split_workers(cfg: Any, split: str) -> int | None:
+    """The collector processes a config's split is collected with (:func:`collection_workers` of
+    ``env.workers``; one for a scripted policy), or None for a config without ``env.workers``. The
+    episodes depend on it (each worker seeds its own env), so it is part of what a split is."""
+    env = cfg["env"]
+    if env.get("workers") is None:
+        return None
+    if collection_options(cfg)["policy"] != "random":
+        return 1
+    spec = split_spec(cfg, split)
+    return collection_workers(int(env["workers"]), spec["episodes"] * spec["steps"])
+
+
 def collect_hint(cfg: Any, split: str) -> str:
     """The recipes/collect.py command that writes :func:`dataset_path`'s folder."""
 
@@ -395,7 +411,7 @@ def collect_hint(cfg: Any, split: str) -> str:
     episodes = split_spec(cfg, split)["episodes"]
     return collect_command(env["data_root"], env["name"], split, image_size=image_size(cfg), episodes=episodes,
                            steps=env["steps"], data_seed=int(env.get("data_seed", 0)),
-                           **collection_options(cfg))  # fmt: skip
+                           workers=split_workers(cfg, split), **collection_options(cfg))  # fmt: skip
 
 
 def collection_options(cfg: Any) -> dict[str, Any]:

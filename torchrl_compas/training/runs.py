@@ -27,11 +27,11 @@ from torchrl_compas.training.config import (
     check_split,
     collect_hint,
     collection_options,
-    collection_workers,
     dataset_path,
     image_size,
     is_cswm,
     split_spec,
+    split_workers,
 )
 from torchrl_compas.training.helpers import action_spec_of
 
@@ -40,13 +40,14 @@ if TYPE_CHECKING:
     from torchrl_compas.protocol import SlotWorldModel
 
 
-def collect_split(cfg: Any, split: str, *, workers: int = 1, progress: bool = True, overwrite: bool = False) -> Path:
+def collect_split(cfg: Any, split: str, *, progress: bool = True, overwrite: bool = False) -> Path:
     """Collect a training config's ``"train"`` or ``"eval"`` split into :func:`dataset_path`'s folder
-    (the episodes, seed, frame size and collection policy the config names); returns the folder."""
+    (the episodes, seed, frame size, collection policy and worker count the config names: the same
+    episodes as the run's own); returns the folder."""
     path = dataset_path(cfg, split)
     spec = split_spec(cfg, split)
     env = cfg["env"]["name"]
-    workers = collection_workers(workers, spec["episodes"] * spec["steps"])
+    workers = split_workers(cfg, split) or 1
     setup = collection_setup(env, image_size(cfg), workers=workers, **collection_options(cfg))
     collect_dataset(env, path, **spec, image_size=image_size(cfg), progress=progress, overwrite=overwrite, **setup)
     return path
