@@ -6,6 +6,7 @@ from tensordict import TensorDict
 from torchrl.data import OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
+from torchrl_compas.report import evaluation
 from torchrl_compas.report.evaluation import episode_pictures
 
 
@@ -36,3 +37,21 @@ def test_pictures_skip_pong_s_reset_frame_unless_asked(env, start, expected):
     assert pictures["frame_steps"][0] == expected
     with pytest.raises(ValueError, match=r"start=7 must lie in \[0, 7\)"):
         episode_pictures(wm, data, start=7)
+
+
+def test_a_report_that_cannot_be_written_leaves_no_half_folder(tmp_path, monkeypatch):
+    result = {"model": {1: {"hits_at_1": 0.5, "mrr": 0.6}}, "copy": {1: {"hits_at_1": 0.2, "mrr": 0.3}},
+              "protocol": {"pool_size": 2, "ties": "pessimistic"}}  # fmt: skip
+
+    def full(path, text):
+        raise OSError(f"Could not write {str(path)!r} (No space left on device). 0.0 MB are free on that disk.")
+
+    monkeypatch.setattr(evaluation, "write_text", full)
+    with pytest.raises(OSError, match=r"metrics\.json' .*MB are free"):
+        evaluation.write_evaluation(tmp_path / "eval" / "pool2", result)
+    assert not (tmp_path / "eval" / "pool2").exists()
+    (tmp_path / "kept").mkdir()
+    (tmp_path / "kept" / "notes.txt").write_text("mine")
+    with pytest.raises(OSError):
+        evaluation.write_evaluation(tmp_path / "kept", result)  # a folder it did not create stays
+    assert (tmp_path / "kept" / "notes.txt").read_text() == "mine"

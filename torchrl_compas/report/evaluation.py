@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import statistics
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -272,9 +273,22 @@ def write_evaluation(
     run_dir, result: dict[str, Any], world_model: SlotWorldModel | None = None, dataset=None, title: str = "COMPAS"
 ) -> dict:
     """Write ``metrics.json``, ``report.md`` and (given the model and data) the figures
-    ``slot_masks.png`` and ``rollout.png`` into ``run_dir``. Returns the written paths."""
+    ``slot_masks.png`` and ``rollout.png`` into ``run_dir``. Returns the written paths.
+
+    Each file is written whole (:mod:`~torchrl_compas.io.files`); a report folder this call
+    created is removed again when a write fails (a full disk), so no half report is left."""
 
     run_dir = Path(run_dir)
+    created = not run_dir.exists()
+    try:
+        return _write_evaluation(run_dir, result, world_model, dataset, title)
+    except BaseException:
+        if created and run_dir.is_dir():
+            shutil.rmtree(run_dir)
+        raise
+
+
+def _write_evaluation(run_dir: Path, result: dict[str, Any], world_model, dataset, title: str) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     paths = {"metrics": run_dir / "metrics.json", "report": run_dir / "report.md"}
     write_text(paths["metrics"], json.dumps(_jsonable(result), indent=2))
