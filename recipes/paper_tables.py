@@ -99,9 +99,10 @@ SCALES: dict[str, dict[str, Any]] = {
     # batch 256, estimated from benchmarks/bench_baselines.py (hard attention costs ~3x on TriFinger).
     "cpu": {
         "data": {
-            "pong": ["env.train_episodes=300", "env.eval_episodes=200"],
-            "push": ["env.train_episodes=1000", "env.eval_episodes=200"],
-            "stack": ["env.train_episodes=1000", "env.eval_episodes=200"],
+            "pong": ["env.train_episodes=300", "env.eval_episodes=200", "env.workers=1"],
+            # TriFinger renders ~60 frames/s a process: two collector processes halve its 120k frames' ~35 min
+            "push": ["env.train_episodes=1000", "env.eval_episodes=200", "env.workers=2"],
+            "stack": ["env.train_episodes=1000", "env.eval_episodes=200", "env.workers=2"],
         },
         "models": {
             "compas": lambda env: [*_COMPAS_COMMON, *_COMPAS_ENV[env], "optim.max_steps=1700"],
@@ -109,7 +110,7 @@ SCALES: dict[str, dict[str, Any]] = {
             "cswm_soft": lambda env: [*_CSWM_CPU, f"optim.max_steps={1200 if env == 'pong' else 800}"],
             "cswm_hard": lambda env: [*_CSWM_CPU, f"optim.max_steps={1100 if env == 'pong' else 270}"],
         },
-        "common": ["validation.every=0", "checkpoint.every=250", "threads=1", "env.workers=1"],
+        "common": ["validation.every=0", "checkpoint.every=250", "threads=1"],
     },
     "paper": {
         "data": {env: [] for env in ENVS},
