@@ -25,7 +25,7 @@ from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import collapse_warnings, diagnose
 from torchrl_compas.report import aggregate, markdown_table, write_evaluation
 from torchrl_compas.report.evaluation import protocol_folder, same_protocol
-from torchrl_compas.training.runs import checkpoint_identity, is_export, load_run, model_name
+from torchrl_compas.training.runs import checkpoint_identity, claim_report_folder, is_export, load_run, model_name
 
 
 def _same_protocol(metrics: Path, protocol: dict) -> bool:
@@ -59,6 +59,7 @@ def main() -> None:
     parser.add_argument(
         "--out", type=Path, default=None, help="report folder of the mean over several runs (required with several)"
     )
+    parser.add_argument("--overwrite", action="store_true", help="replace an earlier mean report in --out")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     args = parser.parse_args()
     if args.threads is not None:
@@ -66,6 +67,11 @@ def main() -> None:
 
     if len(args.runs) > 1 and args.out is None:  # the mean would otherwise replace the first run's own report
         raise SystemExit("Several runs: name the folder for their mean with --out (e.g. --out runs/pong-seeds).")
+    if args.out is not None:  # before any evaluation: never a run's folder, never an earlier mean unasked
+        try:
+            claim_report_folder(args.out, ("metrics.json", "report.md"), overwrite=args.overwrite)
+        except FileExistsError as err:
+            raise SystemExit(str(err)) from None
     results = []
     for run in args.runs:
         try:
