@@ -39,6 +39,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import COMPASDataset, load_dataset
+from torchrl_compas.io.checkpoint import non_finite
 from torchrl_compas.io.files import write_text
 from torchrl_compas.io.saved import CONFIG, WEIGHTS
 from torchrl_compas.pretrained import build
@@ -58,6 +59,7 @@ from torchrl_compas.training.runs import (
     load_trained,
     lock_run_dir,
     save_refitted_run,
+    undone_on_failure,
 )
 
 HEADS_REPORT = "heads.json"
@@ -144,106 +146,118 @@ def main() -> None:
     exported = [name for name in (WEIGHTS, CONFIG, TRAINING) if (out / name).exists()]
     if exported:  # an export is never a run folder, --overwrite or not
         raise SystemExit(f"--out {out} holds an exported model ({', '.join(exported)}), not a run: pick another --out.")
+    created = not out.exists()
     try:  # one writer per folder: a training or another fit into --out is refused with its pid
         lock = lock_run_dir(out)  # noqa: F841 - held until the process ends
     except RuntimeError as err:
         raise SystemExit(str(err)) from None
-    present = [name for name in (*RUN_ARTIFACTS, HEADS_REPORT) if (out / name).exists()]
-    if present and not args.overwrite:  # checked before any work: a run is never replaced unasked
-        raise SystemExit(
-            f"--out {out} already holds a run ({', '.join(present)}): pick another --out, or pass --overwrite "
-            "to replace it."
-        )
-
-    t0 = time.perf_counter()
-
-    def loaded(path) -> COMPASDataset:  # another env's data is refused before any encoding
-        dataset = load_dataset(path)
-        if dataset.env != cfg["env"]["name"]:
-            raise SystemExit(f"{path} holds {dataset.env} data, and {args.run} was trained on {cfg['env']['name']}.")
-        return dataset
-
-    extra_train = [loaded(p) for p in args.extra_train]
-    extra_eval = loaded(args.extra_eval) if args.extra_eval is not None else None
-
-    def encoded(dataset) -> TensorDict:
-        return encode_episodes(world_model, dataset, seed=args.seed, progress=True)
-
-    def own(split: str) -> COMPASDataset:  # the run's own split, as its config names it
-        path = dataset_path(cfg, split)
-        dataset = load_dataset(path, env=cfg["env"]["name"], verify=split == "eval")
-        try:
-            check_split(cfg, split, dataset.metadata, path)
-        except ValueError as err:
-            raise SystemExit(str(err)) from None
-        return dataset
-
-    parts = [encoded(own("train")), *(encoded(d) for d in extra_train)]
-    if len({p["action"].shape[1] for p in parts}) > 1:
-        lengths = [p["action"].shape[1] + 1 for p in parts]
-        raise SystemExit(f"--extra-train datasets must have the train split's episode length; got {lengths} steps.")
-    train = torch.cat(parts)
-    held = encoded(own("eval"))
-    extra = encoded(extra_eval) if extra_eval is not None else None
-    report: dict = {"run": str(args.run), "steps": args.steps, "horizon": args.horizon, "batch_size": args.batch_size,
-                    "lr": args.lr, "max_abs_reward": limit, "extra_train": [str(p) for p in args.extra_train],
-                    "train_episodes": train.shape[0]}  # fmt: skip
-    if limit is not None:
-
-        def kept(td: TensorDict) -> TensorDict:  # episodes whose every |reward| is within the limit
-            return td[(td["reward"].abs() <= limit).flatten(1).all(1)]
-
-        train, held = kept(train), kept(held)
-        extra = None if extra is None else kept(extra)
-        if train.shape[0] == 0 or held.shape[0] == 0:
+    with undone_on_failure(out, created=created):  # a refused or failed fit leaves no trace in --out
+        present = [name for name in (*RUN_ARTIFACTS, HEADS_REPORT) if (out / name).exists()]
+        if present and not args.overwrite:  # checked before any work: a run is never replaced unasked
             raise SystemExit(
-                f"--max-abs-reward {limit} keeps {train.shape[0]} train and {held.shape[0]} eval episodes: every "
-                "episode has a larger |reward|. Raise it (the default on Push is 0.3)."
+                f"--out {out} already holds a run ({', '.join(present)}): pick another --out, or pass --overwrite "
+                "to replace it."
             )
-    report["fitted_episodes"] = train.shape[0]
-    horizons = [h for h in (1, 3, 5) if h + 1 <= held["action"].shape[1]]
 
-    def measure(episodes: TensorDict) -> dict:
-        out = head_errors(world_model, episode_transitions(episodes))
-        if world_model.slot_dynamics is not None:
-            out["rollouts"] = rollout_errors(world_model, episodes, horizons)
-        return out
+        t0 = time.perf_counter()
 
-    report["before"] = measure(held)
-    if extra is not None:
-        report["extra_eval"], report["extra_eval_before"] = str(args.extra_eval), measure(extra)
-    fit = dict(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, progress=True)
-    if args.horizon > 1 and world_model.slot_dynamics is None:
-        raise SystemExit(f"--horizon {args.horizon} rolls out the slot-space head, which {args.run} has not "
-                         "(model.dynamics=slots); use --horizon 1.")  # fmt: skip
-    try:
-        if args.horizon == 1:
-            report["last_losses"] = fit_heads(world_model, episode_transitions(train), **fit)
-        else:
-            report["last_losses"] = fit_heads_rollout(world_model, train, horizon=args.horizon, **fit)
-    except FloatingPointError as err:  # a diverged fit stops here, as training does: nothing is written
-        raise SystemExit(str(err)) from None
-    report["after"] = measure(held)
-    if extra is not None:
-        report["extra_eval_after"] = measure(extra)
-    report["wall_s"] = time.perf_counter() - t0
+        def loaded(path) -> COMPASDataset:  # another env's data is refused before any encoding
+            dataset = load_dataset(path)
+            if dataset.env != cfg["env"]["name"]:
+                trained = cfg["env"]["name"]
+                raise SystemExit(f"{path} holds {dataset.env} data, and {args.run} was trained on {trained}.")
+            return dataset
 
-    if present:  # --overwrite: nothing of the old run stays beside the new one
-        claim_run_dir(out, resume=False, overwrite=True)
-        (out / HEADS_REPORT).unlink(missing_ok=True)
-    save_refitted_run(args.run, out, world_model, saved=saved, command=" ".join(["python", *sys.argv]))
-    write_text(out / HEADS_REPORT, json.dumps(report, indent=2))
-    for when in [w for w in ("before", "after", "extra_eval_before", "extra_eval_after") if w in report]:
-        e = report[when]
-        line = f"{when}: reward R^2 {e['reward_r2']:.3f} (RMSE {e['reward_rmse']:.4f})"
-        if "dynamics_vs_copy" in e:
-            line += f", slot-space MSE {e['dynamics_mse']:.4f} = {e['dynamics_vs_copy']:.2f} x copying the slots"
-        for h, r in e.get("rollouts", {}).items():
-            line += (f"; {h} steps: slots {r['slots_vs_copy']:.2f} x copying, reward R^2 {r['reward_r2']:.3f}, "
-                     f"its change {r['reward_change_r2']:.3f}")  # fmt: skip
-        split = f"{args.extra_eval}, {extra.shape[0]}" if when.startswith("extra") else f"eval split, {held.shape[0]}"
-        print(line + f" ({split} episodes)")
-    print(f"wrote {out} (checkpoint.pt, heads.json) in {report['wall_s']:.0f} s")
+        extra_train = [loaded(p) for p in args.extra_train]
+        extra_eval = loaded(args.extra_eval) if args.extra_eval is not None else None
+
+        def encoded(dataset) -> TensorDict:
+            return encode_episodes(world_model, dataset, seed=args.seed, progress=True)
+
+        def own(split: str) -> COMPASDataset:  # the run's own split, as its config names it
+            path = dataset_path(cfg, split)
+            dataset = load_dataset(path, env=cfg["env"]["name"], verify=split == "eval")
+            try:
+                check_split(cfg, split, dataset.metadata, path)
+            except ValueError as err:
+                raise SystemExit(str(err)) from None
+            return dataset
+
+        parts = [encoded(own("train")), *(encoded(d) for d in extra_train)]
+        if len({p["action"].shape[1] for p in parts}) > 1:
+            lengths = [p["action"].shape[1] + 1 for p in parts]
+            raise SystemExit(f"--extra-train datasets must have the train split's episode length; got {lengths} steps.")
+        train = torch.cat(parts)
+        held = encoded(own("eval"))
+        extra = encoded(extra_eval) if extra_eval is not None else None
+        report: dict = {"run": str(args.run), "steps": args.steps, "horizon": args.horizon,
+                        "batch_size": args.batch_size, "lr": args.lr, "max_abs_reward": limit,
+                        "extra_train": [str(p) for p in args.extra_train],
+                        "train_episodes": train.shape[0]}  # fmt: skip
+        if limit is not None:
+
+            def kept(td: TensorDict) -> TensorDict:  # episodes whose every |reward| is within the limit
+                return td[(td["reward"].abs() <= limit).flatten(1).all(1)]
+
+            train, held = kept(train), kept(held)
+            extra = None if extra is None else kept(extra)
+            if train.shape[0] == 0 or held.shape[0] == 0:
+                raise SystemExit(
+                    f"--max-abs-reward {limit} keeps {train.shape[0]} train and {held.shape[0]} eval episodes: every "
+                    "episode has a larger |reward|. Raise it (the default on Push is 0.3)."
+                )
+        report["fitted_episodes"] = train.shape[0]
+        horizons = [h for h in (1, 3, 5) if h + 1 <= held["action"].shape[1]]
+
+        def measure(episodes: TensorDict) -> dict:
+            out = head_errors(world_model, episode_transitions(episodes))
+            if world_model.slot_dynamics is not None:
+                out["rollouts"] = rollout_errors(world_model, episodes, horizons)
+            return out
+
+        report["before"] = measure(held)
+        if extra is not None:
+            report["extra_eval"], report["extra_eval_before"] = str(args.extra_eval), measure(extra)
+        fit = dict(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, progress=True)
+        if args.horizon > 1 and world_model.slot_dynamics is None:
+            raise SystemExit(f"--horizon {args.horizon} rolls out the slot-space head, which {args.run} has not "
+                             "(model.dynamics=slots); use --horizon 1.")  # fmt: skip
+        try:
+            if args.horizon == 1:
+                report["last_losses"] = fit_heads(world_model, episode_transitions(train), **fit)
+            else:
+                report["last_losses"] = fit_heads_rollout(world_model, train, horizon=args.horizon, **fit)
+        except FloatingPointError as err:  # a diverged fit stops here, as training does: nothing is written
+            raise SystemExit(str(err)) from None
+        report["after"] = measure(held)
+        if extra is not None:
+            report["extra_eval_after"] = measure(extra)
+        report["wall_s"] = time.perf_counter() - t0
+
+        bad = non_finite(world_model.state_dict())
+        if bad:  # before anything of an earlier run in --out is deleted
+            raise SystemExit(f"The refitted model holds non-finite weights ({', '.join(bad[:4])}): nothing is written. "
+                             "Refit with a smaller --lr.")  # fmt: skip
+        if present:  # --overwrite: nothing of the old run stays beside the new one
+            claim_run_dir(out, resume=False, overwrite=True)
+            (out / HEADS_REPORT).unlink(missing_ok=True)
+        try:
+            save_refitted_run(args.run, out, world_model, saved=saved, command=" ".join(["python", *sys.argv]))
+        except ValueError as err:  # non-finite weights: nothing written
+            raise SystemExit(str(err)) from None
+        write_text(out / HEADS_REPORT, json.dumps(report, indent=2))
+        for when in [w for w in ("before", "after", "extra_eval_before", "extra_eval_after") if w in report]:
+            e = report[when]
+            line = f"{when}: reward R^2 {e['reward_r2']:.3f} (RMSE {e['reward_rmse']:.4f})"
+            if "dynamics_vs_copy" in e:
+                line += f", slot-space MSE {e['dynamics_mse']:.4f} = {e['dynamics_vs_copy']:.2f} x copying the slots"
+            for h, r in e.get("rollouts", {}).items():
+                line += (f"; {h} steps: slots {r['slots_vs_copy']:.2f} x copying, reward R^2 {r['reward_r2']:.3f}, "
+                         f"its change {r['reward_change_r2']:.3f}")  # fmt: skip
+            split = (f"{args.extra_eval}, {extra.shape[0]}" if when.startswith("extra")
+                     else f"eval split, {held.shape[0]}")  # fmt: skip
+            print(line + f" ({split} episodes)")
+        print(f"wrote {out} (checkpoint.pt, heads.json) in {report['wall_s']:.0f} s")
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ from typing import Any
 import torch
 
 from torchrl_compas.io.checkpoint import LATEST, load_checkpoint
-from torchrl_compas.io.files import write_text
+from torchrl_compas.io.files import atomic_output, write_text
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.evaluate import data_record
 from torchrl_compas.training.runs import checkpoint_identity, load_run
@@ -208,7 +208,8 @@ def evaluate_run(run: Path, out: Path, *, seed: int = 0, log=print) -> dict[str,
         write_text(path, json.dumps(result, indent=2, default=float) + "\n")
     for name in FIGURES:  # the pictures of the run's own report, beside its numbers
         if (run / name).is_file():
-            shutil.copy2(run / name, out / name)
+            with atomic_output(out / name) as tmp:
+                shutil.copy2(run / name, tmp)
     return results
 
 

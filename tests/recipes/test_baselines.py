@@ -112,3 +112,22 @@ def test_reports_follow_the_checkpoint(tmp_path):
     assert compare._cached(run, protocol, checkpoint_identity(run), data) is None  # re-evaluated, not reused
     bad = _script("evaluate.py", run, "--horizons", 1, 200)
     assert bad.returncode != 0 and "horizons must be below 10" in bad.stderr
+
+
+def test_compare_never_writes_among_a_runs_files_nor_over_an_earlier_report(tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("compare_recipe", ROOT / "recipes" / "compare.py")
+    compare = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(compare)
+    monkeypatch.setattr(compare, "load_run", lambda *a, **k: pytest.fail("refused before any run is loaded"))
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"")
+    monkeypatch.setattr(sys, "argv", ["compare.py", str(run), "--out", str(run)])
+    with pytest.raises(SystemExit, match=r"holds a run or an exported model \(checkpoint\.pt\)"):
+        compare.main()
+    (tmp_path / "cmp").mkdir()
+    (tmp_path / "cmp" / "compare.md").write_text("an earlier table")
+    monkeypatch.setattr(sys, "argv", ["compare.py", str(run), "--out", str(tmp_path / "cmp")])
+    with pytest.raises(SystemExit, match=r"already holds a report \(compare\.md\): pass --overwrite"):
+        compare.main()
+    assert (tmp_path / "cmp" / "compare.md").read_text() == "an earlier table"

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -8,10 +9,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from torchrl.data import OneHot
 
 from tests.recipes.test_train import _args, _run
-from torchrl_compas.data import collect_dataset
+from torchrl_compas import COMPASConfig, make_compas_world_model
+from torchrl_compas.data import collect_dataset, split_path
 from torchrl_compas.pretrained import load_pretrained
+from torchrl_compas.training.runs import lock_run_dir
 
 pytest.importorskip("hydra")
 
@@ -76,3 +80,69 @@ def test_fit_heads_on_rollouts_with_a_fresh_larger_slot_head_improves_the_rollou
     assert bad.returncode != 0 and "--horizon" in bad.stderr
     odd = _fit(str(run), "--new-slot-head", "2", "31", "--steps", "1")  # 31 does not split into the tiny head's 2 heads
     assert odd.returncode != 0 and "--new-slot-head 2 31" in odd.stderr and "divisible" in odd.stderr
+
+
+def _recipe(name: str):
+    """``recipes/NAME.py`` imported as a module (its ``main`` reads ``sys.argv``)."""
+    spec = importlib.util.spec_from_file_location(f"{name}_recipe", ROOT / "recipes" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _main(module, monkeypatch, *argv):
+    monkeypatch.setattr(sys, "argv", ["fit_heads.py", *map(str, argv)])
+    module.main()
+
+
+def test_fit_heads_refuses_meaningless_settings_before_loading_anything(tmp_path, monkeypatch):
+    fh = _recipe("fit_heads")
+    monkeypatch.setattr(fh, "load_trained", lambda *a, **k: pytest.fail("refused before the run is loaded"))
+    run = tmp_path / "run"
+    for argv, message in [
+        (["--lr", "inf"], r"--lr a finite number > 0; got 60, 256, 1, inf"),  # saved NaN heads with exit 0
+        (["--lr", "0"], r"--lr a finite number > 0; got 60, 256, 1, 0\.0"),
+        (["--max-abs-reward", "-1"], r"--max-abs-reward must be a finite number > 0; got -1\.0"),  # kept 0 episodes
+        (["--max-abs-reward", "nan"], r"--max-abs-reward must be a finite number > 0; got nan"),
+    ]:
+        with pytest.raises(SystemExit, match=message):
+            _main(fh, monkeypatch, run, "--steps", "60", *argv)
+    assert not list(tmp_path.iterdir())
+
+
+def _fake_run(fh, monkeypatch, tmp_path):
+    """``load_trained`` stubbed with a tiny model and a config whose splits live in ``tmp_path/data``."""
+    env = {"name": "shapes", "data_root": str(tmp_path / "data"), "train_episodes": 3, "eval_episodes": 3,
+           "steps": 6, "data_seed": 0, "workers": 1}  # fmt: skip
+    cfg = {"env": env, "model": {"preset": "tiny", "image_size": 20}}
+    model = make_compas_world_model(COMPASConfig.tiny(), OneHot(20))
+    monkeypatch.setattr(fh, "load_trained", lambda *a, **k: (model, {"config": cfg, "step": 1}))
+    return cfg
+
+
+def test_a_refused_or_failed_fit_leaves_no_trace_and_a_held_folder_is_refused(tmp_path, monkeypatch):
+    fh = _recipe("fit_heads")
+    _fake_run(fh, monkeypatch, tmp_path)
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "checkpoint.pt").write_bytes(b"a training run")
+    with pytest.raises(SystemExit, match=r"already holds a run \(checkpoint\.pt\): pick another --out"):
+        _main(fh, monkeypatch, tmp_path / "run", "--out", victim)
+    assert sorted(p.name for p in victim.iterdir()) == ["checkpoint.pt"]  # not even the lock file
+    with pytest.raises(FileNotFoundError):  # no train split: the fit fails before any write
+        _main(fh, monkeypatch, tmp_path / "run", "--out", tmp_path / "new")
+    assert not (tmp_path / "new").exists()
+    held = lock_run_dir(tmp_path / "busy")  # a training (or another fit) running there
+    with pytest.raises(SystemExit, match=rf"Another process \(pid {os.getpid()}\) is running in .*busy"):
+        _main(fh, monkeypatch, tmp_path / "run", "--out", tmp_path / "busy")
+    held.close()
+
+
+def test_fit_heads_refuses_a_split_that_is_not_the_runs_own(tmp_path, monkeypatch):
+    fh = _recipe("fit_heads")
+    cfg = _fake_run(fh, monkeypatch, tmp_path)
+    split = split_path(cfg["env"]["data_root"], "shapes", "train", image_size=20, episodes=3, steps=6, seed=0)
+    collect_dataset("shapes", split, episodes=3, steps=6, seed=7, image_size=20, progress=False)  # another seed
+    with pytest.raises(SystemExit, match=r"train split at .* is not the one its name .*seed 7 \(the config wants 0\)"):
+        _main(fh, monkeypatch, tmp_path / "run", "--out", tmp_path / "heads")
+    assert not (tmp_path / "heads").exists()

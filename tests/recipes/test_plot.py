@@ -64,6 +64,12 @@ def test_quality_writes_the_points_and_redraws_them_to_the_same_bytes(tmp_path):
     _plot().main(["quality", "--points", str(out.with_suffix(".json")), "--out", str(again)])
     assert again.read_bytes() == out.read_bytes()  # the JSON holds everything the chart shows
     assert not again.with_suffix(".json").exists()  # a redraw writes no points
+    drawn = out.read_bytes()
+    with pytest.raises(SystemExit, match=r"q\.svg, .*q\.json already exists: pass --overwrite"):
+        _plot().main(["quality", str(compas), "--horizon", "5", "--out", str(out)])
+    assert out.read_bytes() == drawn
+    _plot().main(["quality", str(compas), "--horizon", "5", "--out", str(out), "--overwrite"])
+    assert out.read_bytes() != drawn  # one run now
 
 
 def test_quality_labels_and_argument_errors(tmp_path, capsys):

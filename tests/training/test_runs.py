@@ -220,3 +220,20 @@ def test_a_report_folder_is_never_a_runs_or_an_exports_and_never_overwritten_una
     with pytest.raises(FileExistsError, match=r"already holds a report \(plan\.json\): pass --overwrite"):
         claim_report_folder(out, ("plan.md", "plan.json"), overwrite=False)
     claim_report_folder(out, ("plan.md", "plan.json"), overwrite=True)
+
+
+def test_overwrite_removes_the_reports_later_recipes_added_and_links_are_refused(tmp_path):
+    run = tmp_path / "run"
+    (run / "plans").mkdir(parents=True)
+    (run / "plans" / "plan.md").write_text("plan.py's report")
+    (run / "heads.json").write_text("{}")  # fit_heads.py's
+    (run / "checkpoint.pt").write_bytes(b"")
+    claim_run_dir(run, resume=False, overwrite=True)
+    assert sorted(p.name for p in run.iterdir()) == []
+    outside = tmp_path / "precious.log"
+    outside.write_text("keep")
+    (run / "train.log").symlink_to(outside)
+    for resume, overwrite in ((False, False), (False, True), (True, False)):
+        with pytest.raises(FileExistsError, match=r"holds symbolic links where a run writes its files \(train\.log\)"):
+            claim_run_dir(run, resume=resume, overwrite=overwrite)
+    assert outside.read_text() == "keep"

@@ -120,19 +120,19 @@ def main() -> None:
         raise SystemExit(f"No checkpoint at {checkpoint}: is {args.run} a run folder of recipes/train.py?")
     if args.out.resolve() == args.run.resolve():
         raise SystemExit("OUT must differ from RUN: an export goes into a folder of its own.")
+    runs = [name for name in RUN_FILES if (args.out / name).exists()]
+    if runs:  # an export inside a run folder would shadow the run's own checkpoint (load_pretrained)
+        raise SystemExit(f"{args.out} holds a training run ({', '.join(runs)}): export into a folder of its own.")
+    present = [name for name in EXPORT_FILES if (args.out / name).exists() or (args.out / name).is_symlink()]
+    if present and not args.overwrite:  # refused before the lock: a refusal leaves nothing in OUT
+        raise SystemExit(
+            f"{args.out} already holds an export ({', '.join(present)}): pick another OUT, or pass --overwrite."
+        )
     created = not args.out.exists()
     try:  # one writer per folder: another export or a training into OUT is refused with its pid
         lock = lock_run_dir(args.out)  # noqa: F841 - held until the process ends
     except RuntimeError as err:
         raise SystemExit(str(err)) from None
-    runs = [name for name in RUN_FILES if (args.out / name).exists()]
-    if runs:  # an export inside a run folder would shadow the run's own checkpoint (load_pretrained)
-        raise SystemExit(f"{args.out} holds a training run ({', '.join(runs)}): export into a folder of its own.")
-    present = [name for name in EXPORT_FILES if (args.out / name).exists() or (args.out / name).is_symlink()]
-    if present and not args.overwrite:
-        raise SystemExit(
-            f"{args.out} already holds an export ({', '.join(present)}): pick another OUT, or pass --overwrite."
-        )
     for name in present:  # the whole earlier export goes (its figures too); a symlink is removed, not followed
         (args.out / name).unlink()
     figures = [name for name in FIGURES if (args.run / name).is_file()]

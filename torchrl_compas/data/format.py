@@ -8,9 +8,10 @@ A dataset folder holds ``storage/`` (a ``LazyMemmapStorage``: one row per step) 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
+
+from torchrl_compas.io.files import write_text
 
 METADATA = "metadata.json"
 STORAGE = "storage"
@@ -19,7 +20,5 @@ FORMAT_VERSION = 1
 
 
 def write_metadata(path: Path, metadata: dict[str, Any]) -> None:
-    """Write ``path / metadata.json`` atomically (temporary file, then rename)."""
-    tmp = path / (METADATA + ".tmp")
-    tmp.write_text(json.dumps(metadata, indent=2))
-    os.replace(tmp, path / METADATA)
+    """Write ``path / metadata.json`` atomically (:func:`~torchrl_compas.io.files.write_text`)."""
+    write_text(path / METADATA, json.dumps(metadata, indent=2))

@@ -7,6 +7,8 @@ import fcntl
 import json
 import os
 import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -16,7 +18,7 @@ from torchrl_compas.baselines import CSWMWorldModel
 from torchrl_compas.data import collect_dataset, load_dataset
 from torchrl_compas.data.collect import collection_setup
 from torchrl_compas.data.integrity import file_sha256
-from torchrl_compas.io.checkpoint import LATEST, PREVIOUS, load_checkpoint, save_checkpoint
+from torchrl_compas.io.checkpoint import LATEST, PREVIOUS, load_checkpoint, non_finite, save_checkpoint
 from torchrl_compas.io.files import write_text
 from torchrl_compas.io.saved import CONFIG, WEIGHTS
 from torchrl_compas.modules import COMPASWorldModel
@@ -231,6 +233,22 @@ def lock_run_dir(run_dir: str | Path) -> IO[str]:
     return handle
 
 
+@contextmanager
+def undone_on_failure(folder: str | Path, *, created: bool) -> Iterator[None]:
+    """Run the block that writes into ``folder`` (whose lock :func:`lock_run_dir` holds); when it
+    fails (a refusal, a full disk, a kill by Ctrl-C) take the lock file away, and the folder too
+    when ``created`` (it did not exist before) and nothing else is in it, so a refused or failed
+    command leaves no trace."""
+    folder = Path(folder)
+    try:
+        yield
+    except BaseException:
+        (folder / LOCK).unlink(missing_ok=True)
+        if created and folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
+        raise
+
+
 def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete: bool = True) -> None:
     """Make sure a new run never lands silently on an old one.
 
@@ -253,6 +271,12 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete:
     run_dir = Path(run_dir)
     if resume and overwrite:
         raise ValueError("resume=true and overwrite=true contradict each other: pick one.")
+    links = [name for name in (*RUN_ARTIFACTS, "train.log") if (run_dir / name).is_symlink()]
+    if links:  # a run's files are its own: never written (or deleted) through a link planted among them
+        raise FileExistsError(
+            f"{str(run_dir)!r} holds symbolic links where a run writes its files ({', '.join(links)}): remove them, "
+            "or pick a new run_dir=..."
+        )
     exported = [name for name in (WEIGHTS, CONFIG, TRAINING) if (run_dir / name).exists()]
     if exported:  # never trained into, never deleted by overwrite=true
         raise FileExistsError(
@@ -353,14 +377,24 @@ def save_refitted_run(
     weights (heads refitted on a trained run, say): ``run_dir``'s config.yaml when it has one,
     and its checkpoint (``saved``, default read from ``run_dir``) without the optimiser,
     scheduler and RNG states (not a run to resume), with ``command`` appended to its commands.
-    Returns the checkpoint's path."""
+    Returns the checkpoint's path.
+
+    Raises:
+        ValueError: ``world_model`` holds NaN or inf weights (nothing is written).
+    """
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     saved = load_checkpoint(run_dir / LATEST) if saved is None else saved
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if (run_dir / "config.yaml").is_file():
-        shutil.copy2(run_dir / "config.yaml", out_dir / "config.yaml")
     state = {k: v for k, v in saved.items() if k not in ("optimizer", "scheduler", "rng")}
     state["model"] = world_model.state_dict()
+    bad = non_finite(state["model"])
+    if bad:
+        raise ValueError(
+            f"The refitted model holds non-finite weights ({', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}): "
+            f"{str(out_dir)!r} is not written. Refit with a smaller learning rate."
+        )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if (run_dir / "config.yaml").is_file():
+        write_text(out_dir / "config.yaml", (run_dir / "config.yaml").read_text())
     if command is not None:
         earlier = saved.get("command", [])  # training's is one string, a refit's a list of them
         state["command"] = [earlier, command] if isinstance(earlier, str) else [*earlier, command]
