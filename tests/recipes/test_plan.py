@@ -217,6 +217,10 @@ def test_plan_recipe_never_writes_among_a_runs_files_nor_over_an_earlier_report(
     run = tmp_path / "run"
     run.mkdir()
     (run / "checkpoint.pt").write_bytes(b"")
+    with pytest.raises(SystemExit, match="--init-std must be a finite number > 0; got inf"):
+        plan.main(["push", "--run", str(run), "--init-std", "inf"])
+    with pytest.raises(SystemExit, match=r"--goal-steps must be >= 1; got \[0\]"):
+        plan.main(["goals", "--run", str(run), "--goal-steps", "0"])
     with pytest.raises(SystemExit, match=r"--out .*run holds a run or an exported model \(checkpoint\.pt\)"):
         plan.main(["goals", "--run", str(run), "--out", str(run)])
     (run / "plans").mkdir()
