@@ -188,6 +188,7 @@ def test_load_run_refuses_eval_frames_changed_after_collection(tmp_path):
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
+        ({"episodes": 2}, r"episodes 2 \(the config wants 3\)"),  # a train split edited to fewer episodes
         ({"image_size": 32}, r"image_size 32 \(the config wants 20\)"),
         ({"policy": "expert"}, r"policy 'expert' \(the config wants 'random'\)"),
         ({"env_kwargs": {"action_repeat": 4}}, r"env_kwargs \{'action_repeat': 4\} \(the config wants \{\}\)"),
