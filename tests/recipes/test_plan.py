@@ -76,7 +76,7 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
     cmd = [sys.executable, str(PLAN), "push", "--preset", "tiny", "--episodes", "2", "--steps", "3",
            "--planners", "mppi", "cem", "random", "parked", "scripted", "--dynamics", "tokens", "slots",
            "--candidates", "8", "--action-repeat", "2", "--out", str(tmp_path)]  # fmt: skip
-    env = {**os.environ, "MUJOCO_GL": "egl"}
+    env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}  # one thread: beside other jobs, two crawl
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
     assert res.returncode == 0, res.stderr[-3000:]
     table = (tmp_path / "plan.md").read_text()

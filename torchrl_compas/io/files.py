@@ -52,9 +52,7 @@ def atomic_output(path: str | Path, *, need_bytes: int | None = None) -> Iterato
     rename it onto ``path``. On an error (a full disk, a kill, a bug in the writer) the temporary
     file is removed and ``path`` keeps what it held.
 
-    Example:
-        >>> with atomic_output(folder / "figure.png") as tmp:  # doctest: +SKIP
-        ...     image.save(tmp, format="PNG")
+    Example: ``with atomic_output(folder / "figure.png") as tmp: image.save(tmp, format="PNG")``.
 
     Args:
         path: the file to write; its folder is created.
