@@ -31,7 +31,15 @@ from torchrl_compas.metrics.diagnostics import collapse_warnings
 from torchrl_compas.pretrained import CARD, CONFIG, WEIGHTS, from_checkpoint, save_pretrained
 from torchrl_compas.report import markdown_table
 from torchrl_compas.report.evaluation import read_metrics
-from torchrl_compas.training.runs import LOCK, RUN_ARTIFACTS, TRAINING, load_run, lock_run_dir, model_name
+from torchrl_compas.training.runs import (
+    LOCK,
+    RUN_ARTIFACTS,
+    TRAINING,
+    load_run,
+    lock_run_dir,
+    model_name,
+    undone_on_failure,
+)
 
 FIGURES = ("slot_masks.png", "rollout.png", "rollout.gif")
 EXPORT_FILES = (WEIGHTS, CONFIG, CARD, TRAINING, "config.yaml", *FIGURES)
@@ -136,15 +144,13 @@ def main() -> None:
     for name in present:  # the whole earlier export goes (its figures too); a symlink is removed, not followed
         (args.out / name).unlink()
     figures = [name for name in FIGURES if (args.run / name).is_file()]
-    try:
-        paths = _write_export(args, checkpoint, figures)
-    except BaseException:  # a full disk, a kill, a bad checkpoint: no half export is left behind
-        for name in EXPORT_FILES:
-            (args.out / name).unlink(missing_ok=True)
-        (args.out / LOCK).unlink(missing_ok=True)
-        if created and not any(args.out.iterdir()):
-            args.out.rmdir()
-        raise
+    with undone_on_failure(args.out, created=created):  # then the lock and a folder made here go too
+        try:
+            paths = _write_export(args, checkpoint, figures)
+        except BaseException:  # a full disk, a kill, a bad checkpoint: no half export is left behind
+            for name in EXPORT_FILES:
+                (args.out / name).unlink(missing_ok=True)
+            raise
     (args.out / LOCK).unlink(missing_ok=True)  # the export is whole: no lock file left among its files
     print(f"exported {args.run} to {args.out}: {', '.join(p.name for p in paths.values())} ({CARD} is the model card)")
 
