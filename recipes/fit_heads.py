@@ -39,7 +39,6 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_compas.data import COMPASDataset, load_dataset
-from torchrl_compas.io.checkpoint import non_finite
 from torchrl_compas.io.files import write_text
 from torchrl_compas.io.saved import CONFIG, WEIGHTS
 from torchrl_compas.pretrained import build
@@ -55,6 +54,7 @@ from torchrl_compas.training.heads import (
 from torchrl_compas.training.runs import (
     RUN_ARTIFACTS,
     TRAINING,
+    check_refit_finite,
     claim_run_dir,
     load_trained,
     lock_run_dir,
@@ -234,17 +234,14 @@ def main() -> None:
             report["extra_eval_after"] = measure(extra)
         report["wall_s"] = time.perf_counter() - t0
 
-        bad = non_finite(world_model.state_dict())
-        if bad:  # before anything of an earlier run in --out is deleted
-            raise SystemExit(f"The refitted model holds non-finite weights ({', '.join(bad[:4])}): nothing is written. "
-                             "Refit with a smaller --lr.")  # fmt: skip
+        try:  # before anything of an earlier run in --out is deleted
+            check_refit_finite(world_model, out)
+        except ValueError as err:
+            raise SystemExit(str(err)) from None
         if present:  # --overwrite: nothing of the old run stays beside the new one
             claim_run_dir(out, resume=False, overwrite=True)
             (out / HEADS_REPORT).unlink(missing_ok=True)
-        try:
-            save_refitted_run(args.run, out, world_model, saved=saved, command=" ".join(["python", *sys.argv]))
-        except ValueError as err:  # non-finite weights: nothing written
-            raise SystemExit(str(err)) from None
+        save_refitted_run(args.run, out, world_model, saved=saved, command=" ".join(["python", *sys.argv]))
         write_text(out / HEADS_REPORT, json.dumps(report, indent=2))
         for when in [w for w in ("before", "after", "extra_eval_before", "extra_eval_after") if w in report]:
             e = report[when]

@@ -238,3 +238,15 @@ def test_overwrite_removes_the_reports_later_recipes_added_and_links_are_refused
         with pytest.raises(FileExistsError, match=r"holds symbolic links where a run writes its files \(train\.log\)"):
             claim_run_dir(run, resume=resume, overwrite=overwrite)
     assert outside.read_text() == "keep"
+
+
+def test_a_refit_with_non_finite_weights_writes_nothing(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    save_checkpoint(run / LATEST, {"model": {}, "step": 7, "command": "python recipes/train.py"})
+    net = nn.Linear(2, 1)
+    with torch.no_grad():
+        net.bias.fill_(float("inf"))
+    with pytest.raises(ValueError, match=r"non-finite weights \(bias\): '.*out' is not written"):
+        save_refitted_run(run, tmp_path / "out", net)
+    assert not (tmp_path / "out").exists()

@@ -365,6 +365,21 @@ def checkpoint_identity(run_dir: str | Path) -> dict[str, Any]:
     return {"step": int(load_checkpoint(path)["step"]), "sha256": file_sha256(path)}
 
 
+def check_refit_finite(world_model, out_dir: str | Path) -> None:
+    """Refuse a refitted model with NaN or inf weights before anything is written to ``out_dir``
+    (or anything of an earlier run there deleted).
+
+    Raises:
+        ValueError: the first tensors that hold them are named.
+    """
+    bad = non_finite(world_model.state_dict())
+    if bad:
+        raise ValueError(
+            f"The refitted model holds non-finite weights ({', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}): "
+            f"{str(out_dir)!r} is not written. Refit with a smaller learning rate."
+        )
+
+
 def save_refitted_run(
     run_dir: str | Path,
     out_dir: str | Path,
@@ -384,14 +399,9 @@ def save_refitted_run(
     """
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     saved = load_checkpoint(run_dir / LATEST) if saved is None else saved
+    check_refit_finite(world_model, out_dir)
     state = {k: v for k, v in saved.items() if k not in ("optimizer", "scheduler", "rng")}
     state["model"] = world_model.state_dict()
-    bad = non_finite(state["model"])
-    if bad:
-        raise ValueError(
-            f"The refitted model holds non-finite weights ({', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}): "
-            f"{str(out_dir)!r} is not written. Refit with a smaller learning rate."
-        )
     out_dir.mkdir(parents=True, exist_ok=True)
     if (run_dir / "config.yaml").is_file():
         write_text(out_dir / "config.yaml", (run_dir / "config.yaml").read_text())
