@@ -120,38 +120,39 @@ def _build(build: Build, description: dict[str, Any], *, source: str) -> nn.Modu
         raise ValueError(f"{source}: its description's 'model_config' does not build a model: {err}") from err
 
 
-def check_state(state: dict[str, Any], model: nn.Module, *, source: str) -> None:
-    """Refuse a state dict whose tensors differ from ``model``'s in dtype or shape (``load_state_dict``
-    would cast an int32 tensor into float weights without a word)."""
+def _check_tensors(found, model: nn.Module, *, source: str, described: str, mismatch: str) -> None:
+    """Refuse the first of ``found`` (``(name, dtype, shape)`` triples) whose dtype or shape differs
+    from ``model``'s state dict (``load_state_dict`` would cast an int32 tensor into float weights
+    without a word). ``described`` says where the model comes from, ``mismatch`` what to do."""
     expected = model.state_dict()
-    for name, tensor in state.items():
+    for name, dtype, shape in found:
         want = expected.get(name)
-        if want is None or not torch.is_tensor(tensor):
+        if want is None:
             continue  # strict loading names unexpected or missing tensors
-        if tensor.dtype != want.dtype or tensor.shape != want.shape:
+        if dtype != want.dtype or list(shape) != list(want.shape):
             raise ValueError(
-                f"{source}: tensor {name!r} is {tensor.dtype} {list(tensor.shape)}, but the model its description "
-                f"builds has {want.dtype} {list(want.shape)}: the weights and the description do not belong together."
+                f"{source}: tensor {name!r} is {dtype} {list(shape)}, but the model {described} has {want.dtype} "
+                f"{list(want.shape)}: {mismatch}"
             )
+
+
+def check_state(state: dict[str, Any], model: nn.Module, *, source: str) -> None:
+    """Refuse a state dict whose tensors differ from ``model``'s in dtype or shape."""
+    found = [(name, t.dtype, t.shape) for name, t in state.items() if torch.is_tensor(t)]
+    _check_tensors(found, model, source=source, described="its description builds",
+                   mismatch="the weights and the description do not belong together.")  # fmt: skip
 
 
 def check_weights_file(path: Path, model: nn.Module) -> None:
     """Refuse a ``model.safetensors`` whose tensors differ from ``model``'s state dict in dtype or
-    shape, read from the file's header before any weight is loaded (``load_state_dict`` would cast
-    an int32 tensor into float weights without a word)."""
-    expected = model.state_dict()
+    shape, read from the file's header before any weight is loaded."""
     with safe_open(str(path), "pt") as f:
-        for name in f.keys():
-            if name not in expected:
-                continue  # strict loading names unexpected or missing tensors
-            piece, want = f.get_slice(name), expected[name]
-            dtype = _SAFETENSORS_DTYPES.get(piece.get_dtype(), piece.get_dtype())
-            if dtype != want.dtype or list(piece.get_shape()) != list(want.shape):
-                raise ValueError(
-                    f"{str(path)!r}: tensor {name!r} is {dtype} {list(piece.get_shape())}, but the model its "
-                    f"{CONFIG} describes has {want.dtype} {list(want.shape)}: the weights and the config do not belong "
-                    "together. Export the model again."
-                )
+        pieces = {name: f.get_slice(name) for name in f.keys()}
+        found = [
+            (name, _SAFETENSORS_DTYPES.get(p.get_dtype(), p.get_dtype()), p.get_shape()) for name, p in pieces.items()
+        ]
+    _check_tensors(found, model, source=repr(str(path)), described=f"its {CONFIG} describes",
+                   mismatch="the weights and the config do not belong together. Export the model again.")  # fmt: skip
 
 
 _SAFETENSORS_DTYPES = {
