@@ -79,12 +79,21 @@ def test_an_export_that_does_not_hold_together_is_refused_naming_the_file_and_th
         ("action_size", 20.7, r"'action_size' must be a positive integer; got 20.7"),
         ("discrete", "no", r"'discrete' must be true \(one-hot actions\) or false"),
         ("keys", {"pixels": {"a": 1}}, r"'keys' must be an object of key names"),
+        ("has_slot_masks", "yes", r"'has_slot_masks' must be true or false; got 'yes'"),
+        (
+            "model_config",
+            {**good["model_config"], "bogus": 1},
+            r"its description's 'model_config' does not build .*bogus",
+        ),
     ):
         config.write_text(json.dumps({**good, field: value}))
         with pytest.raises(ValueError, match=r"config\.json'?: " + message):
             load_pretrained(tmp_path / "m")
     config.write_text(json.dumps({k: v for k, v in good.items() if k != "model_config"}))
     with pytest.raises(ValueError, match=r"config\.json'?: the description has no 'model_config'"):
+        load_pretrained(tmp_path / "m")
+    config.write_text("{")
+    with pytest.raises(ValueError, match=r"config\.json'? is not valid JSON"):
         load_pretrained(tmp_path / "m")
     config.write_text(json.dumps(good))
     # weights of another dtype are refused from the header, NaN weights after loading
@@ -147,20 +156,3 @@ def test_a_checkpoint_whose_tensors_disagree_with_its_description_is_refused_bef
     save_checkpoint(tmp_path / "h" / "checkpoint.pt", {"model": state, "world_model": huge})
     with pytest.raises(ValueError, match=r"\[1000000001, 32\]: the weights and the description do not belong"):
         load_pretrained(tmp_path / "h")
-
-
-def test_a_mistyped_or_unreadable_config_json_names_the_file(tmp_path):
-    wm = make_compas_world_model(COMPASConfig.tiny(), OneHot(6))
-    save_pretrained(wm, tmp_path / "m")
-    config = tmp_path / "m" / "config.json"
-    good = json.loads(config.read_text())
-    config.write_text(json.dumps({**good, "has_slot_masks": "yes"}))
-    with pytest.raises(ValueError, match=r"config\.json'?: 'has_slot_masks' must be true or false; got 'yes'"):
-        load_pretrained(tmp_path / "m")
-    bogus = {**good, "model_config": {**good["model_config"], "bogus": 1}}
-    config.write_text(json.dumps(bogus))
-    with pytest.raises(ValueError, match=r"config\.json'?: its description's 'model_config' does not build .*bogus"):
-        load_pretrained(tmp_path / "m")
-    config.write_text("{")
-    with pytest.raises(ValueError, match=r"config\.json'? is not valid JSON"):
-        load_pretrained(tmp_path / "m")
