@@ -40,7 +40,6 @@ from tensordict import TensorDict
 
 from torchrl_compas.data import COMPASDataset, load_dataset
 from torchrl_compas.io.files import write_text
-from torchrl_compas.io.saved import CONFIG, WEIGHTS
 from torchrl_compas.pretrained import build
 from torchrl_compas.training.config import check_split, dataset_path
 from torchrl_compas.training.heads import (
@@ -53,9 +52,9 @@ from torchrl_compas.training.heads import (
 )
 from torchrl_compas.training.runs import (
     RUN_ARTIFACTS,
-    TRAINING,
     check_refit_finite,
     claim_run_dir,
+    exported_files,
     load_trained,
     lock_run_dir,
     save_refitted_run,
@@ -143,7 +142,7 @@ def main() -> None:
     out = args.out or args.run.with_name(args.run.name + "-heads")
     if out.resolve() == args.run.resolve():
         raise SystemExit("--out must differ from RUN: the trained run is kept as it is.")
-    exported = [name for name in (WEIGHTS, CONFIG, TRAINING) if (out / name).exists()]
+    exported = exported_files(out)
     if exported:  # an export is never a run folder, --overwrite or not
         raise SystemExit(f"--out {out} holds an exported model ({', '.join(exported)}), not a run: pick another --out.")
     created = not out.exists()

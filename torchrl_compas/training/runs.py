@@ -119,6 +119,12 @@ def is_export(path: str | Path) -> bool:
     return path.is_dir() and (path / WEIGHTS).is_file() and (path / CONFIG).is_file() and not (path / LATEST).exists()
 
 
+def exported_files(folder: str | Path) -> list[str]:
+    """The files of an export (:data:`WEIGHTS`, :data:`CONFIG`, :data:`TRAINING`) that ``folder``
+    holds: a folder with any of them is never a run folder."""
+    return [name for name in (WEIGHTS, CONFIG, TRAINING) if (Path(folder) / name).exists()]
+
+
 def export_training(path: str | Path) -> dict[str, Any]:
     """An exported folder's ``training.json``: ``{"config", "step", "train_seconds", "command"}``,
     with ``config`` the plain dict of its checkpoint's (which env, image size and eval split the
@@ -277,7 +283,7 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool, delete:
             f"{str(run_dir)!r} holds symbolic links where a run writes its files ({', '.join(links)}): remove them, "
             "or pick a new run_dir=..."
         )
-    exported = [name for name in (WEIGHTS, CONFIG, TRAINING) if (run_dir / name).exists()]
+    exported = exported_files(run_dir)
     if exported:  # never trained into, never deleted by overwrite=true
         raise FileExistsError(
             f"{str(run_dir)!r} holds an exported model ({', '.join(exported)}), not a run: pick another run_dir=..."
@@ -327,7 +333,7 @@ def claim_report_folder(out: str | Path, outputs: tuple[str, ...], *, overwrite:
         FileExistsError: ``out`` holds a run or an export, or an earlier report without ``overwrite``.
     """
     out = Path(out)
-    owned = [name for name in (LATEST, PREVIOUS, "config.yaml", WEIGHTS, CONFIG, TRAINING) if (out / name).exists()]
+    owned = [name for name in (LATEST, PREVIOUS, "config.yaml") if (out / name).exists()] + exported_files(out)
     if owned:
         raise FileExistsError(
             f"--out {out} holds a run or an exported model ({', '.join(owned)}): reports never land among its files. "
