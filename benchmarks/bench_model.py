@@ -1,13 +1,21 @@
 """Speed and FLOPs of the COMPAS model on CPU (paper Pong config by default).
 
-    python benchmarks/bench_model.py                 # all three measurements
-    python benchmarks/bench_model.py --skip-uncached # without the slow no-cache reference
+    python benchmarks/bench_model.py                       # every measurement
+    python benchmarks/bench_model.py --skip-uncached       # without the slow no-cache reference
+    python benchmarks/bench_model.py --predict-batches 16  # prediction at batch 16 only
 
-(a) training samples/s at batch 32 (loss forward + backward + Adam step), fp32 and bf16 autocast;
-(b) one-step prediction frames/s at batch 16 (generate the next tokens, re-encode them into slots),
-    with the key/value cache (eager, and with the decode step through torch.compile's C++
-    wrapper) and without it (the prefix recomputed at every position);
-(c) training FLOPs per sample (``torch.utils.flop_counter``: matmuls and convolutions).
+(a) training samples/s at batch 32 (loss forward + backward + Adam step), fp32 and bf16 autocast,
+    with the achieved GFLOP/s beside this machine's fp32 ceiling (a large fp32 matmul timed in
+    the same run) and their ratio;
+(b) token prediction frames/s at each ``--predict-batches`` (16, 64, 256: evaluation ranks the
+    pool in batches, planners predict their candidates at once) and horizon (1 step: next
+    tokens re-encoded into slots; 10 steps: ``world_model.rollout``), eager with the key/value
+    cache and with the decode step through torch.compile's C++ wrapper; at the first batch also
+    without the cache (the prefix recomputed at every position);
+(c) the decode loop's limit: time per generated token per layer against the dispatch floor
+    (the kernels a token's layer launches, counted by the profiler, times the cost of launching
+    one tiny kernel);
+(d) training FLOPs per sample (``torch.utils.flop_counter``: matmuls and convolutions).
 
 Medians over repeated runs; the table is printed and saved as JSON. Not a test: run it on a quiet
 machine (the JSON records the load average).
@@ -25,6 +33,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
+from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 from torchrl.data import OneHot
 
@@ -82,51 +91,109 @@ def bench_training(cfg, batch: int, bf16: bool, reps: int, compile_model: bool) 
     return {"batch": batch, "median_s": med, "samples_per_s": batch / med, "times_s": times}
 
 
-def bench_prediction(cfg, batch: int, reps: int, uncached_reps: int, compile_step: bool = True) -> dict:
-    """One-step prediction (next tokens + re-encoded slots) with the cache (eager, and with the
-    compiled decode step) and without it, on the same model and inputs; the runs are interleaved
-    so that machine noise hits all of them."""
+def bench_prediction(
+    cfg, batch: int, horizon: int, reps: int, uncached_reps: int = 0, compile_step: bool = True
+) -> dict:
+    """Token prediction ``horizon`` steps ahead at ``batch`` (``world_model.rollout``: tokens
+    generated, re-encoded into slots, the next step from those), with the key/value cache eager
+    and with the compiled decode step, and (``uncached_reps > 0``) without the cache, on the same
+    model and inputs. The runs are interleaved so that machine noise hits all of them; frames/s
+    counts every predicted frame (``batch * horizon`` a call)."""
     torch.manual_seed(0)
     wm = make_compas_world_model(cfg, OneHot(6)).eval()
-    td = wm.encode(make_batch(cfg, batch).select("pixels", "action"))
-    step_td = td.select("slots", "action")
+    start = wm.encode(make_batch(cfg, batch).select("pixels")).select("slots")
+    actions = torch.eye(6)[torch.randint(0, 6, (batch, horizon))]
 
     def predict(use_cache: bool, compiled: bool = False):
         wm.transition.use_cache = use_cache
         wm.transition.compile = compiled
-        with torch.no_grad():
-            return wm(step_td.copy())
+        return wm.rollout(start.copy(), actions)
 
     predict(True)  # warm-up
+    compile_s = None
     if compile_step:
         t0 = time.perf_counter()
         predict(True, True)  # compiles
         compile_s = time.perf_counter() - t0
-    cached, compiled, uncached = [], [], []
+    runs: dict[str, list[float]] = {"cached": [], "compiled": [], "uncached": []}
     for r in range(max(reps, uncached_reps)):
         if r < reps:
-            cached.extend(timed(lambda: predict(True), warmup=0, reps=1))
+            runs["cached"].extend(timed(lambda: predict(True), warmup=0, reps=1))
             if compile_step:
-                compiled.extend(timed(lambda: predict(True, True), warmup=0, reps=1))
+                runs["compiled"].extend(timed(lambda: predict(True, True), warmup=0, reps=1))
         if r < uncached_reps:
-            uncached.extend(timed(lambda: predict(False), warmup=0, reps=1))
-    out = {"cached": {"batch": batch, "median_s": statistics.median(cached), "times_s": cached}}
-    out["cached"]["frames_per_s"] = batch / out["cached"]["median_s"]
-    if compiled:
-        med = statistics.median(compiled)
-        out["compiled"] = {"batch": batch, "median_s": med, "times_s": compiled, "frames_per_s": batch / med}
+            runs["uncached"].extend(timed(lambda: predict(False), warmup=0, reps=1))
+    out: dict = {"batch": batch, "horizon": horizon}
+    for name, times in runs.items():
+        if times:
+            med = statistics.median(times)
+            out[name] = {"median_s": med, "times_s": times, "frames_per_s": batch * horizon / med}
+    reference = predict(True)["tokens"]
+    if compile_step:
         out["compiled"]["first_call_s"] = compile_s
-        tokens = predict(True, True)["next", "tokens"]
-        out["compiled"]["equals_eager_cache"] = bool(tokens.equal(predict(True)["next", "tokens"]))
-    if uncached:
-        out["uncached"] = {"batch": batch, "median_s": statistics.median(uncached), "times_s": uncached}
-        out["uncached"]["frames_per_s"] = batch / out["uncached"]["median_s"]
+        out["compiled"]["equals_eager_cache"] = bool(predict(True, True)["tokens"].equal(reference))
+    if uncached_reps:
         out["cache_speedup"] = out["uncached"]["median_s"] / out["cached"]["median_s"]
-        if compiled:
-            out["compiled_cache_speedup"] = out["uncached"]["median_s"] / out["compiled"]["median_s"]
-        same = predict(True)["next", "tokens"].equal(predict(False)["next", "tokens"])
-        out["cached_equals_uncached"] = bool(same)
+        out["cached_equals_uncached"] = bool(predict(False)["tokens"].equal(reference))
     return out
+
+
+def matmul_ceiling(n: int = 2048, reps: int = 7) -> dict:
+    """This machine's practical fp32 ceiling at the current thread count: GFLOP/s of an
+    ``[n, n] @ [n, n]`` matmul (``2 n^3`` FLOPs), the median of ``reps``."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    times = timed(lambda: torch.mm(a, b), warmup=2, reps=reps)
+    med = statistics.median(times)
+    return {"n": n, "median_s": med, "gflop_per_s": 2 * n**3 / med / 1e9, "times_s": times}
+
+
+class _CountOps(TorchDispatchMode):
+    """Counts the ATen kernels that reach dispatch (after autograd and composite decompositions)."""
+
+    def __init__(self):
+        super().__init__()
+        self.count = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        self.count += 1
+        return func(*args, **(kwargs or {}))
+
+
+def decode_limit(cfg, batch: int, reps: int) -> dict:
+    """The eager cached decode loop against its dispatch floor at ``batch``: seconds per generated
+    token per layer (one frame's ``generate``, divided by tokens x layers), the kernels a token's
+    layer launches, and those kernels times the median cost of one tiny kernel (``torch.add`` of
+    two ``[batch, width]`` tensors into a preallocated output)."""
+    torch.manual_seed(0)
+    wm = make_compas_world_model(cfg, OneHot(6)).eval()
+    slots = wm.encode(make_batch(cfg, batch).select("pixels"))["slots"]
+    action = torch.eye(6)[torch.randint(0, 6, (batch,))]
+    transformer = wm.transformer
+    tokens, layers = transformer.transformer.num_tokens, len(transformer.transformer.blocks)
+
+    def generate():
+        with torch.no_grad():
+            return transformer.generate(slots, action, use_cache=True)
+
+    med = statistics.median(timed(generate, warmup=1, reps=reps))
+    with _CountOps() as counter:
+        generate()
+    x, y = torch.randn(batch, cfg.transformer.width), torch.empty(batch, cfg.transformer.width)
+    n = 2000
+    per_kernel = statistics.median(timed(lambda: [torch.add(x, x, out=y) for _ in range(n)], warmup=1, reps=5)) / n
+    per_token_layer = med / (tokens * layers)
+    kernels = counter.count / (tokens * layers)
+    return {
+        "batch": batch,
+        "generate_s": med,
+        "tokens": tokens,
+        "layers": layers,
+        "s_per_token_layer": per_token_layer,
+        "kernels_per_token_layer": kernels,
+        "s_per_tiny_kernel": per_kernel,
+        "floor_s_per_token_layer": kernels * per_kernel,
+        "over_floor": per_token_layer / (kernels * per_kernel),
+    }
 
 
 class _GlobalOnly:
@@ -157,12 +224,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--preset", choices=sorted(PRESETS), default="paper_pong")
     parser.add_argument("--train-batch", type=int, default=32)
-    parser.add_argument("--predict-batch", type=int, default=16)
+    parser.add_argument("--predict-batches", type=int, nargs="+", default=[16, 64, 256])
+    parser.add_argument("--horizons", type=int, nargs="+", default=[1, 10], help="prediction steps ahead")
     parser.add_argument("--reps", type=int, default=7, help="timed repetitions per training figure")
-    parser.add_argument("--predict-reps", type=int, default=7)
-    parser.add_argument("--uncached-reps", type=int, default=3)
+    parser.add_argument("--predict-reps", type=int, default=5)
+    parser.add_argument("--uncached-reps", type=int, default=3, help="at the first batch and horizon only")
     parser.add_argument("--skip-uncached", action="store_true")
     parser.add_argument("--skip-compiled-step", action="store_true", help="do not time the torch.compile'd decode step")
+    parser.add_argument(
+        "--skip-bf16", action="store_true", help="no bf16 training (emulated, slow, on CPUs without bf16 units)"
+    )
     parser.add_argument("--compile", action="store_true", help="also time torch.compile'd training")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "bench_model.json")
     args = parser.parse_args()
@@ -176,69 +247,46 @@ def main() -> None:
         "load_average_before": os.getloadavg(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
-    results["train_fp32"] = bench_training(cfg, args.train_batch, False, args.reps, False)
-    results["train_bf16"] = bench_training(cfg, args.train_batch, True, args.reps, False)
-    if args.compile:
-        results["train_bf16_compiled"] = bench_training(cfg, args.train_batch, True, args.reps, True)
-    pred = bench_prediction(
-        cfg,
-        args.predict_batch,
-        args.predict_reps,
-        0 if args.skip_uncached else args.uncached_reps,
-        compile_step=not args.skip_compiled_step,
-    )
-    results["predict_cached"] = pred["cached"]
-    if "compiled" in pred:
-        results["predict_cached_compiled"] = pred["compiled"]
-    if not args.skip_uncached:
-        results["predict_uncached"] = pred["uncached"]
-        results["cache_speedup"] = pred["cache_speedup"]
-        results["cached_equals_uncached"] = pred["cached_equals_uncached"]
-        if "compiled" in pred:
-            results["compiled_cache_speedup"] = pred["compiled_cache_speedup"]
+    results["matmul_ceiling"] = matmul_ceiling()
+    ceiling = results["matmul_ceiling"]["gflop_per_s"]
     results["train_gflop_per_sample"] = training_flops_per_sample(cfg) / 1e9
+    rows = [("fp32 ceiling (2048^3 matmul)", f"{ceiling:.1f} GFLOP/s", "")]
+    trainings = [("train_fp32", "training fp32", False, False)]
+    if not args.skip_bf16:
+        trainings.append(("train_bf16", "training bf16 autocast", True, False))
+    if args.compile:
+        trainings.append(("train_fp32_compiled", "training fp32 + compile", False, True))
+    for key, label, bf16, compiled in trainings:
+        r = results[key] = bench_training(cfg, args.train_batch, bf16, args.reps, compiled)
+        r["gflop_per_s"] = r["samples_per_s"] * results["train_gflop_per_sample"]
+        r["of_ceiling"] = r["gflop_per_s"] / ceiling
+        note = f"batch {args.train_batch}; {r['gflop_per_s']:.1f} GFLOP/s = {r['of_ceiling']:.0%} of the ceiling"
+        rows.append((label, f"{r['samples_per_s']:.1f} samples/s", note))
+    results["predict"] = []
+    for i, batch in enumerate(args.predict_batches):
+        for j, horizon in enumerate(args.horizons):
+            uncached = args.uncached_reps if (i, j) == (0, 0) and not args.skip_uncached else 0
+            r = bench_prediction(cfg, batch, horizon, args.predict_reps, uncached, not args.skip_compiled_step)
+            results["predict"].append(r)
+            where = f"batch {batch}, {horizon} step{'s' if horizon > 1 else ''}"
+            rows.append((f"prediction, {where}", f"{r['cached']['frames_per_s']:.1f} frames/s", "KV cache"))
+            if "compiled" in r:
+                same = "same tokens" if r["compiled"]["equals_eager_cache"] else "TOKENS DIFFER"
+                note = f"{same}; first call {r['compiled']['first_call_s']:.0f} s"
+                rows.append(("  ... compiled decode step", f"{r['compiled']['frames_per_s']:.1f} frames/s", note))
+            if "uncached" in r:
+                same = "same tokens" if r["cached_equals_uncached"] else "TOKENS DIFFER"
+                note = f"cache speed-up {r['cache_speedup']:.1f}x, {same}"
+                rows.append(("  ... no cache", f"{r['uncached']['frames_per_s']:.2f} frames/s", note))
+    for batch in args.predict_batches:
+        d = decode_limit(cfg, batch, args.predict_reps)
+        results.setdefault("decode_limit", []).append(d)
+        note = (f"{d['kernels_per_token_layer']:.0f} kernels x {d['s_per_tiny_kernel'] * 1e6:.1f} us = "
+                f"{d['floor_s_per_token_layer'] * 1e6:.0f} us floor ({d['over_floor']:.1f}x)")  # fmt: skip
+        rows.append((f"decode, batch {batch}", f"{d['s_per_token_layer'] * 1e6:.0f} us/token/layer", note))
+    rows.append(("training FLOPs", f"{results['train_gflop_per_sample']:.2f} GFLOP/sample", "fwd + bwd"))
     results["load_average_after"] = os.getloadavg()
 
-    rows = [
-        ("training fp32", f"{results['train_fp32']['samples_per_s']:.1f} samples/s", f"batch {args.train_batch}"),
-        (
-            "training bf16 autocast",
-            f"{results['train_bf16']['samples_per_s']:.1f} samples/s",
-            f"batch {args.train_batch}",
-        ),
-    ]
-    if args.compile:
-        rows.append(("training bf16 + compile", f"{results['train_bf16_compiled']['samples_per_s']:.1f} samples/s", ""))
-    rows.append(
-        (
-            "1-step prediction, cache",
-            f"{results['predict_cached']['frames_per_s']:.1f} frames/s",
-            f"batch {args.predict_batch}",
-        )
-    )
-    if "predict_cached_compiled" in results:
-        c = results["predict_cached_compiled"]
-        same = "same tokens" if c["equals_eager_cache"] else "TOKENS DIFFER"
-        rows.append(
-            (
-                "1-step prediction, cache + compile",
-                f"{c['frames_per_s']:.1f} frames/s",
-                f"{same}; first call {c['first_call_s']:.0f} s",
-            )
-        )
-    if not args.skip_uncached:
-        rows.append(
-            (
-                "1-step prediction, no cache",
-                f"{results['predict_uncached']['frames_per_s']:.2f} frames/s",
-                f"batch {args.predict_batch}",
-            )
-        )
-        same = "same tokens" if results["cached_equals_uncached"] else "TOKENS DIFFER"
-        rows.append(("cache speed-up", f"{results['cache_speedup']:.1f}x", same))
-        if "compiled_cache_speedup" in results:
-            rows.append(("cache + compile speed-up", f"{results['compiled_cache_speedup']:.1f}x", "vs eager, no cache"))
-    rows.append(("training FLOPs", f"{results['train_gflop_per_sample']:.2f} GFLOP/sample", "fwd + bwd"))
     width = max(len(r[0]) for r in rows)
     print(f"COMPAS {args.preset} on CPU ({results['threads']} threads, torch {results['torch']})")
     for name, value, note in rows:

@@ -5,11 +5,12 @@ TriFinger's public simulation API, never the env's private attributes."""
 from __future__ import annotations
 
 import re
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from tests import preloaded
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted((ROOT / "experiments").rglob("*.py"))
@@ -19,7 +20,7 @@ PRIVATE = re.compile(r"\._(mujoco|targets_from_action|reward|render|obs|cube_qpo
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=IDS)
 def test_help_prints_the_usage(script):
-    out = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, timeout=120)
+    out = preloaded.run([sys.executable, str(script), "--help"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("usage:"), out.stdout[:200]
 

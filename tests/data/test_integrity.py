@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 from tensordict import TensorDict
 
+from tests import preloaded
 from torchrl_compas.data import CorruptDataset, collect_dataset, load_dataset, split_path, split_seed
 from torchrl_compas.data.integrity import check_storage, expected_files
 
@@ -98,15 +98,15 @@ def test_one_name_per_split_and_the_collect_recipe_writes_it(tmp_path):
         split_seed("test")
     cmd = [sys.executable, str(ROOT / "recipes" / "collect.py"), "--env", "shapes", "--split", "eval", "--root",
            str(tmp_path), "--image-size", "20", "--episodes", "2", "--steps", "5", "--workers", "1"]  # fmt: skip
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    res = preloaded.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     path = split_path(tmp_path, "shapes", "eval", image_size=20, episodes=2, steps=5, seed=1)
     assert path == tmp_path / "shapes-20px" / "eval-2x5-seed1"
     assert load_dataset(path).metadata["seed"] == 1
-    ok = subprocess.run([*cmd, "--verify"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    ok = preloaded.run([*cmd, "--verify"], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert ok.returncode == 0 and "checksums match" in ok.stderr, ok.stderr[-2000:]
     with open(path / "storage" / "step.memmap", "r+b") as f:
         f.seek(8)
         f.write(b"\x07")
-    bad = subprocess.run([*cmd, "--verify"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    bad = preloaded.run([*cmd, "--verify"], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert bad.returncode != 0 and "differ from their checksums" in bad.stderr

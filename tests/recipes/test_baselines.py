@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import subprocess
 import sys
 
 import pytest
 import torch
 
+from tests import preloaded
 from tests.recipes.test_train import ROOT, _args, _final_params, _run
 from torchrl_compas.training.runs import checkpoint_identity
 
@@ -24,7 +24,7 @@ def _cswm(tmp, run, preset="cswm", *extra):
 
 def _script(name, *args):
     cmd = [sys.executable, str(ROOT / "recipes" / name), *map(str, args)]
-    return subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    return preloaded.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300)
 
 
 @pytest.mark.slow

@@ -11,6 +11,7 @@ import pytest
 import torch
 from torchrl.data import OneHot
 
+from tests import preloaded
 from tests.recipes.test_train import _args, _run
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.data import collect_dataset, split_path
@@ -25,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def _fit(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, str(ROOT / "recipes" / "fit_heads.py"), *args]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    return preloaded.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
 
 
 def test_fit_heads_on_rollouts_with_a_fresh_larger_slot_head_improves_the_rollouts_and_keeps_the_rest(tmp_path):
@@ -62,7 +63,7 @@ def test_fit_heads_on_rollouts_with_a_fresh_larger_slot_head_improves_the_rollou
     assert json.loads((out / "heads.json").read_text())["fitted_episodes"] == 4
     # an exported run refits like the run itself, into a run folder of its own
     export = tmp_path / "export"
-    exported = subprocess.run([sys.executable, str(ROOT / "recipes" / "export.py"), str(run), str(export)],
+    exported = preloaded.run([sys.executable, str(ROOT / "recipes" / "export.py"), str(run), str(export)],
                               capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
     assert exported.returncode == 0, exported.stderr[-3000:]
     refit = _fit(str(export), "--steps", "1", "--batch-size", "4", "--out", str(tmp_path / "from-export"))

@@ -6,11 +6,12 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from tests import preloaded
 
 ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "paper_tables.py"
@@ -83,7 +84,7 @@ def test_the_recipe_trains_evaluates_skips_and_rewrites_its_tables(tmp_path):
     args = [sys.executable, str(RECIPE), "--env", "pong", "--scale", "tiny", "--seeds", "0", "--models", "compas",
             "cswm", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out"),
             "--data-root", str(tmp_path / "data")]  # fmt: skip
-    first = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    first = preloaded.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
     assert first.returncode == 0, first.stderr[-3000:]
     out = tmp_path / "out" / "pong"
     for model in ("compas", "cswm"):
@@ -93,19 +94,19 @@ def test_the_recipe_trains_evaluates_skips_and_rewrites_its_tables(tmp_path):
         assert paper["protocol"]["pool_size"] == 30 and paper["protocol"]["ties"] == "optimistic"
         assert sorted(honest["model"]) == ["1", "10", "5"] and honest["checkpoint"]["step"] > 0
     table = (out / "table.md").read_text()
-    again = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    again = preloaded.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
     assert again.stdout.count("trained, skipped") == 2 and "evaluated" not in again.stdout
     assert (out / "table.md").read_text() == table
     saved = json.loads((out / "cswm-seed0" / "metrics-paper.json").read_text())  # as if other data: evaluated again
     saved["data"]["checksums"] = {"pixels.memmap": "0" * 64}
     (out / "cswm-seed0" / "metrics-paper.json").write_text(json.dumps(saved))
-    third = subprocess.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+    third = preloaded.run(args, capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
     assert third.returncode == 0, third.stderr[-3000:]
     assert third.stdout.count("evaluated") == 1 and "cswm-seed0: evaluated (paper)" in third.stdout
     assert (out / "table.md").read_text() == table
     (out / "table.md").unlink()
-    only = subprocess.run([*args[:4], "--tables-only", "--models", "compas", "cswm", "--out", str(tmp_path / "out")],
+    only = preloaded.run([*args[:4], "--tables-only", "--models", "compas", "cswm", "--out", str(tmp_path / "out")],
                           capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)  # fmt: skip
     assert only.returncode == 0, only.stderr[-3000:]
     assert (out / "table.md").read_text() == table

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import pytest
 import torch
 from PIL import Image
 
+from tests import preloaded
 from torchrl_compas.cli import plan as plan_cli
 from torchrl_compas.planning import ReturnCEMPlanner, ReturnMPPIPlanner
 from torchrl_compas.planning import factory as planner_factory
@@ -77,7 +77,7 @@ def test_plan_recipe_controls_trifinger_push(tmp_path):
            "--planners", "mppi", "cem", "random", "parked", "scripted", "--dynamics", "tokens", "slots",
            "--candidates", "8", "--action-repeat", "2", "--out", str(tmp_path)]  # fmt: skip
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}  # one thread: beside other jobs, two crawl
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
+    res = preloaded.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
     assert res.returncode == 0, res.stderr[-3000:]
     table = (tmp_path / "plan.md").read_text()
     for row in ("| mppi (tokens dynamics) |", "| cem (slots dynamics) |", "| random |", "| scripted expert"):
@@ -150,7 +150,7 @@ def test_plan_recipe_one_finger_searches_fingertip_0_only(tmp_path, monkeypatch)
 def test_plan_recipe_reaches_shapes_goals_and_reports_the_optimum(tmp_path):
     cmd = [sys.executable, str(PLAN), "goals", "--preset", "tiny", "--episodes", "2", "--goal-steps", "1", "2",
            "--beam", "2", "--horizon", "1", "--gif", "--out", str(tmp_path)]  # fmt: skip
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300, env=dict(os.environ))
+    res = preloaded.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=300, env=dict(os.environ))
     assert res.returncode == 0, res.stderr[-3000:]
     saved = json.loads((tmp_path / "plan.json").read_text())
     assert saved["config"]["env"] == "shapes" and saved["config"]["task"] == "goals"

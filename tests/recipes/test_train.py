@@ -21,6 +21,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
+from tests import preloaded
 from torchrl_compas import COMPASWorldModel
 from torchrl_compas.data.integrity import file_sha256
 from torchrl_compas.io.checkpoint import non_finite
@@ -61,7 +62,7 @@ def _args(tmp: Path, run: str, *extra: str) -> list[str]:
 def _run(args: list[str], launcher: list[str] | None = None) -> subprocess.CompletedProcess:
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
     cmd = (launcher or [sys.executable]) + [str(TRAIN), *args]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    return preloaded.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
 
 
 def _final_params(run_dir: Path) -> dict[str, torch.Tensor]:
@@ -104,13 +105,13 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     assert saved["world_model"]["action_size"] == 20 and saved["world_model"]["discrete"]
     assert saved["command"].startswith("python recipes/train.py env=shapes model=tiny")
     out = tmp_path / "export"
-    exported = subprocess.run([sys.executable, str(ROOT / "recipes" / "export.py"), str(run), str(out)],
+    exported = preloaded.run([sys.executable, str(ROOT / "recipes" / "export.py"), str(run), str(out)],
                               capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
     assert exported.returncode == 0, exported.stderr[-3000:]
     # the export goes back into the recipes like its run: the same numbers on the eval split its
     # training.json names, its report under evaluations/ (the export's files stay as exported)
     evaluate = [sys.executable, str(ROOT / "recipes" / "evaluate.py"), str(out), "--horizons", "1", "3"]
-    evaluated = subprocess.run(evaluate, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    evaluated = preloaded.run(evaluate, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert evaluated.returncode == 0, evaluated.stderr[-3000:]
     again = json.loads(next((out / "evaluations").glob("*/metrics.json")).read_text())
     trained = json.loads((run / "metrics.json").read_text())
@@ -134,12 +135,12 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     export = [sys.executable, str(ROOT / "recipes" / "export.py")]
     weights = (out / "model.safetensors").read_bytes()
     for target, message in ((run, "OUT must differ from RUN"), (out, "already holds an export")):
-        refused = subprocess.run([*export, str(run), str(target)], capture_output=True, text=True, cwd=ROOT)
+        refused = preloaded.run([*export, str(run), str(target)], capture_output=True, text=True, cwd=ROOT)
         assert refused.returncode != 0 and message in refused.stderr, refused.stderr[-2000:]
     other = tmp_path / "other-run"
     other.mkdir()
     shutil.copy2(run / "checkpoint.pt", other / "checkpoint.pt")
-    refused = subprocess.run([*export, str(run), str(other)], capture_output=True, text=True, cwd=ROOT)
+    refused = preloaded.run([*export, str(run), str(other)], capture_output=True, text=True, cwd=ROOT)
     assert refused.returncode != 0 and "holds a training run (checkpoint.pt)" in refused.stderr
     assert not (other / "config.json").exists() and (out / "model.safetensors").read_bytes() == weights
     outside = tmp_path / "precious.txt"
@@ -147,7 +148,7 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
     (out / "README.md").unlink()
     (out / "README.md").symlink_to(outside)
     (out / "rollout.gif").write_text("stale")
-    again = subprocess.run([*export, str(run), str(out), "--overwrite"], capture_output=True, text=True, cwd=ROOT)
+    again = preloaded.run([*export, str(run), str(out), "--overwrite"], capture_output=True, text=True, cwd=ROOT)
     assert again.returncode == 0, again.stderr[-3000:]
     assert outside.read_text() == "keep" and not (out / "README.md").is_symlink()
     gif = out / "rollout.gif"  # the old export's file is gone (the run has none, or the export copies its own)
@@ -159,7 +160,7 @@ def test_smoke_run_writes_a_run_folder(tmp_path):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
 
-    full = subprocess.run([*export, str(run), str(tmp_path / "full")], capture_output=True, text=True, cwd=ROOT,
+    full = preloaded.run([*export, str(run), str(tmp_path / "full")], capture_output=True, text=True, cwd=ROOT,
                           preexec_fn=full_disk)  # fmt: skip
     assert full.returncode != 0 and "Could not write" in full.stderr and "MB are free" in full.stderr, full.stderr
     assert not (tmp_path / "full").exists()
@@ -279,7 +280,7 @@ def test_the_collect_hint_works_as_printed(tmp_path):
         (hint,) = re.findall(r"Collect it with `([^`]+)`", res.stderr)
         cmd = shlex.split(hint)
         assert cmd[:2] == ["python", "recipes/collect.py"]
-        done = subprocess.run([sys.executable, *cmd[1:]], capture_output=True, text=True, cwd=ROOT, timeout=300)
+        done = preloaded.run([sys.executable, *cmd[1:]], capture_output=True, text=True, cwd=ROOT, timeout=300)
         assert done.returncode == 0, done.stderr[-2000:]
     res = _run(args)  # both splits are where train.py looks
     assert res.returncode == 0, res.stderr[-3000:]

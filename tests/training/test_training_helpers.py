@@ -2,7 +2,6 @@ from __future__ import annotations
 
 import importlib.util
 import random
-import subprocess
 import sys
 
 import numpy as np
@@ -10,6 +9,7 @@ import pytest
 import torch
 from torchrl.data import OneHot
 
+from tests import preloaded
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.io import checkpoint as ckpt
 from torchrl_compas.training.config import check_logger_backend
@@ -107,7 +107,7 @@ try:
 except OSError as err:
     print("ERROR", err)
 """
-    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    res = preloaded.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
     assert "ERROR Could not write the checkpoint" in res.stdout, res.stdout + res.stderr
     assert "needs about 0.4 MB" in res.stdout and "MB are free on that disk" in res.stdout
     assert ckpt.load_checkpoint(tmp_path / "c.pt")["step"] == 1
