@@ -1,11 +1,28 @@
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded, OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
+
+
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _WORKERS > 1:  # pytest -n N: the cores shared out, in this worker and in the commands it starts
+    _threads = max(1, (os.cpu_count() or 1) // _WORKERS)
+    torch.set_num_threads(_threads)
+    os.environ.setdefault("OMP_NUM_THREADS", str(_threads))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under ``pytest -n N`` the longest tests start first (the learning check, then the other
+    ``slow`` ones), so that no worker is left with a long test at the end; the order within each
+    group is kept."""
+    if _WORKERS > 1 or getattr(config.option, "numprocesses", None):
+        items.sort(key=lambda item: (item.path.name != "test_learning.py", item.get_closest_marker("slow") is None))
 
 
 @pytest.fixture(autouse=True)

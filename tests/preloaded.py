@@ -110,7 +110,8 @@ _zygote: subprocess.Popen | None = None
 def _server() -> subprocess.Popen:
     global _zygote
     if _zygote is None or _zygote.poll() is not None:
-        env = {**os.environ, "MUJOCO_GL": "egl"}
+        # without OMP_NUM_THREADS, so that torch's default thread count is a fresh interpreter's
+        env = {**{k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}, "MUJOCO_GL": "egl"}
         cmd = [sys.executable, "-c", _ZYGOTE, *_PRELOAD]
         _zygote = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
     return _zygote

@@ -44,6 +44,7 @@ from torchrl_compas.training.learning_check import train_small_compas, two_objec
 
 BF16 = os.environ.get("LEARNING_TEST_BF16", "0") == "1"  # fp32 unless asked: the same numbers on every CPU
 STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
+WARM = int(os.environ.get("LEARNING_TEST_WARM", "400"))  # dVAE warm-start steps
 SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the module docstring
 
 
@@ -51,7 +52,7 @@ SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the mo
 def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path, record_property):
     t0 = time.perf_counter()
     train, held_out = two_object_splits(tmp_path)
-    wm = train_small_compas(train, STEPS, seed=SEED, bf16=BF16)
+    wm = train_small_compas(train, STEPS, seed=SEED, warm=WARM, bf16=BF16)
     result = evaluate(wm, held_out, horizons=[1, 3], seed=0)  # every episode, pessimistic ties
     diag = diagnose(wm, held_out)
     elapsed = time.perf_counter() - t0

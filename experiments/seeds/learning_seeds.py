@@ -25,6 +25,8 @@ from torchrl_compas.training.learning_check import train_small_compas, two_objec
 
 STEPS = 850
 """The learning test's steps after the dVAE warm start (``LEARNING_TEST_STEPS`` there)."""
+WARM = 400
+"""The learning test's dVAE warm-start steps (``LEARNING_TEST_WARM`` there)."""
 
 
 def _value(text: str):
@@ -42,6 +44,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("seeds", type=int, nargs="+", help="the seeds to train, one after the other")
     parser.add_argument("--steps", type=int, default=STEPS, help="steps after the dVAE warm start")
+    parser.add_argument("--warm", type=int, default=WARM, help="dVAE warm-start steps")
     parser.add_argument("--slots", nargs="*", default=[], metavar="FIELD=VALUE", help="SlotEncoderConfig fields")
     parser.add_argument("--out", type=Path, default=None, help="write each seed's report and figures to OUT/seedS")
     args = parser.parse_args(argv)
@@ -51,12 +54,13 @@ def main(argv: list[str] | None = None) -> None:
     train, held = two_object_splits(Path(tempfile.mkdtemp()))
     for seed in args.seeds:
         t0 = time.perf_counter()
-        wm = train_small_compas(train, args.steps, seed=seed, slots=slots)
+        wm = train_small_compas(train, args.steps, seed=seed, warm=args.warm, slots=slots)
         result, diag = evaluate(wm, held, horizons=[1, 3], seed=0), diagnose(wm, held)
         binding = result.get("binding", {})
         line = {
             "seed": seed,
             "steps": args.steps,
+            "warm": args.warm,
             "slots": slots,
             "s": round(time.perf_counter() - t0, 1),
             "model": [round(result["model"][h]["hits_at_1"], 3) for h in (1, 3)],
