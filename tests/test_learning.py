@@ -25,7 +25,11 @@ With the former slot attention 850 steps were at the edge (K = 4: 3-step HITS@1 
 against copy 0.19 / 0.17 at seeds 0 and 1) and its slots bound the two objects in 71-99% of the
 frames; with this one every object has a slot of its own in every held-out start frame at every
 seed. About 390-450 s per seed at one thread beside another run. ``experiments/seeds/learning_seeds.py``
-reruns the protocol at any seeds and slot settings; ``LEARNING_TEST_SEED`` picks the seed here.
+reruns the protocol at any seeds and slot settings; ``LEARNING_TEST_SEED`` picks the seed here
+(``LEARNING_TEST_STEPS`` and ``LEARNING_TEST_WARM`` the schedule). Shorter schedules fail at some
+seed (``results/learning-test/seeds-farthest-k4-*.jsonl``): 650 steps after the 400-step warm start
+passed at seeds 0-3 (3-step HITS@1 0.52-0.62 against copy 0.16-0.19) and failed at seed 4 (0.21
+against 0.19); a 250-step warm start left seed 1 predicting empty frames (0.00) at 450 and 700.
 bf16 is opt-in (``LEARNING_TEST_BF16=1``): on a CPU without AVX512-BF16 or AMX oneDNN emulates it
 and the training steps run 13x slower (``native_bf16``), which made one CI run take 46 minutes.
 With the paper's settings where we differ (position std 0.02, no memory norm, no codebook term, no
