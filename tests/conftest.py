@@ -9,7 +9,6 @@ from torchrl.data import Bounded, OneHot
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 
-
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 if _WORKERS > 1:  # pytest -n N: the cores shared out, in this worker and in the commands it starts
     _threads = max(1, (os.cpu_count() or 1) // _WORKERS)
