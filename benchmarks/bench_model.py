@@ -250,7 +250,15 @@ def main() -> None:
     results["matmul_ceiling"] = matmul_ceiling()
     ceiling = results["matmul_ceiling"]["gflop_per_s"]
     results["train_gflop_per_sample"] = training_flops_per_sample(cfg) / 1e9
-    rows = [("fp32 ceiling (2048^3 matmul)", f"{ceiling:.1f} GFLOP/s", "")]
+
+    class _Rows(list):  # each row printed as soon as it is measured (a long run shows its progress)
+        def append(self, row):
+            super().append(row)
+            print(f"  {row[0]:<36}  {row[1]:>22}  {row[2]}", flush=True)
+
+    rows = _Rows()
+    print(f"COMPAS {args.preset} on CPU ({results['threads']} threads, torch {results['torch']})", flush=True)
+    rows.append(("fp32 ceiling (2048^3 matmul)", f"{ceiling:.1f} GFLOP/s", ""))
     trainings = [("train_fp32", "training fp32", False, False)]
     if not args.skip_bf16:
         trainings.append(("train_bf16", "training bf16 autocast", True, False))
@@ -287,10 +295,6 @@ def main() -> None:
     rows.append(("training FLOPs", f"{results['train_gflop_per_sample']:.2f} GFLOP/sample", "fwd + bwd"))
     results["load_average_after"] = os.getloadavg()
 
-    width = max(len(r[0]) for r in rows)
-    print(f"COMPAS {args.preset} on CPU ({results['threads']} threads, torch {results['torch']})")
-    for name, value, note in rows:
-        print(f"  {name:<{width}}  {value:>22}  {note}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2))
     print(f"saved {args.out}")
