@@ -251,14 +251,11 @@ def main() -> None:
     ceiling = results["matmul_ceiling"]["gflop_per_s"]
     results["train_gflop_per_sample"] = training_flops_per_sample(cfg) / 1e9
 
-    class _Rows(list):  # each row printed as soon as it is measured (a long run shows its progress)
-        def append(self, row):
-            super().append(row)
-            print(f"  {row[0]:<36}  {row[1]:>22}  {row[2]}", flush=True)
+    def row(name: str, value: str, note: str = "") -> None:  # printed as measured: a long run shows its progress
+        print(f"  {name:<36}  {value:>22}  {note}", flush=True)
 
-    rows = _Rows()
     print(f"COMPAS {args.preset} on CPU ({results['threads']} threads, torch {results['torch']})", flush=True)
-    rows.append(("fp32 ceiling (2048^3 matmul)", f"{ceiling:.1f} GFLOP/s", ""))
+    row("fp32 ceiling (2048^3 matmul)", f"{ceiling:.1f} GFLOP/s")
     trainings = [("train_fp32", "training fp32", False, False)]
     if not args.skip_bf16:
         trainings.append(("train_bf16", "training bf16 autocast", True, False))
@@ -269,7 +266,7 @@ def main() -> None:
         r["gflop_per_s"] = r["samples_per_s"] * results["train_gflop_per_sample"]
         r["of_ceiling"] = r["gflop_per_s"] / ceiling
         note = f"batch {args.train_batch}; {r['gflop_per_s']:.1f} GFLOP/s = {r['of_ceiling']:.0%} of the ceiling"
-        rows.append((label, f"{r['samples_per_s']:.1f} samples/s", note))
+        row(label, f"{r['samples_per_s']:.1f} samples/s", note)
     results["predict"] = []
     for i, batch in enumerate(args.predict_batches):
         for j, horizon in enumerate(args.horizons):
@@ -277,22 +274,22 @@ def main() -> None:
             r = bench_prediction(cfg, batch, horizon, args.predict_reps, uncached, not args.skip_compiled_step)
             results["predict"].append(r)
             where = f"batch {batch}, {horizon} step{'s' if horizon > 1 else ''}"
-            rows.append((f"prediction, {where}", f"{r['cached']['frames_per_s']:.1f} frames/s", "KV cache"))
+            row(f"prediction, {where}", f"{r['cached']['frames_per_s']:.1f} frames/s", "KV cache")
             if "compiled" in r:
                 same = "same tokens" if r["compiled"]["equals_eager_cache"] else "TOKENS DIFFER"
                 note = f"{same}; first call {r['compiled']['first_call_s']:.0f} s"
-                rows.append(("  ... compiled decode step", f"{r['compiled']['frames_per_s']:.1f} frames/s", note))
+                row("  ... compiled decode step", f"{r['compiled']['frames_per_s']:.1f} frames/s", note)
             if "uncached" in r:
                 same = "same tokens" if r["cached_equals_uncached"] else "TOKENS DIFFER"
                 note = f"cache speed-up {r['cache_speedup']:.1f}x, {same}"
-                rows.append(("  ... no cache", f"{r['uncached']['frames_per_s']:.2f} frames/s", note))
+                row("  ... no cache", f"{r['uncached']['frames_per_s']:.2f} frames/s", note)
     for batch in args.predict_batches:
         d = decode_limit(cfg, batch, args.predict_reps)
         results.setdefault("decode_limit", []).append(d)
         note = (f"{d['kernels_per_token_layer']:.0f} kernels x {d['s_per_tiny_kernel'] * 1e6:.1f} us = "
                 f"{d['floor_s_per_token_layer'] * 1e6:.0f} us floor ({d['over_floor']:.1f}x)")  # fmt: skip
-        rows.append((f"decode, batch {batch}", f"{d['s_per_token_layer'] * 1e6:.0f} us/token/layer", note))
-    rows.append(("training FLOPs", f"{results['train_gflop_per_sample']:.2f} GFLOP/sample", "fwd + bwd"))
+        row(f"decode, batch {batch}", f"{d['s_per_token_layer'] * 1e6:.0f} us/token/layer", note)
+    row("training FLOPs", f"{results['train_gflop_per_sample']:.2f} GFLOP/sample", "fwd + bwd")
     results["load_average_after"] = os.getloadavg()
 
     args.out.parent.mkdir(parents=True, exist_ok=True)

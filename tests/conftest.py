@@ -20,7 +20,7 @@ def pytest_collection_modifyitems(config, items):
     """Under ``pytest -n N`` the longest tests start first (the learning check, then the other
     ``slow`` ones), so that no worker is left with a long test at the end; the order within each
     group is kept."""
-    if _WORKERS > 1 or getattr(config.option, "numprocesses", None):
+    if _WORKERS > 1:
         items.sort(key=lambda item: (item.path.name != "test_learning.py", item.get_closest_marker("slow") is None))
 
 

@@ -44,11 +44,12 @@ import pytest
 
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import diagnose
+from torchrl_compas.training import learning_check
 from torchrl_compas.training.learning_check import train_small_compas, two_object_splits
 
 BF16 = os.environ.get("LEARNING_TEST_BF16", "0") == "1"  # fp32 unless asked: the same numbers on every CPU
-STEPS = int(os.environ.get("LEARNING_TEST_STEPS", "850"))  # after the dVAE warm start
-WARM = int(os.environ.get("LEARNING_TEST_WARM", "400"))  # dVAE warm-start steps
+STEPS = int(os.environ.get("LEARNING_TEST_STEPS", learning_check.STEPS))  # after the dVAE warm start
+WARM = int(os.environ.get("LEARNING_TEST_WARM", learning_check.WARM))  # dVAE warm-start steps
 SEED = int(os.environ.get("LEARNING_TEST_SEED", "0"))  # other seeds: see the module docstring
 
 

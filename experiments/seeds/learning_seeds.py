@@ -21,12 +21,7 @@ from pathlib import Path
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import diagnose
 from torchrl_compas.report import write_evaluation
-from torchrl_compas.training.learning_check import train_small_compas, two_object_splits
-
-STEPS = 850
-"""The learning test's steps after the dVAE warm start (``LEARNING_TEST_STEPS`` there)."""
-WARM = 400
-"""The learning test's dVAE warm-start steps (``LEARNING_TEST_WARM`` there)."""
+from torchrl_compas.training.learning_check import STEPS, WARM, train_small_compas, two_object_splits
 
 
 def _value(text: str):

@@ -4,7 +4,7 @@ CPU main job's recipe in miniature. ``tests/test_learning.py`` asserts it beats 
 settings.
 
     train, held_out = two_object_splits(Path("/tmp/learning"))   # collected once, about a minute
-    world_model = train_small_compas(train, 850, seed=0)          # 6-8 minutes at one thread
+    world_model = train_small_compas(train, STEPS, seed=0)        # 6-8 minutes at one thread
 """
 
 from __future__ import annotations
@@ -23,6 +23,12 @@ from torchrl_compas.objectives import COMPASLoss
 from torchrl_compas.training.helpers import action_spec_of, make_optimizer
 from torchrl_compas.training.loop import train_step
 from torchrl_compas.training.schedules import cosine_tau, linear_fade
+
+STEPS = 850
+"""The check's steps after the dVAE warm start: shorter schedules fail at some seed (650 at seed 4
+of 0-4, ``results/learning-test/``)."""
+WARM = 400
+"""The check's dVAE warm-start steps: with 250, seed 1 predicts empty frames."""
 
 SLOTS = {"num_slots": 4, "fixed_keys": True, "key_position": 0.0, "init": "farthest"}
 """The main job's slot attention: fixed keys of the token ids, farthest-point starting slots, K = 4
@@ -46,7 +52,7 @@ def train_small_compas(
     steps: int,
     *,
     seed: int = 0,
-    warm: int = 400,
+    warm: int = WARM,
     lr: float = 5e-4,
     slots: dict[str, Any] | None = None,
     bf16: bool = False,
