@@ -251,8 +251,14 @@ def main() -> None:
     ceiling = results["matmul_ceiling"]["gflop_per_s"]
     results["train_gflop_per_sample"] = training_flops_per_sample(cfg) / 1e9
 
-    def row(name: str, value: str, note: str = "") -> None:  # printed as measured: a long run shows its progress
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+
+    def row(name: str, value: str, note: str = "") -> None:
+        """Print a figure as it is measured and rewrite ``--out`` with everything so far: a long
+        run shows its progress, and one cut off keeps what it measured."""
         print(f"  {name:<36}  {value:>22}  {note}", flush=True)
+        results["load_average_after"] = os.getloadavg()
+        args.out.write_text(json.dumps(results, indent=2))
 
     print(f"COMPAS {args.preset} on CPU ({results['threads']} threads, torch {results['torch']})", flush=True)
     row("fp32 ceiling (2048^3 matmul)", f"{ceiling:.1f} GFLOP/s")
@@ -290,10 +296,6 @@ def main() -> None:
                 f"{d['floor_s_per_token_layer'] * 1e6:.0f} us floor ({d['over_floor']:.1f}x)")  # fmt: skip
         row(f"decode, batch {batch}", f"{d['s_per_token_layer'] * 1e6:.0f} us/token/layer", note)
     row("training FLOPs", f"{results['train_gflop_per_sample']:.2f} GFLOP/sample", "fwd + bwd")
-    results["load_average_after"] = os.getloadavg()
-
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2))
     print(f"saved {args.out}")
 
 

@@ -5,6 +5,7 @@ variants on TriFinger Push, TriFinger Stack or Atari Pong, one command per table
     python recipes/paper_tables.py --env push --models compas cswm --seeds 0
     python recipes/paper_tables.py --env pong --tables-only      # the tables again, from results/ alone
     python recipes/paper_tables.py --env stack --scale paper     # the paper's settings (a GPU; see README)
+    python recipes/paper_tables.py --env push --models compas --set optim.changed_tokens_weight=5 --variant w5
 
 For every model and seed it trains a run with ``recipes/train.py`` under RUNS/ENV/MODEL-seedS
 (``--runs``, default ``runs/paper-tables``): a finished run is skipped, an interrupted one resumed
@@ -14,7 +15,8 @@ steps: the honest one (every eval episode in the pool, pessimistic ties) and the
 OUT/ENV/ (``--out``, default ``results/paper-tables``): each run's ``metrics-honest.json`` and
 ``metrics-paper.json`` (with its checkpoint's step and hash, and its training minutes) and
 ``table.md``: mean ± std over seeds beside the paper's numbers. An evaluation is reused while its
-run's checkpoint is unchanged.
+run's checkpoint is unchanged. ``--set KEY=VALUE ... --variant NAME`` trains the same runs with
+extra ``recipes/train.py`` overrides as MODEL-NAME-seedS, tabled apart in ``table-NAME.md``.
 
 Scales (``--scale``): ``cpu`` fits this project's 2-core CPU (at most about 45 training minutes per
 run at one thread: 64 px frames, a few hundred train episodes, step counts set from measured speeds;
@@ -229,16 +231,18 @@ def _mean_std(values: list[float]) -> str:
     return f"{mean:.2f} ± {statistics.stdev(values):.2f}" if len(values) > 1 else f"{mean:.2f}"
 
 
-def table(env: str, out: Path, models: tuple[str, ...] = MODELS) -> str:
-    """``table.md`` of one env from the ``metrics-*.json`` under ``out`` alone."""
-    lines = [f"# {TITLES[env]}: ours beside the paper's", ""]
+def table(env: str, out: Path, models: tuple[str, ...] = MODELS, variant: str | None = None) -> str:
+    """``table.md`` of one env from the ``metrics-*.json`` under ``out`` alone; with ``variant``,
+    ``table-VARIANT.md`` from the runs ``MODEL-VARIANT-seedS`` (trained with ``--set``)."""
+    runs_of = f"-{variant}-seed" if variant else "-seed"
+    lines = [f"# {TITLES[env]}{f', variant {variant}' if variant else ''}: ours beside the paper's", ""]
     for name, protocol in PROTOCOLS.items():
         pool = "every eval episode" if protocol["pool_size"] is None else f"a pool of {protocol['pool_size']}"
         lines += [f"## {name} protocol: {pool}, {protocol['ties']} ties", ""]
         head = " | ".join(f"{h} step MRR | {h} step HITS@1" for h in HORIZONS)
         lines += [f"| model | seeds | {head} | FG-ARI | train min |", "|---" * (4 + 2 * len(HORIZONS)) + "|"]
         for model in models:
-            runs = [json.loads(p.read_text()) for p in sorted(out.glob(f"{model}-seed*/metrics-{name}.json"))]
+            runs = [json.loads(p.read_text()) for p in sorted(out.glob(f"{model}{runs_of}*/metrics-{name}.json"))]
             for who in ("model", "copy"):
                 if not runs:
                     continue
@@ -248,7 +252,8 @@ def table(env: str, out: Path, models: tuple[str, ...] = MODELS) -> str:
                         cells.append(_mean_std([float(r[who][str(h)][metric]) for r in runs]))
                 fg = [float(r["binding"]["fg_ari"]) for r in runs if "binding" in r] if who == "model" else []
                 minutes = [float(r["train_minutes"]) for r in runs if r.get("train_minutes")] if who == "model" else []
-                label = NAMES[model] if who == "model" else f"copy ({NAMES[model]}'s encoder)"
+                name_ = NAMES[model] + (f" ({variant})" if variant else "")
+                label = name_ if who == "model" else f"copy ({name_}'s encoder)"
                 row = [label, str(len(runs)), *cells, _mean_std(fg), _mean_std(minutes)]
                 lines.append("| " + " | ".join(row) + " |")
             if name == "paper":
@@ -273,21 +278,34 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("results/paper-tables"), help="where results and tables go")
     parser.add_argument("--data-root", type=Path, default=Path("data"), help="where the datasets are collected")
     parser.add_argument("--tables-only", action="store_true", help="write table.md from OUT alone, train nothing")
+    parser.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="train.py overrides on top of the scale's, for a --variant")  # fmt: skip
+    parser.add_argument("--variant", help="a variant's name: runs MODEL-VARIANT-seedS, table table-VARIANT.md")
     args = parser.parse_args(argv)
+    if bool(args.set) != bool(args.variant) and not (args.variant and args.tables_only):
+        parser.error("--set and --variant go together: --set KEY=VALUE ... --variant NAME (NAME names the runs).")
+    if args.variant is not None and (not args.variant.replace("_", "").isalnum() or "seed" in args.variant):
+        parser.error(f"--variant {args.variant!r}: use letters, digits and '_' only (and not 'seed'), e.g. w5.")
+    bad = [o for o in args.set if "=" not in o]
+    if bad:
+        parser.error(f"--set {' '.join(bad)}: each override is KEY=VALUE, e.g. optim.changed_tokens_weight=5.")
     out = args.out / args.env
+    tag = f"-{args.variant}" if args.variant else ""
     if not args.tables_only:
         for model in args.models:
             for seed in args.seeds:
-                run = args.runs / args.env / f"{model}-seed{seed}"
-                overrides = [*train_overrides(args.scale, args.env, model, seed), f"env.data_root={args.data_root}"]
+                run = args.runs / args.env / f"{model}{tag}-seed{seed}"
+                overrides = [*train_overrides(args.scale, args.env, model, seed), f"env.data_root={args.data_root}",
+                             *args.set]  # fmt: skip
                 train(run, overrides, print)
                 evaluate_run(run, out / run.name)
     elif not out.is_dir():
         raise SystemExit(f"--tables-only: no results at {out}; run without --tables-only first.")
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "table.md", table(args.env, out))
-    print((out / "table.md").read_text())
-    print(f"table: {out / 'table.md'}")
+    path = out / f"table{tag}.md"
+    write_text(path, table(args.env, out, variant=args.variant))
+    print(path.read_text())
+    print(f"table: {path}")
 
 
 if __name__ == "__main__":

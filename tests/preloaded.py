@@ -1,5 +1,5 @@
 """``subprocess.run`` for Python commands, forked from a process that has already imported torch,
-tensordict, torchrl, Hydra and this package.
+tensordict, torchrl, Hydra, matplotlib and this package.
 
 A recipe test runs ``python recipes/train.py ...`` as a user does: a process of its own, its exit
 status, its stdout and stderr. A fresh interpreter spends about 7 s of CPU importing torch,
@@ -28,17 +28,30 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-_PRELOAD = ["torch", "tensordict", "torchrl", "hydra", "omegaconf", "torchrl_compas", "torchrl_compas.cli.train"]
+_PRELOAD = [
+    "torch",
+    "tensordict",
+    "torchrl",
+    "hydra",
+    "omegaconf",
+    "torchrl_compas",
+    "torchrl_compas.cli.train",
+]
+"""What the zygote imports; then it imports the figures module and, through it, matplotlib's pyplot
+with the Agg backend."""
 
 # The zygote: imports, then serves one JSON request a line on stdin, answering one JSON line on
-# stdout. Only forked children return from serve(), and they leave through sys.exit (atexit
-# handlers, logging's flush and non-daemon threads as in any interpreter).
+# stdout. Forked children leave through leave(): non-daemon threads, atexit handlers (logging's
+# flush among them), sys.exit's status and message as in any interpreter, without the teardown.
 _ZYGOTE = r"""
-import importlib, json, os, runpy, signal, sys, time, traceback
+import atexit, importlib, json, os, runpy, signal, sys, threading, time, traceback
 
 for name in sys.argv[1:]:
     importlib.import_module(name)
 import torch
+from torchrl_compas.report import figures
+
+figures._plt()  # matplotlib with the Agg backend and pyplot: what every run that writes figures imports
 
 DEFAULT_THREADS = torch.get_num_threads()  # before OMP_NUM_THREADS is applied: a fresh interpreter's
 requests, replies = sys.stdin, sys.stdout
@@ -57,6 +70,32 @@ def child(req):
     threads = req["env"].get("OMP_NUM_THREADS", "")
     torch.set_num_threads(int(threads) if threads.isdigit() and int(threads) > 0 else DEFAULT_THREADS)
     argv = req["argv"]
+    leave(run_command(argv, req["cwd"]))
+
+
+# Exit as an interpreter's shutdown does what a command can observe (sys.exit's status and
+# message, non-daemon threads joined, atexit handlers run, streams flushed), then os._exit:
+# tearing down the preloaded modules took 2 s a command, a third of the recipe tests' time.
+def leave(code):
+    try:
+        if code is None:
+            code = 0
+        elif not isinstance(code, int):  # sys.exit("message"): printed first, as the interpreter does
+            print(code, file=sys.stderr)
+            code = 1
+        for thread in threading.enumerate():
+            if thread is not threading.main_thread() and not thread.daemon:
+                thread.join()
+        atexit._run_exitfuncs()
+        for stream in (sys.stdout, sys.stderr):
+            stream.flush()
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    os._exit(code)
+
+
+def run_command(argv, cwd):
     try:
         if argv[0] == "-c":
             sys.argv = ["-c", *argv[2:]]
@@ -64,7 +103,7 @@ def child(req):
             exec(compile(argv[1], "<string>", "exec"), {"__name__": "__main__"})
         elif argv[0] == "-m":
             sys.argv = [argv[1], *argv[2:]]
-            sys.path[0] = req["cwd"]
+            sys.path[0] = cwd
             runpy.run_module(argv[1], run_name="__main__", alter_sys=True)
         else:
             sys.argv = list(argv)

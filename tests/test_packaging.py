@@ -3,6 +3,7 @@ and the console scripts, and ``compas-train`` trains from a folder outside the r
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import subprocess
 import sys
@@ -26,10 +27,16 @@ def test_the_wheel_installs_commands_that_train_and_evaluate(tmp_path):
     assert built.returncode == 0, built.stderr[-3000:]
     (wheel,) = dist.glob("torchrl_compas-*.whl")
     env_dir = tmp_path / "venv"
-    venv.create(env_dir, with_pip=True)
     bin_dir = env_dir / ("Scripts" if os.name == "nt" else "bin")
-    installed = subprocess.run([str(bin_dir / "python"), "-m", "pip", "install", "-q", "--no-deps", "--no-index",
-                                str(wheel)], capture_output=True, text=True, timeout=600)  # fmt: skip
+    # without a pip of its own (ensurepip takes 5-8 s), this interpreter's pip installs into it
+    # (pip >= 22.3: --python); an older pip gets the venv's own
+    outer = tuple(int(part) for part in importlib.metadata.version("pip").split(".")[:2]) >= (22, 3)
+    venv.create(env_dir, with_pip=not outer)
+    pip = [sys.executable, "-m", "pip", "--python", str(bin_dir / "python")]
+    if not outer:
+        pip = [str(bin_dir / "python"), "-m", "pip"]
+    installed = subprocess.run([*pip, "install", "-q", "--no-deps", "--no-index", str(wheel)], capture_output=True,
+                               text=True, timeout=600)  # fmt: skip
     assert installed.returncode == 0, installed.stderr[-3000:]
     # the dependencies come from this interpreter's site-packages (a path file, so that nothing is
     # downloaded); the package itself only from the wheel

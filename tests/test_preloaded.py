@@ -47,6 +47,25 @@ def test_code_and_modules_and_errors(tmp_path):
     assert forked.returncode == fresh.returncode == 1 and forked.stderr == fresh.stderr == "refused: name the fix\n"
 
 
+_SHUTDOWN = """
+import atexit, logging, sys, threading, time
+logging.basicConfig(stream=sys.stderr, format="%(message)s")
+atexit.register(lambda: print("atexit ran", flush=True))
+threading.Thread(target=lambda: (time.sleep(0.3), print("thread joined"))).start()
+print("buffered, no flush", end="")
+logging.getLogger().warning("logged")
+sys.exit(sys.argv[1] if sys.argv[1] != "int" else 4)
+"""
+
+
+@pytest.mark.parametrize("how", ["message", "int"])
+def test_the_exit_joins_threads_runs_atexit_and_flushes_as_an_interpreter_does(how):
+    forked, fresh = _both([sys.executable, "-c", _SHUTDOWN, how])
+    assert (forked.returncode, forked.stdout, forked.stderr) == (fresh.returncode, fresh.stdout, fresh.stderr)
+    assert forked.stdout == "buffered, no flushthread joined\natexit ran\n"
+    assert forked.returncode == (1 if how == "message" else 4) and forked.stderr.startswith("logged\n")
+
+
 def test_a_timeout_kills_the_command_and_what_it_started():
     with pytest.raises(subprocess.TimeoutExpired):
         preloaded.run([sys.executable, "-c", "import time; time.sleep(60)"], capture_output=True, timeout=1)

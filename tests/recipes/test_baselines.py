@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from tests import preloaded
-from tests.recipes.test_train import ROOT, _args, _final_params, _run
+from tests.recipes.test_train import NO_REPORT, ROOT, _args, _final_params, _run
 from torchrl_compas.training.runs import checkpoint_identity
 
 pytest.importorskip("hydra")
@@ -41,9 +41,9 @@ def test_cswm_trains_resumes_and_reports(tmp_path):
     assert "### C-SWM on shapes" in res.stdout and "| C-SWM |" in res.stdout and "MSE" not in res.stdout
     assert (run / "metrics.json").exists() and (run / "slot_masks.png").exists() and not (run / "rollout.png").exists()
 
-    first = _run(_cswm(tmp_path, "resumed", "cswm", "optim.max_steps=3", const))
+    first = _run(_cswm(tmp_path, "resumed", "cswm", "optim.max_steps=3", const, NO_REPORT))  # only its weights are read
     assert first.returncode == 0, first.stderr[-3000:]
-    second = _run(_cswm(tmp_path, "resumed", "cswm", "resume=true", const))
+    second = _run(_cswm(tmp_path, "resumed", "cswm", "resume=true", const, NO_REPORT))
     assert second.returncode == 0, second.stderr[-3000:]
     a, b = _final_params(run), _final_params(tmp_path / "resumed")
     for k in a:  # parameters and BatchNorm statistics

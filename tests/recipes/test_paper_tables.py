@@ -78,6 +78,32 @@ def test_every_run_of_a_table_shares_its_data_and_evaluates_the_paper_horizons(p
     assert "model.appearance_hue=true" in pt.train_overrides("cpu", "push", "compas", 0)
 
 
+def test_a_variant_has_its_own_runs_and_table(pt, tmp_path):
+    for run, hits in (("compas-seed0", 0.5), ("compas-w5-seed0", 0.7), ("compas-w5-seed1", 0.9)):
+        (tmp_path / run).mkdir()
+        for name, pool, ties in (("honest", 200, "pessimistic"), ("paper", 30, "optimistic")):
+            (tmp_path / run / f"metrics-{name}.json").write_text(json.dumps(_result(hits, 0.1, pool, ties)))
+    plain, w5 = pt.table("push", tmp_path, ("compas",)), pt.table("push", tmp_path, ("compas",), variant="w5")
+    assert "| COMPAS | 1 | 0.60 | 0.50 |" in plain and "(w5)" not in plain  # the variant stays out of table.md
+    assert "| COMPAS (w5) | 2 | 0.90 ± 0.14 | 0.80 ± 0.14 |" in w5 and "| copy (COMPAS (w5)'s encoder) | 2 |" in w5
+    assert w5.startswith("# TriFinger Push (Table 1), variant w5:")
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--set", "optim.lr=1"], "--set and --variant go together"),
+        (["--variant", "w5"], "--set and --variant go together"),
+        (["--set", "optim.lr", "--variant", "w5"], "each override is KEY=VALUE"),
+        (["--set", "optim.lr=1", "--variant", "w-5"], "letters, digits and '_' only"),
+    ],
+)
+def test_set_and_variant_are_checked_before_any_work(pt, tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit):
+        pt.main(["--env", "push", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), *argv])
+    assert message in capsys.readouterr().err and not (tmp_path / "runs").exists()
+
+
 @pytest.mark.slow
 def test_the_recipe_trains_evaluates_skips_and_rewrites_its_tables(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

@@ -59,6 +59,10 @@ def _args(tmp: Path, run: str, *extra: str) -> list[str]:
     ]
 
 
+NO_REPORT = "validation.final_eval=false"
+"""For runs a test reads only the checkpoints and logs of: no final evaluation and its figures (3 s a run)."""
+
+
 def _run(args: list[str], launcher: list[str] | None = None) -> subprocess.CompletedProcess:
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
     cmd = (launcher or [sys.executable]) + [str(TRAIN), *args]
@@ -172,7 +176,7 @@ def test_resume_gives_the_same_run(tmp_path):
     # length, so this test keeps the rates constant (a real interruption keeps the config)
     # Dead-code splits at every step of a 4-step dVAE warm start: the interruption falls among them.
     const = ("optim.lr_schedule=constant", "optim.dvae_warmup_steps=4", "optim.split_codes_every=1",
-             "optim.split_codes_min_error=0")  # fmt: skip
+             "optim.split_codes_min_error=0", NO_REPORT)  # fmt: skip
     straight = _run(_args(tmp_path, "straight", *const))
     assert straight.returncode == 0, straight.stderr[-3000:]
     splits = (tmp_path / "straight" / "logs" / "scalars" / "train" / "codes_split.csv").read_text().split()
@@ -206,12 +210,12 @@ def test_a_divergence_names_a_checkpoint_that_is_good(tmp_path):
 
 @pytest.mark.slow
 def test_a_new_run_never_lands_on_an_old_one(tmp_path):
-    assert _run(_args(tmp_path, "run", "optim.max_steps=4")).returncode == 0
+    assert _run(_args(tmp_path, "run", "optim.max_steps=4", NO_REPORT)).returncode == 0
     before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
-    again = _run(_args(tmp_path, "run", "optim.max_steps=3"))
+    again = _run(_args(tmp_path, "run", "optim.max_steps=3", NO_REPORT))
     assert again.returncode != 0 and "already holds a run" in again.stderr and "overwrite=true" in again.stderr
     assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before  # untouched
-    fresh = _run(_args(tmp_path, "run", "optim.max_steps=3", "overwrite=true"))
+    fresh = _run(_args(tmp_path, "run", "optim.max_steps=3", "overwrite=true", NO_REPORT))
     assert fresh.returncode == 0, fresh.stderr[-3000:]
     assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["step"] == 3
     steps = [
@@ -230,7 +234,7 @@ def test_a_new_run_never_lands_on_an_old_one(tmp_path):
 @pytest.mark.slow
 def test_resume_is_exact_or_refused(tmp_path):
     const = "optim.lr_schedule=constant"
-    assert _run(_args(tmp_path, "run", "optim.max_steps=5", const)).returncode == 0  # checkpoints at 3 and 5
+    assert _run(_args(tmp_path, "run", "optim.max_steps=5", const, NO_REPORT)).returncode == 0  # checkpoints at 3, 5
     for change, named in (
         ("optim.lr=0.01", "optim.lr"),
         ("seed=5", "seed 0 -> 5"),
@@ -241,7 +245,7 @@ def test_resume_is_exact_or_refused(tmp_path):
             change,
             res.stderr[-1500:],
         )
-    cosine = _run(_args(tmp_path, "run", "resume=true", "optim.max_steps=8"))
+    cosine = _run(_args(tmp_path, "run", "resume=true", "optim.max_steps=8", NO_REPORT))
     assert cosine.returncode != 0 and "optim.lr_schedule" in cosine.stderr
     # another env is refused before its data is collected; moved data (the same split) resumes
     res = _run(_args(tmp_path, "run", "resume=true", const, "env.train_episodes=3"))
@@ -249,13 +253,13 @@ def test_resume_is_exact_or_refused(tmp_path):
     assert not any(p.name.startswith("train-3x") for p in (tmp_path / "data").rglob("train-*"))
     shutil.copytree(tmp_path / "data", tmp_path / "moved")
     moved = [a if not a.startswith("env.data_root=") else f"env.data_root={tmp_path / 'moved'}"
-             for a in _args(tmp_path, "run", "resume=true", const, "optim.max_steps=5")]  # fmt: skip
+             for a in _args(tmp_path, "run", "resume=true", const, "optim.max_steps=5", NO_REPORT)]  # fmt: skip
     res = _run(moved)
     assert res.returncode == 0 and "done: 5 steps" in res.stdout, res.stderr[-1500:]
     # a kill after step 5 was logged but before its checkpoint: the step-3 checkpoint is the latest
     run = tmp_path / "run"
     (run / "checkpoint.prev.pt").replace(run / "checkpoint.pt")
-    res = _run(_args(tmp_path, "run", "resume=true", const, "env.workers=2"))  # how data is fetched may change
+    res = _run(_args(tmp_path, "run", "resume=true", const, "env.workers=2", NO_REPORT))  # data fetched otherwise
     assert res.returncode == 0, res.stderr[-3000:]
     steps = [int(line.split(",")[0]) for line in (run / "logs" / "scalars" / "train" / "loss.csv").read_text().split()]
     assert steps == [1, 2, 3, 4, 5, 6]  # steps 4 and 5 ran twice but are logged once
@@ -287,8 +291,8 @@ def test_the_collect_hint_works_as_printed(tmp_path):
 
 
 def test_checkpoint_from_another_config(tmp_path):
-    assert _run(_args(tmp_path, "run", "optim.max_steps=3")).returncode == 0
-    res = _run(_args(tmp_path, "run", "resume=true", "model.num_slots=4"))
+    assert _run(_args(tmp_path, "run", "optim.max_steps=3", NO_REPORT)).returncode == 0
+    res = _run(_args(tmp_path, "run", "resume=true", "model.num_slots=4", NO_REPORT))
     assert res.returncode != 0 and "comes from another config" in res.stderr
 
 

@@ -67,6 +67,17 @@ def _image(frame: torch.Tensor) -> Any:
     return x.clamp(0, 1).permute(1, 2, 0).numpy()
 
 
+def _margins(
+    fig: Any, *, left: float, right: float, top: float, bottom: float, wspace: float = 0.2, hspace: float = 0.2
+) -> None:
+    """Fixed margins in inches (``wspace`` / ``hspace``: gaps as fractions of a panel): a grid of
+    image panels laid out without ``tight_layout``'s or ``bbox_inches="tight"``'s extra draws of
+    every panel (a third of a report's time, for a layout its fixed size already knows)."""
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=left / width, right=1 - right / width, top=1 - top / height, bottom=bottom / height,
+                        wspace=wspace, hspace=hspace)  # fmt: skip
+
+
 def rollout_figure(
     real: torch.Tensor,
     predicted: torch.Tensor,
@@ -90,8 +101,9 @@ def rollout_figure(
     plt = _plt()
     t = real.shape[0]
     cols = t + (start is not None)
-    fig = plt.figure(figsize=(1.2 * cols + 0.6, 4.2))
-    grid = fig.add_gridspec(3, cols, height_ratios=[1, 1, 0.9], hspace=0.35)
+    fig = plt.figure(figsize=(1.2 * cols + 0.6, 4.2 + 0.3 * bool(title)))
+    _margins(fig, left=0.8, right=0.1, top=0.45 + 0.3 * bool(title), bottom=0.45, wspace=0.1, hspace=0.35)
+    grid = fig.add_gridspec(3, cols, height_ratios=[1, 1, 0.9])
     offset = 0
     if start is not None:
         ax = fig.add_subplot(grid[0, 0])
@@ -123,7 +135,7 @@ def rollout_figure(
     ax.set_xticks(steps)
     ax.legend(fontsize=8)
     if title:
-        fig.suptitle(title, fontsize=10)
+        fig.suptitle(title, fontsize=10, y=1 - 0.08 / fig.get_size_inches()[1], va="top")
     return fig
 
 
@@ -196,7 +208,9 @@ def slots_figure(
     aris = fg_ari(labels.cpu().long(), segments) if labels is not None else None
     steps = list(range(f)) if steps is None else list(steps)
     extra = 3 if labels is not None else 2
-    fig, axes = plt.subplots(f, k + extra, figsize=(1.3 * (k + extra), 1.45 * f + 0.5), squeeze=False)
+    heading = 0.3 if title or labels is not None else 0.0  # the suptitle's line
+    fig, axes = plt.subplots(f, k + extra, figsize=(1.3 * (k + extra), 1.45 * f + 0.5 + heading), squeeze=False)
+    _margins(fig, left=0.3, right=0.05, top=0.4 + heading, bottom=0.05, wspace=0.08, hspace=0.3)
     for r in range(f):
         image = torch.from_numpy(_image(frames[r]))  # [H, W, 3]
         panels: list[tuple] = [(image, "frame")]
@@ -223,8 +237,7 @@ def slots_figure(
     if aris is not None:
         title = f"{title}{': ' if title else ''}FG-ARI {float(aris.nanmean()):.2f} over these frames"
     if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+        fig.suptitle(title, fontsize=10, y=1 - 0.08 / fig.get_size_inches()[1], va="top")
     return fig
 
 
@@ -462,8 +475,9 @@ def time_to_quality_figure(runs: Sequence[Mapping[str, Any]], horizon: int, *, t
 
 
 def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
-    """Write ``fig`` as PNG (or the format of ``path``'s suffix) and close it. An ``.svg`` is
-    written under :data:`SVG_RC` without a date: the same figure gives the same bytes."""
+    """Write ``fig`` as PNG (or the format of ``path``'s suffix) and close it, as laid out (the
+    figures of this module set their own layout). An ``.svg`` is written under :data:`SVG_RC`
+    without a date: the same figure gives the same bytes."""
     plt = _plt()
     path = Path(path)
     kind = path.suffix.lower().lstrip(".") or "png"
@@ -471,9 +485,9 @@ def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
         with atomic_output(path) as tmp:
             if kind == "svg":
                 with plt.rc_context(SVG_RC):
-                    fig.savefig(tmp, format=kind, bbox_inches="tight", metadata={"Date": None})
+                    fig.savefig(tmp, format=kind, metadata={"Date": None})
             else:
-                fig.savefig(tmp, format=kind, dpi=dpi, bbox_inches="tight")
+                fig.savefig(tmp, format=kind, dpi=dpi)
     finally:
         plt.close(fig)
     return path
