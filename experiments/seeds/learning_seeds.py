@@ -8,6 +8,10 @@ diagnostics and the seconds. Slot-encoder fields can be changed to compare varia
     python experiments/seeds/learning_seeds.py 0 1 --slots num_slots=5 fixed_keys=false key_position=1.0 \
         init=gaussian --steps 1700
     python experiments/seeds/learning_seeds.py 0 --out OUT  # + each seed's report and figures in OUT/seed0
+
+Each line also has ``looks``: the model and copy HITS@1 and whether every criterion of the check
+held (``learning_check.criteria``) at each of ``learning_check.CHECKS`` and at the end, and
+``first_pass``, the first of those steps where all held (where the test stops).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from pathlib import Path
 from torchrl_compas.metrics import evaluate
 from torchrl_compas.metrics.diagnostics import diagnose
 from torchrl_compas.report import write_evaluation
-from torchrl_compas.training.learning_check import STEPS, WARM, train_small_compas, two_object_splits
+from torchrl_compas.training.learning_check import STEPS, WARM, criteria, train_small_compas, two_object_splits
 
 
 def _value(text: str):
@@ -49,7 +53,15 @@ def main(argv: list[str] | None = None) -> None:
     train, held = two_object_splits(Path(tempfile.mkdtemp()))
     for seed in args.seeds:
         t0 = time.perf_counter()
-        wm = train_small_compas(train, args.steps, seed=seed, warm=args.warm, slots=slots)
+        looks = []
+
+        def look(wm, step, looks=looks):
+            r, d = evaluate(wm, held, horizons=[1, 3], seed=0), diagnose(wm, held)
+            hits = {k: [round(r[k][h]["hits_at_1"], 3) for h in (1, 3)] for k in ("model", "copy")}
+            looks.append({"step": step, **hits, "passes": all(criteria(r, d).values())})
+            return False  # train on to the end: the curve, not the test's early stop
+
+        wm = train_small_compas(train, args.steps, seed=seed, warm=args.warm, slots=slots, until=look)
         result, diag = evaluate(wm, held, horizons=[1, 3], seed=0), diagnose(wm, held)
         binding = result.get("binding", {})
         line = {
@@ -61,6 +73,8 @@ def main(argv: list[str] | None = None) -> None:
             "model": [round(result["model"][h]["hits_at_1"], 3) for h in (1, 3)],
             "copy": [round(result["copy"][h]["hits_at_1"], 3) for h in (1, 3)],
             "binding": {k: round(binding[k], 3) for k in ("fg_ari", "mbo", "own_slot_share") if k in binding},
+            "looks": looks,
+            "first_pass": next((look["step"] for look in looks if look["passes"]), None),
             "diag": {
                 k: (round(v, 3) if isinstance(v, float) else v) for k, v in diag.items() if isinstance(v, (int, float))
             },
