@@ -3,6 +3,11 @@ beats the copy baseline at 3 steps under pessimistic ties on every held-out epis
 object in its own token and in a slot of its own, and has a decoder that depends on its slots
 (issue 11, point 5).
 
+The test looks at the model at ``learning_check.CHECKS`` (450 to 750 of the 850 steps) and at the
+end, and stops at the first look where every criterion holds (``learning_check.criteria``): the
+claim is that the 850-step schedule meets them by its end at the latest. Looking restores every
+random state, so the steps up to a stop are those of an unobserved run.
+
 Two objects, because with five the copy baseline is too strong for a few minutes' training: there
 (850 steps, 95 s on the 2-core machine) HITS@1 was 0.93 / 0.60 at 1 / 3 steps against copy's
 0.92 / 0.73; the main job beats copy at 5 and 10 steps with five (README, "Results"). The main
@@ -71,7 +76,7 @@ def test_small_compas_beats_the_copy_baseline_at_three_steps(tmp_path, record_pr
     summary = {h: (result["model"][h]["hits_at_1"], result["copy"][h]["hits_at_1"]) for h in (1, 3)}
     # the figures of every seed, passing or not (`pytest --junitxml=FILE` keeps them)
     record_property("seed", SEED)
-    record_property("steps", [look[0] for look in looks])
+    record_property("looks", [(look[0], [k for k, v in look[3].items() if not v]) for look in looks])
     record_property("hits_at_1_model_copy", summary)
     record_property("binding", result.get("binding"))
     record_property("seconds", round(elapsed, 1))

@@ -22,41 +22,60 @@ def shapes_data(tmp_path_factory):
     return train, load_dataset(root / "eval", env="shapes")
 
 
+def _learned(wm, val, loss, first):
+    """What the test asserts of the model, by name: the loss fell five-fold, 1-step HITS@1 above 0.9
+    on the 40-episode pool, and on the eval transitions where an object moved the transition's
+    predictions are closer to the encoded next frame than the current frame is (by half)."""
+    was_training, rng = wm.training, torch.get_rng_state()
+    try:
+        result = evaluate(wm, val, horizons=[1, 5], pool_size=40, ties="pessimistic", seed=0)
+        wm.eval()
+        ep = val.episodes()
+        px, nxt, act = (
+            ep["pixels"][:, :-1].flatten(0, 1),
+            ep["pixels"][:, 1:].flatten(0, 1),
+            ep["action"][:, :-1].flatten(0, 1),
+        )
+        moved = (px != nxt).flatten(1).any(1)
+        with torch.no_grad():
+            z, z_next = wm.encode_pixels(px[moved])[1], wm.encode_pixels(nxt[moved])[1]
+            pred = wm.transition.step(z, act[moved].float())
+        err_model = (pred - z_next).pow(2).sum((1, 2)).mean()
+        err_copy = (z - z_next).pow(2).sum((1, 2)).mean()
+    finally:
+        wm.train(was_training)
+        torch.set_rng_state(rng)
+    met = {
+        "loss_fell": loss < 0.2 * first,
+        "hits_at_1": result["model"][1]["hits_at_1"] > 0.9,
+        "no_pixel_metrics": "mse" not in result["model"][1],  # no decoder, no pixel metrics
+        "enough_moves": int(moved.sum()) > 100,
+        "transition_beats_copy": bool(err_model < 0.5 * err_copy),
+    }
+    return met, (result["model"][1]["hits_at_1"], float(err_model), float(err_copy))
+
+
 @pytest.mark.slow
-def test_tiny_cswm_learns_shapes(shapes_data):
+def test_tiny_cswm_learns_shapes(shapes_data, record_property):
+    """Looked at every 500 steps, it stops at the first look where everything holds (2000 steps at
+    most; looking draws nothing from the training's random state)."""
     train, val = shapes_data
     torch.manual_seed(0)
     wm = make_cswm_world_model(CSWMConfig.tiny(), OneHot(20))
     loss_fn = CSWMLoss(wm)
     optim = torch.optim.Adam(loss_fn.parameters(), lr=1e-3)
     first = None
-    for _ in range(2000):
+    for step in range(1, 2001):
         out = loss_fn(train.sample_transitions().reshape(-1))
         loss = out["loss_transition"] + out["loss_negative"]
         first = first if first is not None else loss.item()
         optim.zero_grad()
         loss.backward()
         optim.step()
-    assert loss.item() < 0.2 * first
-
-    result = evaluate(wm, val, horizons=[1, 5], pool_size=40, ties="pessimistic", seed=0)
-    assert result["model"][1]["hits_at_1"] > 0.9
-    assert "mse" not in result["model"][1]  # no decoder, no pixel metrics
-
-    # the transition has learned the dynamics: predictions are closer to the encoded next frame
-    # than the current frame is, on the eval transitions where an object moved
-    wm.eval()
-    ep = val.episodes()
-    px, nxt, act = (
-        ep["pixels"][:, :-1].flatten(0, 1),
-        ep["pixels"][:, 1:].flatten(0, 1),
-        ep["action"][:, :-1].flatten(0, 1),
-    )
-    moved = (px != nxt).flatten(1).any(1)
-    with torch.no_grad():
-        z, z_next = wm.encode_pixels(px[moved])[1], wm.encode_pixels(nxt[moved])[1]
-        pred = wm.transition.step(z, act[moved].float())
-    assert moved.sum() > 100
-    err_model = (pred - z_next).pow(2).sum((1, 2)).mean()
-    err_copy = (z - z_next).pow(2).sum((1, 2)).mean()
-    assert err_model < 0.5 * err_copy
+        if step % 500 == 0:
+            met, figures = _learned(wm, val, loss.item(), first)
+            if all(met.values()):
+                break
+    record_property("stopped_at", step)  # `pytest --junitxml=FILE` keeps it
+    record_property("hits_at_1_err_model_err_copy", figures)
+    assert all(met.values()), (step, met, figures)

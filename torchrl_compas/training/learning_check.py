@@ -35,7 +35,7 @@ WARM = 400
 
 CHECKS = (450, 550, 650, 750)
 """The whole-model steps (after the warm start) at which an ``until`` callback looks at the model
-before the last step: a run that already beats copy stops there (seed 0 passes at 550 of 850)."""
+before the last step: a run that already meets every criterion stops there."""
 
 SLOTS = {"num_slots": 4, "fixed_keys": True, "key_position": 0.0, "init": "farthest"}
 """The main job's slot attention: fixed keys of the token ids, farthest-point starting slots, K = 4
