@@ -15,21 +15,33 @@ Token accuracy is split by what the real frame shows in each token's cell (a cel
 object when at least a quarter of its pixels carry the object's label): background, every
 object of the split's ``object_names``, and the cells whose token changed since the start frame
 (where copying is wrong by definition). Prints one JSON object; ``--out`` also writes it.
+
+``--finetune STEPS [--input-mask P]`` first trains the decoder alone on the run's train split for
+STEPS more steps (its L_t and L_t+1 terms at the paper's weights, Adam at ``--lr``; the dVAE and
+the slot encoder frozen, as the slots then stay the ones measured), with share P of its
+teacher-forced inputs hidden: does a decoder that cannot lean on its prefix regenerate the frame
+better? ``--input-mask 0`` is the control (the same steps, plain teacher forcing).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import time
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
 from torchrl_compas import keys as K
+from torchrl_compas.data import load_dataset
 from torchrl_compas.metrics.evaluate import draw_starts
 from torchrl_compas.metrics.matching import slot_distance_matrix
 from torchrl_compas.metrics.ranking import hits_at_k, mean_reciprocal_rank
+from torchrl_compas.objectives import COMPASLoss
+from torchrl_compas.training.config import dataset_path
+from torchrl_compas.training.loop import train_step
 from torchrl_compas.training.runs import load_run
 
 
@@ -66,6 +78,33 @@ def rank(target: torch.Tensor, pred: torch.Tensor) -> dict:
     return {"hits_at_1": hits_at_k(d, 1, "pessimistic"), "mrr": mean_reciprocal_rank(d, "pessimistic")}
 
 
+def finetune_decoder(wm, cfg: dict, steps: int, input_mask: float, lr: float) -> float:
+    """Train ``wm``'s decoder alone for ``steps`` steps (see the module docstring); returns the
+    mean of its last 50 losses. Leaves ``wm`` in eval mode with input masking off."""
+    train = load_dataset(dataset_path(cfg, "train"), horizon=1, batch_size=int(cfg["optim"]["batch_size"]),
+                         env=cfg["env"]["name"])  # fmt: skip
+    net = wm.transformer.transformer
+    for prm in wm.parameters():
+        prm.requires_grad_(False)
+    for prm in net.parameters():
+        prm.requires_grad_(True)
+    net.cfg = dataclasses.replace(net.cfg, input_mask=input_mask)
+    loss_fn = COMPASLoss(wm, reconstruction_coef=0.0)  # the tokens' terms at the paper's 0.2 / 0.8
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=lr)
+    frozen = {k: v.clone() for k, v in wm.slot_encoder.state_dict().items()}  # its appearance keys too
+    wm.train()
+    wm.tokenizer.eval()
+    wm.slot_encoder.eval()
+    losses = []
+    for _ in range(steps):
+        _, loss = train_step(loss_fn, train.sample_transitions().reshape(-1), opt, grad_clip=1.0)
+        losses.append(float(loss.detach()))
+    wm.slot_encoder.load_state_dict(frozen)  # COMPASLoss updates appearance keys in training mode
+    net.cfg = dataclasses.replace(net.cfg, input_mask=0.0)
+    wm.eval()
+    return sum(losses[-50:]) / max(1, len(losses[-50:]))
+
+
 @torch.no_grad()
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -74,11 +113,23 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--batch", type=int, default=50, help="episodes per batch")
     p.add_argument("--starts-horizon", type=int, default=10, help="the eval's longest horizon (it draws the starts)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    p.add_argument("--finetune", type=int, default=0, help="decoder-only training steps first (0: none)")
+    p.add_argument("--input-mask", type=float, default=0.0, help="share of decoder inputs hidden while fine-tuning")
+    p.add_argument("--lr", type=float, default=2e-4, help="the fine-tuning's Adam learning rate")
+    p.add_argument("--seed", type=int, default=0, help="seeds the fine-tuning's batches and masks")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
-    wm, ds, _ = load_run(args.run)
+    wm, ds, cfg = load_run(args.run)
     if not wm.predicts_tokens:
         raise SystemExit(f"{args.run!r} does not predict tokens (a C-SWM run or a slot-space head): nothing to decode.")
+    finetune = None
+    if args.finetune > 0:
+        torch.manual_seed(args.seed)
+        t0 = time.perf_counter()
+        with torch.enable_grad():
+            last = finetune_decoder(wm, cfg, args.finetune, args.input_mask, args.lr)
+        finetune = {"steps": args.finetune, "input_mask": args.input_mask, "lr": args.lr, "seed": args.seed,
+                    "final_loss": last, "seconds": round(time.perf_counter() - t0, 1)}  # fmt: skip
     names = ds.object_names or {}
     horizons = sorted(set(args.horizons))
     h_max = horizons[-1]
@@ -110,7 +161,7 @@ def main(argv: list[str] | None = None) -> None:
                 slots[h]["pred"].append(pred_slots)
                 slots[h]["target"].append(slots_h)
                 slots[h]["copy"].append(slots0)
-    result = {"run": args.run, "pool": n, "ties": "pessimistic", "horizons": {}}
+    result = {"run": args.run, "finetune": finetune, "pool": n, "ties": "pessimistic", "horizons": {}}
     for h in [0, *horizons]:
         t = {k: torch.cat(v) for k, v in acc[h].items()}
         sl = {k: torch.cat(v) for k, v in slots[h].items()}
