@@ -7,7 +7,8 @@ The test looks at the model at ``learning_check.CHECKS`` (450 to 750 of the 850 
 end, and stops at the first look where every criterion holds (``learning_check.criteria``): the
 claim is that the 850-step schedule meets them by its end at the latest. Looking restores every
 random state, so the steps up to a stop are those of an unobserved run. Seed 0 stops at the first
-look, 450 steps: 3-step HITS@1 0.35 against copy 0.15 (at 850: 0.63 against 0.18; today's code,
+look, 450 steps: 3-step HITS@1 0.35 against copy 0.15 (at 850: 0.63 against 0.18). Seeds 1-4
+first pass at 550, 450, 450 and 450 and pass at every later look (today's code,
 ``results/learning-test/seeds-farthest-k4-850-looks.jsonl``; the table below is from 2026-12-20).
 
 Two objects, because with five the copy baseline is too strong for a few minutes' training: there

@@ -35,9 +35,9 @@ WARM = 400
 
 CHECKS = (450, 550, 650, 750)
 """The whole-model steps (after the warm start) at which an ``until`` callback looks at the model
-before the last step: a run that already meets every criterion stops there. Seed 0 meets them at
-the first, 450 (3-step HITS@1 0.35 against copy 0.15; 0.63 against 0.18 at 850,
-``results/learning-test/seeds-farthest-k4-850-looks.jsonl``)."""
+before the last step: a run that already meets every criterion stops there. Seeds 0-4 first meet
+them at 450, 550, 450, 450 and 450, and at every later look
+(``results/learning-test/seeds-farthest-k4-850-looks.jsonl``)."""
 
 SLOTS = {"num_slots": 4, "fixed_keys": True, "key_position": 0.0, "init": "farthest"}
 """The main job's slot attention: fixed keys of the token ids, farthest-point starting slots, K = 4
