@@ -90,7 +90,7 @@ def finetune_decoder(wm, cfg: dict, steps: int, input_mask: float, lr: float) ->
         prm.requires_grad_(True)
     net.cfg = dataclasses.replace(net.cfg, input_mask=input_mask)
     loss_fn = COMPASLoss(wm, reconstruction_coef=0.0)  # the tokens' terms at the paper's 0.2 / 0.8
-    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=lr)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
     frozen = {k: v.clone() for k, v in wm.slot_encoder.state_dict().items()}  # its appearance keys too
     wm.train()
     wm.tokenizer.eval()
@@ -136,15 +136,17 @@ def main(argv: list[str] | None = None) -> None:
     episodes = ds.episodes()
     n = ds.num_episodes
     starts = draw_starts(n, ds.steps, max(args.starts_horizon, h_max), 0)
-    order = torch.randperm(n, generator=torch.Generator().manual_seed(0)).sort().values  # as evaluate, pool = all
-    acc = {h: {"pred": [], "real": [], "start": [], "cells": []} for h in [0, *horizons]}
-    slots = {h: {"pred": [], "target": [], "copy": []} for h in [0, *horizons]}
+    acc = {h: {"pred": [], "real": [], "cells": []} for h in [0, *horizons]}
+    slots = {h: {"pred": [], "target": []} for h in [0, *horizons]}
+    start_tokens, start_slots = [], []  # the copy baseline's prediction at every horizon
     with wm.fixed_slot_init(1):
         for a in range(0, n, args.batch):
-            idx, s = order[a : a + args.batch], starts[a : a + args.batch]
+            idx, s = torch.arange(a, min(a + args.batch, n)), starts[a : a + args.batch]  # the pool: every episode
             eps = episodes[idx]
             rows = torch.arange(len(idx))
             tok0, slots0 = wm.encode_pixels(eps[K.PIXELS][rows, s])
+            start_tokens.append(tok0)
+            start_slots.append(slots0)
             side = int(tok0.shape[-1] ** 0.5)
             recon = wm.transformer.generate(slots0, None)
             recon_slots = wm.token_transition.encode_tokens(recon)
@@ -152,26 +154,23 @@ def main(argv: list[str] | None = None) -> None:
             out = wm.rollout(TensorDict({wm.keys.slots: slots0}, batch_size=[len(idx)]), actions)
             for h in [0, *horizons]:
                 tok_h, slots_h = (tok0, slots0) if h == 0 else wm.encode_pixels(eps[K.PIXELS][rows, s + h])
-                pred_tok = recon if h == 0 else out.get(wm.keys.tokens)[:, h - 1]
-                pred_slots = recon_slots if h == 0 else out.get(wm.keys.slots)[:, h - 1]
-                acc[h]["pred"].append(pred_tok)
+                acc[h]["pred"].append(recon if h == 0 else out.get(wm.keys.tokens)[:, h - 1])
                 acc[h]["real"].append(tok_h)
-                acc[h]["start"].append(tok0)
                 acc[h]["cells"].append(cell_labels(eps["labels"][rows, s + h], side))
-                slots[h]["pred"].append(pred_slots)
+                slots[h]["pred"].append(recon_slots if h == 0 else out.get(wm.keys.slots)[:, h - 1])
                 slots[h]["target"].append(slots_h)
-                slots[h]["copy"].append(slots0)
+    start_tok, start_sl = torch.cat(start_tokens), torch.cat(start_slots)
     result = {"run": args.run, "finetune": finetune, "pool": n, "ties": "pessimistic", "horizons": {}}
     for h in [0, *horizons]:
         t = {k: torch.cat(v) for k, v in acc[h].items()}
         sl = {k: torch.cat(v) for k, v in slots[h].items()}
         row = {
-            "model_tokens": token_accuracy(t["pred"], t["real"], t["cells"], t["start"], names),
+            "model_tokens": token_accuracy(t["pred"], t["real"], t["cells"], start_tok, names),
             "model_rank": rank(sl["target"], sl["pred"]),
         }
         if h > 0:
-            row["copy_tokens"] = token_accuracy(t["start"], t["real"], t["cells"], t["start"], names)
-            row["copy_rank"] = rank(sl["target"], sl["copy"])
+            row["copy_tokens"] = token_accuracy(start_tok, t["real"], t["cells"], start_tok, names)
+            row["copy_rank"] = rank(sl["target"], start_sl)
         result["horizons"][h] = row
     text = json.dumps(result, indent=1)
     print(text)

@@ -8,6 +8,7 @@ from torchrl.data import OneHot
 
 from torchrl_compas.baselines import CSWMConfig, CSWMLoss, make_cswm_world_model
 from torchrl_compas.data import collect_dataset, load_dataset
+from torchrl_compas.io.checkpoint import rng_state, set_rng_state
 from torchrl_compas.metrics import evaluate
 
 
@@ -26,7 +27,7 @@ def _learned(wm, val, loss, first):
     """What the test asserts of the model, by name: the loss fell five-fold, 1-step HITS@1 above 0.9
     on the 40-episode pool, and on the eval transitions where an object moved the transition's
     predictions are closer to the encoded next frame than the current frame is (by half)."""
-    was_training, rng = wm.training, torch.get_rng_state()
+    was_training, rng = wm.training, rng_state()
     try:
         result = evaluate(wm, val, horizons=[1, 5], pool_size=40, ties="pessimistic", seed=0)
         wm.eval()
@@ -44,7 +45,7 @@ def _learned(wm, val, loss, first):
         err_copy = (z - z_next).pow(2).sum((1, 2)).mean()
     finally:
         wm.train(was_training)
-        torch.set_rng_state(rng)
+        set_rng_state(rng)
     met = {
         "loss_fell": loss < 0.2 * first,
         "hits_at_1": result["model"][1]["hits_at_1"] > 0.9,

@@ -10,17 +10,16 @@ settings.
 from __future__ import annotations
 
 import dataclasses
-import random
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-import numpy as np
 import torch
 
 from torchrl_compas.config import COMPASConfig, TransformerConfig
 from torchrl_compas.data import COMPASDataset, collect_dataset, load_dataset
+from torchrl_compas.io.checkpoint import rng_state, set_rng_state
 from torchrl_compas.modules import COMPASWorldModel, make_compas_world_model
 from torchrl_compas.objectives import COMPASLoss
 from torchrl_compas.training.helpers import action_spec_of, make_optimizer
@@ -117,11 +116,9 @@ def train_small_compas(
 
 def _look(until: Callable[[COMPASWorldModel, int], bool], wm: COMPASWorldModel, step: int) -> bool:
     """``until(wm, step)`` in eval mode, with the random states and the mode restored after it."""
-    states, was_training = (torch.get_rng_state(), np.random.get_state(), random.getstate()), wm.training
+    states, was_training = rng_state(), wm.training
     try:
         return bool(until(wm.eval(), step))
     finally:
-        torch.set_rng_state(states[0])
-        np.random.set_state(states[1])
-        random.setstate(states[2])
+        set_rng_state(states)
         wm.train(was_training)
