@@ -204,6 +204,11 @@ class TransformerConfig:
         input_mask: training only: each teacher-forced decoder input after BOS is replaced by
             BOS with this probability (0: the paper's plain teacher forcing), so that the
             decoder cannot predict a frame from its own prefix alone.
+        parallel: predict all ``N`` tokens of a frame at once from the memory and their positions
+            (every decoder input is BOS, self-attention sees all positions, one pass generates a
+            frame) instead of one by one from the prefix (the paper's). Not in the paper: an
+            autoregressive decoder trained by teacher forcing learns a frame from its own prefix
+            and can regenerate it poorly from the slots alone; a parallel one must read them.
     """
 
     layers: int = 6
@@ -213,6 +218,7 @@ class TransformerConfig:
     dropout: float = 0.0
     memory_norm: bool = True
     input_mask: float = 0.0
+    parallel: bool = False
 
     def __post_init__(self) -> None:
         _check_positive(self, "layers", "heads", "width", "mlp_ratio")

@@ -124,3 +124,42 @@ def test_input_mask_hides_the_prefix_in_training_only():
 def test_input_mask_must_be_a_probability():
     with pytest.raises(ValueError, match="input_mask"):
         TransformerConfig(input_mask=1.5)
+
+
+def _parallel_net() -> ActionSlotTransformer:
+    net = nets.net()
+    net.cfg = TransformerConfig(**{**nets.CFG.__dict__, "parallel": True})
+    for block in net.blocks:
+        block.self_attn.causal = False
+    return net
+
+
+def test_parallel_decoder_predicts_every_token_from_the_memory_alone():
+    """``parallel``: the logits ignore the tokens (every input is BOS), see every position's
+    stream (not causal), and generation is the argmax of those logits in one pass."""
+    par = ActionSlotTransformer(TransformerConfig(layers=2, heads=2, width=32, parallel=True), 32, 16, 16, 6)
+    assert all(not block.self_attn.causal for block in par.blocks)
+    net = _parallel_net()
+    mem = nets.memory(net)
+    tokens = torch.randint(0, 32, (3, 16))
+    logits = net(mem, tokens)
+    assert torch.equal(logits, net(mem, (tokens + 1) % 32))  # the target tokens never enter
+    generated, gen_logits = net.generate(mem, return_logits=True)
+    assert torch.allclose(gen_logits, logits, atol=1e-6)
+    assert torch.equal(generated, logits.argmax(-1))
+    other = mem.clone()
+    other[0, 0] += 1.0  # one slot of one frame changes: that frame's logits move, the others' do not
+    moved = net(other, tokens)
+    assert not torch.allclose(moved[0], logits[0], atol=1e-4)
+    assert torch.allclose(moved[1:], logits[1:], atol=1e-6)
+
+
+def test_parallel_decoder_sampling_draws_each_position():
+    net = _parallel_net()
+    mem = nets.memory(net, b=1).expand(4000, -1, -1)
+    g = torch.Generator().manual_seed(0)
+    tokens = net.generate(mem, greedy=False, generator=g)  # [4000, 16]
+    probs = net(mem[:1], tokens[:1]).softmax(-1)[0]  # [16, V]
+    for i in (0, 7, 15):
+        freq = torch.bincount(tokens[:, i], minlength=32).float() / 4000
+        assert (freq - probs[i]).abs().max() < 0.03

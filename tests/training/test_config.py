@@ -31,12 +31,15 @@ def test_model_overrides_reach_the_model_config():
     base.env.name, base.model.preset, base.model.image_size = "pong", "small", 64
     plain = model_config(base)
     assert not plain.tokenizer.local_decoder and not plain.slots.appearance_keys
+    assert not plain.transformer.parallel and plain.transformer.input_mask == 0.0
     cfg = base.copy()
     cfg.model.local_decoder, cfg.model.fixed_keys, cfg.model.appearance_keys = True, True, True
+    cfg.model.parallel_decoder, cfg.model.input_mask = True, 0.25
     cfg.model.slot_init, cfg.model.key_position = "farthest", 0.0
     changed = model_config(cfg)
     assert changed.tokenizer.local_decoder and changed.tokenizer.image_size == 64
     assert changed.slots.appearance_keys and changed.slots.fixed_keys and changed.slots.init == "farthest"
+    assert changed.transformer.parallel and changed.transformer.input_mask == 0.25
 
 
 def test_a_run_that_ends_in_the_dvae_warm_start_is_refused_unless_asked():

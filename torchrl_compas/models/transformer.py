@@ -17,11 +17,13 @@ from torchrl_compas.models.decode import generate_cached
 
 
 class CausalSelfAttention(nn.Module):
-    """Multi-head causal self-attention over decoded positions."""
+    """Multi-head causal self-attention over decoded positions (over all positions when
+    ``cfg.parallel``: nothing is decoded one by one, so nothing needs hiding)."""
 
     def __init__(self, cfg: TransformerConfig) -> None:
         super().__init__()
         self.heads = cfg.heads
+        self.causal = not cfg.parallel
         self.qkv = nn.Linear(cfg.width, 3 * cfg.width)
         self.proj = nn.Linear(cfg.width, cfg.width)
         self.dropout = cfg.dropout
@@ -36,10 +38,11 @@ class CausalSelfAttention(nn.Module):
         return self.proj(y.transpose(1, 2).reshape(b, length, h * hd))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``x: [B, L, W]`` -> ``[B, L, W]``; position i attends to positions ``<= i``."""
+        """``x: [B, L, W]`` -> ``[B, L, W]``; position i attends to positions ``<= i`` (to all
+        ``L`` when not causal)."""
         q, k, v = self._split(x)
         p = self.dropout if self.training else 0.0
-        return self._merge(attention(q, k, v, dropout_p=p, is_causal=True))
+        return self._merge(attention(q, k, v, dropout_p=p, is_causal=self.causal))
 
 
 class CrossAttention(nn.Module):
@@ -120,7 +123,9 @@ class ActionSlotTransformer(nn.Module):
     (one-hot for discrete spaces, the raw vector for continuous ones), or, for the "no-op" branch
     (L_t), a learned embedding of its own, never the projection of a zero vector (for joint-target
     actions a zero vector is a real action). The decoder input is BOS followed by the shifted
-    token embeddings plus learned positions; output ``i`` predicts token ``i``.
+    token embeddings plus learned positions; output ``i`` predicts token ``i``. With
+    ``cfg.parallel`` every input is BOS plus its position, so each token is predicted from the
+    memory and the positions alone, and :meth:`generate` takes one pass per frame.
 
     Args:
         cfg: the transformer configuration.
@@ -228,9 +233,11 @@ class ActionSlotTransformer(nn.Module):
 
         Returns:
             ``[B, L, V]``: logits at ``i`` predict ``tokens[:, i]`` from ``tokens[:, :i]`` and the
-            memory only. In training, ``cfg.input_mask`` of the inputs after BOS are hidden
-            (replaced by BOS).
+            memory only (from the memory alone when ``cfg.parallel``). In training,
+            ``cfg.input_mask`` of the inputs after BOS are hidden (replaced by BOS).
         """
+        if self.cfg.parallel:
+            return self._decode(torch.full_like(tokens, self.bos), memory)
         input_ids = self.shift_right(tokens)
         p = self.cfg.input_mask
         if self.training and p > 0:
@@ -294,10 +301,15 @@ class ActionSlotTransformer(nn.Module):
         def pick(logits: torch.Tensor) -> torch.Tensor:
             return self._pick(logits, greedy, temperature, generator)
 
+        b, n = memory.shape[0], self.num_tokens
+        if self.cfg.parallel:  # one pass: every position from the memory alone
+            input_ids = torch.full((b, n), self.bos, dtype=torch.long, device=memory.device)
+            logits = self._decode(input_ids, memory)
+            tokens = pick(logits.reshape(b * n, -1)).view(b, n)
+            return (tokens, logits) if return_logits else tokens
         if use_cache:
             return generate_cached(self, memory, pick, compile=compile, return_logits=return_logits)
         # the reference: the whole prefix recomputed at every position
-        b, n = memory.shape[0], self.num_tokens
         tokens = torch.empty(b, n, dtype=torch.long, device=memory.device)
         input_ids = torch.full((b, n), self.bos, dtype=torch.long, device=memory.device)
         all_logits = []

@@ -48,6 +48,7 @@ class ModelConfig:
     position_std: float | None = None  # slot-encoder position embedding init std: 1.0 (the public code's) [0.02 before]
     memory_norm: bool | None = None  # LayerNorm over the decoder's slot + action memory: true [false]
     input_mask: float | None = None  # share of teacher-forced decoder inputs hidden in training: 0.0 [0.0]
+    parallel_decoder: bool | None = None  # the decoder predicts a frame's tokens at once from the slots: false [false]
     key_position: float | None = None  # weight of positions in slot attention's keys: 1.0 [1.0]
     local_decoder: bool | None = None  # dVAE decoder with 1x1 kernels: each token draws its own patch: false [false]
     fixed_keys: bool | None = None  # slot attention's keys: fixed random codes of the tokens: false [false]
@@ -494,6 +495,8 @@ def model_config(cfg: Any) -> COMPASConfig:
     }
     slot_changes.update({k: kind(m[k]) for k, kind in SLOT_OVERRIDES.items() if m[k] is not None})
     decoder_changes = {k: m[k] for k in ("memory_norm", "input_mask") if m[k] is not None}
+    if m.parallel_decoder is not None:
+        decoder_changes["parallel"] = bool(m.parallel_decoder)
     tokenizer_changes = {} if m.local_decoder is None else {"local_decoder": bool(m.local_decoder)}
     return replace(
         base,

@@ -7,6 +7,7 @@ dynamics: tokens      # tokens (the paper's transition) | slots (adds and steps 
 position_std: null    # null: 1.0 (the public code's); 0.02: GPT-2 init
 memory_norm: null     # null: true; false: the memory enters cross-attention un-normalised
 input_mask: null      # null: 0.0; share of teacher-forced decoder inputs hidden in training
+parallel_decoder: null # null: false; true: the decoder predicts all tokens of a frame at once from the slots (one pass per frame)
 key_position: null    # null: 1.0 (the paper's: one input for keys and values); below 1, slot attention's keys see less of where a token is
 local_decoder: null  # null: false; true: the dVAE decoder's 3x3 kernels are 1x1, so each token draws its own 4x4 patch
 fixed_keys: null      # null: false; true: slot attention's keys are fixed random codes of the tokens (never trained)
