@@ -12,6 +12,8 @@
     tokens re-encoded into slots; 10 steps: ``world_model.rollout``), eager with the key/value
     cache and with the decode step through torch.compile's C++ wrapper; at the first batch also
     without the cache (the prefix recomputed at every position);
+    the same with the parallel decoder (``TransformerConfig.parallel``: one pass per frame, not one
+    per token);
 (c) the decode loop's limit: time per generated token per layer against the dispatch floor
     (the kernels a token's layer launches, counted by the profiler, times the cost of launching
     one tiny kernel);
@@ -24,6 +26,7 @@ machine (the JSON records the load average).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -138,6 +141,25 @@ def bench_prediction(
     return out
 
 
+def bench_parallel_prediction(cfg, batch: int, horizon: int, reps: int) -> dict:
+    """Token prediction as :func:`bench_prediction`, with the parallel decoder (the same network,
+    ``TransformerConfig.parallel``): one decoder pass per predicted frame."""
+    cfg = dataclasses.replace(cfg, transformer=dataclasses.replace(cfg.transformer, parallel=True))
+    torch.manual_seed(0)
+    wm = make_compas_world_model(cfg, OneHot(6)).eval()
+    start = wm.encode(make_batch(cfg, batch).select("pixels")).select("slots")
+    actions = torch.eye(6)[torch.randint(0, 6, (batch, horizon))]
+    times = timed(lambda: wm.rollout(start.copy(), actions), warmup=1, reps=reps)
+    med = statistics.median(times)
+    return {
+        "batch": batch,
+        "horizon": horizon,
+        "median_s": med,
+        "times_s": times,
+        "frames_per_s": batch * horizon / med,
+    }
+
+
 def matmul_ceiling(n: int = 2048, reps: int = 7) -> dict:
     """This machine's practical fp32 ceiling at the current thread count: GFLOP/s of an
     ``[n, n] @ [n, n]`` matmul (``2 n^3`` FLOPs), the median of ``reps``."""
@@ -235,6 +257,7 @@ def main() -> None:
         "--skip-bf16", action="store_true", help="no bf16 training (emulated, slow, on CPUs without bf16 units)"
     )
     parser.add_argument("--compile", action="store_true", help="also time torch.compile'd training")
+    parser.add_argument("--skip-parallel", action="store_true", help="do not time the parallel decoder's prediction")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "bench_model.json")
     args = parser.parse_args()
     cfg = PRESETS[args.preset]()
@@ -289,6 +312,11 @@ def main() -> None:
                 same = "same tokens" if r["cached_equals_uncached"] else "TOKENS DIFFER"
                 note = f"cache speed-up {r['cache_speedup']:.1f}x, {same}"
                 row("  ... no cache", f"{r['uncached']['frames_per_s']:.2f} frames/s", note)
+            if not args.skip_parallel:
+                p = bench_parallel_prediction(cfg, batch, horizon, args.predict_reps)
+                results.setdefault("predict_parallel", []).append(p)
+                note = f"{p['frames_per_s'] / r['cached']['frames_per_s']:.0f}x the KV cache"
+                row("  ... parallel decoder", f"{p['frames_per_s']:.1f} frames/s", note)
     for batch in args.predict_batches:
         d = decode_limit(cfg, batch, args.predict_reps)
         results.setdefault("decode_limit", []).append(d)
