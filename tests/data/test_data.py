@@ -16,7 +16,7 @@ from torchrl_compas.data.cli import main
 from torchrl_compas.envs.shapes import Shapes2DEnv
 from torchrl_compas.envs.trifinger import TriFingerEnv
 from torchrl_compas.envs.trifinger_expert import PushExpert
-from torchrl_compas.training.config import collect_hint, dataset_path
+from torchrl_compas.training.config import check_split, collect_hint, dataset_path
 
 pytest.importorskip("ale_py")
 pytest.importorskip("mujoco")
@@ -153,6 +153,26 @@ def test_an_expert_split_at_four_periods_per_action_is_named_by_both_and_holds_t
         after = (rows["fingertip_positions"][1:, 1:] - targets[:, 1:]).norm(dim=-1)
         moving = before > 0.02
         assert moving.any() and (after[moving] < 0.35 * before[moving]).all(), (before, after)
+
+
+def test_a_split_with_drawn_arms_is_named_and_checked_by_them(tmp_path):
+    """``env.arms=true`` (``recipes/collect.py --arms``) names its own folder, records
+    ``{"arms": true}`` as the env's arguments, and a config without arms refuses that data."""
+    env = {"name": "trifinger_stack", "data_root": str(tmp_path), "train_episodes": 1, "eval_episodes": 1,
+           "steps": 3, "data_seed": 0, "arms": True, "workers": 1}  # fmt: skip
+    cfg = OmegaConf.create({"env": env, "model": {"image_size": 16, "preset": "small"}})
+    assert collect_hint(cfg, "eval").endswith("--arms --workers 1")
+    main(collect_hint(cfg, "eval").split()[2:])
+    path = dataset_path(cfg, "eval")
+    assert path.name == "eval-1x3-seed1-arms"
+    meta = json.loads((path / "metadata.json").read_text())
+    assert meta["env_kwargs"] == {"arms": True}
+    check_split(cfg, "eval", meta, path)
+    plain = OmegaConf.merge(cfg, {"env": {"arms": False}})
+    with pytest.raises(ValueError, match="env_kwargs"):
+        check_split(plain, "eval", meta, path)
+    with pytest.raises(SystemExit):
+        main(["--env", "shapes", "--arms", "--root", str(tmp_path), "--episodes", "1", "--steps", "2"])
 
 
 def test_two_workers(tmp_path):

@@ -123,3 +123,24 @@ def test_push_goal_frame_shows_the_reset_scene_with_the_cube_on_the_goal():
     qpos = env.get_state()["qpos"]
     assert any(np.array_equal(qpos[i : i + 2], DEFAULT_GOAL) for i in range(len(qpos) - 1))  # the saved state too
     assert not np.array_equal(push_goal_frame(SIZE, goal=(-0.08, -0.06)), goal)
+
+
+def test_arms_are_drawn_and_labelled_as_their_fingertips_and_leave_the_physics_alone():
+    """``arms=True``: the same actions give bit-identical simulation states (the arms are drawn
+    tendons without stiffness), every fingertip's label covers several times the pixels it does
+    without (its arm), the cubes' labels lose at most what the arms hide, and every new fingertip
+    pixel was background or cube before."""
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (4, 9))
+    plain, armed = (TriFingerEnv("stack", image_size=64, arms=a) for a in (False, True))
+    (p_obs, _), (a_obs, _) = plain.reset(seed=3), armed.reset(seed=3)
+    for action in actions:
+        p_obs, *_ = plain.step(action)
+        a_obs, *_ = armed.step(action)
+        assert all(np.array_equal(plain.get_state()[k], armed.get_state()[k]) for k in STATE_KEYS)
+    p_counts = np.bincount(p_obs["labels"].ravel(), minlength=6)
+    a_counts = np.bincount(a_obs["labels"].ravel(), minlength=6)
+    assert (a_counts[1:4] >= 3 * p_counts[1:4]).all(), (p_counts, a_counts)  # fingertip + arm
+    assert (a_counts[4:] <= p_counts[4:]).all()  # an arm can only hide a cube
+    assert not np.array_equal(p_obs["pixels"], a_obs["pixels"])
+    assert plain.model.ntendon == 0 and armed.model.ntendon == 3

@@ -87,8 +87,8 @@ def _untrained(args) -> tuple:
 
 # ------------------------------------------------------------------------------ TriFinger Push
 def _repeat(args) -> dict:
-    """The real env's ``action_repeat``: the one the run's data was collected with."""
-    return repeat_kwargs(args.action_repeat)
+    """The real env's ``action_repeat`` and drawn arms: those the run's data was collected with."""
+    return repeat_kwargs(args.action_repeat, getattr(args, "arms", False))
 
 
 def _searched(args, env):
@@ -461,6 +461,7 @@ def main(argv: list[str] | None = None) -> None:
             )
         if push:
             args.action_repeat = trained_repeat
+            args.arms = collection_options(cfg)["arms"]
         frames = dataset.data["pixels"][: min(256, dataset.data.shape[0])]
         size = world_model.config.tokenizer.image_size
         source = str(args.run)

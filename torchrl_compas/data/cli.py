@@ -34,6 +34,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="TriFinger: 0.04 s control periods per action (train.py's env.action_repeat)")  # fmt: skip
     parser.add_argument("--policy", default="random",
                         help="random, or expert:EPS on TriFinger Push (train.py's env.policy)")  # fmt: skip
+    parser.add_argument("--arms", action="store_true",
+                        help="TriFinger: draw each fingertip's arm (train.py's env.arms)")  # fmt: skip
     parser.add_argument("--overwrite", action="store_true", help="replace a folder that already holds data")
     parser.add_argument("--verify", action="store_true",
                         help="collect nothing: check the split(s) against their sizes and checksums")  # fmt: skip
@@ -42,7 +44,9 @@ def main(argv: list[str] | None = None) -> None:
     size = args.image_size or DEFAULT_IMAGE_SIZE[args.env]
     if args.action_repeat != 1 and not args.env.startswith("trifinger"):
         parser.error(f"--action-repeat is TriFinger's; {args.env} sets its frame skip itself.")
-    options = {"action_repeat": args.action_repeat, "policy": args.policy}
+    if args.arms and not args.env.startswith("trifinger"):
+        parser.error(f"--arms is TriFinger's (each fingertip's drawn arm); {args.env} has none.")
+    options = {"action_repeat": args.action_repeat, "policy": args.policy, "arms": args.arms}
     try:
         setup = collection_setup(args.env, size, workers=args.workers, **options)
     except ValueError as err:

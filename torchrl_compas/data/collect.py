@@ -93,23 +93,31 @@ def _episode_rows(batch: TensorDictBase, steps: int) -> list[TensorDictBase]:
     return pieces
 
 
-def repeat_kwargs(action_repeat: int) -> dict[str, Any]:
-    """The env-constructor arguments of an action repeat: ``{"action_repeat": N}`` when N is not
-    1, else none (every env takes the default; only TriFinger takes another)."""
-    return {"action_repeat": int(action_repeat)} if int(action_repeat) != 1 else {}
+def repeat_kwargs(action_repeat: int, arms: bool = False) -> dict[str, Any]:
+    """The env-constructor arguments of an action repeat and of drawn arms: ``{"action_repeat":
+    N}`` when N is not 1, ``{"arms": True}`` when asked, else none (every env takes the defaults;
+    only TriFinger takes others)."""
+    kwargs: dict[str, Any] = {"action_repeat": int(action_repeat)} if int(action_repeat) != 1 else {}
+    return {**kwargs, "arms": True} if arms else kwargs
 
 
 def collection_setup(
-    env: str, image_size: int, *, action_repeat: int = 1, policy: str = "random", workers: int = 1
+    env: str,
+    image_size: int,
+    *,
+    action_repeat: int = 1,
+    policy: str = "random",
+    workers: int = 1,
+    arms: bool = False,
 ) -> dict[str, Any]:
     """:func:`collect_dataset`'s ``env_kwargs``, ``policy`` and ``workers`` from the names that
-    configs (``env.action_repeat``, ``env.policy``) and ``recipes/collect.py`` use.
+    configs (``env.action_repeat``, ``env.policy``, ``env.arms``) and ``recipes/collect.py`` use.
 
     A policy other than ``"random"`` is built by
     :func:`~torchrl_compas.envs.trifinger_expert.collection_policy` on the env's action spec and
     collects in one process, where its random draws come from the seeded generator.
     """
-    kwargs = repeat_kwargs(action_repeat)
+    kwargs = repeat_kwargs(action_repeat, arms)
     if policy == "random":
         return {"env_kwargs": kwargs, "policy": None, "workers": workers}
     probe = make_env(env, image_size, **kwargs)

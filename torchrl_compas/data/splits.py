@@ -2,7 +2,8 @@
 
 A split is named by everything that makes its content: the env, the frame size, the split
 (train or eval), its episode count and length, the seed it was collected with, and, when they
-are not the defaults, the env's action repeat and the collection policy (:func:`variant`)::
+are not the defaults, the env's action repeat, the collection policy and TriFinger's drawn arms
+(:func:`variant`)::
 
     ROOT/ENV-SIZEpx/SPLIT-EPISODESxSTEPS-seedSEED[-VARIANT]
     e.g. data/shapes-20px/train-1000x100-seed0, data/trifinger_push-32px/train-1000x100-seed0-repeat4-expert0.5
@@ -40,16 +41,17 @@ def split_seed(split: str, data_seed: int = 0) -> int:
     return 2 * data_seed + (split == "eval")
 
 
-def variant(action_repeat: int = 1, policy: str = "random") -> str:
-    """The folder-name tag of a split collected with a non-default action repeat or policy
-    (``""`` for the paper's: one action per control period, random actions).
+def variant(action_repeat: int = 1, policy: str = "random", arms: bool = False) -> str:
+    """The folder-name tag of a split collected with a non-default action repeat, policy or
+    drawn arms (``""`` for the paper's: one action per control period, random actions).
 
     Examples:
-        >>> variant(), variant(4), variant(4, "expert:0.5")
-        ('', 'repeat4', 'repeat4-expert0.5')
+        >>> variant(), variant(4), variant(4, "expert:0.5"), variant(arms=True)
+        ('', 'repeat4', 'repeat4-expert0.5', 'arms')
     """
     tags = [f"repeat{int(action_repeat)}"] if int(action_repeat) != 1 else []
     tags += [] if policy == "random" else [policy.replace(":", "")]
+    tags += ["arms"] if arms else []
     return "-".join(tags)
 
 
@@ -64,6 +66,7 @@ def split_path(
     seed: int,
     action_repeat: int = 1,
     policy: str = "random",
+    arms: bool = False,
 ) -> Path:
     """The folder of a split (see the module docstring).
 
@@ -73,7 +76,7 @@ def split_path(
     """
     if split not in SPLIT_NAMES:
         raise ValueError(f"split must be one of {SPLIT_NAMES}; got {split!r}.")
-    tag = variant(action_repeat, policy)
+    tag = variant(action_repeat, policy, arms)
     name = f"{split}-{int(episodes)}x{int(steps)}-seed{int(seed)}" + (f"-{tag}" if tag else "")
     return Path(root) / f"{env}-{int(image_size)}px" / name
 
@@ -90,11 +93,13 @@ def collect_command(
     action_repeat: int = 1,
     policy: str = "random",
     workers: int | None = None,
+    arms: bool = False,
 ) -> str:
     """The ``recipes/collect.py`` command that writes exactly :func:`split_path`'s folder (with
     ``workers``: those collector processes, whose count the episodes depend on)."""
     extra = f" --action-repeat {action_repeat}" if int(action_repeat) != 1 else ""
     extra += f" --policy {policy}" if policy != "random" else ""
+    extra += " --arms" if arms else ""
     extra += f" --workers {workers}" if workers is not None else ""
     return (
         f"python recipes/collect.py --env {env} --split {split} --root {root} --image-size {image_size} "

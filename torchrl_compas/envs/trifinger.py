@@ -1,11 +1,16 @@
 """TriFinger Push / Stack: our own MuJoCo stand-ins for CausalWorld's tasks (docs/design.md, "Environments").
 
 A round walled arena, 6.5 cm cubes (Push: one; Stack: two, often starting stacked) and three
-position-controlled fingertips, seen by a fixed camera at 96x96. Only ``mujoco`` is needed;
+position-controlled fingertips, seen by a fixed camera at 96x96. With ``arms=True`` each
+fingertip hangs from a drawn arm, a rod from a fixed mount above the rim (one every 120 degrees,
+as TriFinger's fingers are mounted) to the fingertip: the robot then fills the frame as
+CausalWorld's fingers do, instead of three dots of about one 4x4-pixel cell at 64 px. The arms
+are drawn only (MuJoCo tendons without stiffness): the physics is the same. Only ``mujoco`` is needed;
 rendering is offscreen (``torchrl_compas`` sets ``MUJOCO_GL=egl`` unless already set; the renderer
 switches to EGL when mujoco was imported first).
 
-Labels of the per-pixel object map: 0 background (floor, rim), 1-3 fingertips, 4.. cubes.
+Labels of the per-pixel object map: 0 background (floor, rim), 1-3 fingertips (with their arms),
+4.. cubes.
 
 Besides the gymnasium API, :class:`TriFingerEnv` lets experiments use it as a perfect model:
 :meth:`~TriFingerEnv.get_state` / :meth:`~TriFingerEnv.set_state` save and restore the
@@ -42,12 +47,16 @@ SUBSTEPS = 10
 FINGER_RGBA = ("0.9 0.15 0.15 1", "0.15 0.75 0.2 1", "0.15 0.35 0.95 1")
 CUBE_RGBA = ("1.0 0.85 0.1 1", "0.85 0.2 0.85 1")
 DEFAULT_GOAL = (0.08, 0.06)
+ARM_MOUNT_RADIUS = 0.26
+ARM_MOUNT_Z = 0.30
+ARM_WIDTH = 0.013
 STATE_KEYS = ("time", "qpos", "qvel", "act", "ctrl", "qacc_warmstart")
 """The arrays of :meth:`TriFingerEnv.get_state`."""
 
 
-def _scene_xml(n_cubes: int, wall_segments: int = 24) -> str:
-    """MJCF of the arena, ``n_cubes`` free cubes and three slide-jointed fingertips.
+def _scene_xml(n_cubes: int, wall_segments: int = 24, arms: bool = False) -> str:
+    """MJCF of the arena, ``n_cubes`` free cubes and three slide-jointed fingertips (``arms``:
+    each drawn hanging from its mount, a tendon of the fingertip's colour).
 
     The invisible walls and the slab under the (visible, thin) floor are 10 cm thick, their inner
     faces where the arena's are: a cube that a fingertip presses or hits hard cannot be squeezed
@@ -87,12 +96,23 @@ def _scene_xml(n_cubes: int, wall_segments: int = 24) -> str:
           <joint name="finger{i}_z" type="slide" axis="0 0 1" range="{FINGER_Z[0]} {FINGER_Z[1]}" damping="2"/>
           <geom name="finger{i}" type="sphere" size="{FINGER_RADIUS}" mass="0.05" rgba="{FINGER_RGBA[i]}"
                 friction="1.0 0.005 0.0001"/>
+          {f'<site name="tip{i}" pos="0 0 0" size="0.005" rgba="0 0 0 0"/>' if arms else ""}
         </body>'''
         )
         for axis, (a, b) in (("x", (lo, hi)), ("y", (lo, hi)), ("z", FINGER_Z)):
             actuators.append(
                 f'<position name="finger{i}_{axis}" joint="finger{i}_{axis}" kp="60" kv="4" ctrlrange="{a} {b}"/>'
             )
+    mounts, tendons = "", ""
+    if arms:
+        angles = [np.deg2rad(90 + 120 * i) for i in range(3)]
+        mounts = "".join(
+            f'<site name="mount{i}" pos="{ARM_MOUNT_RADIUS * np.cos(a):.4f} {ARM_MOUNT_RADIUS * np.sin(a):.4f} '
+            f'{ARM_MOUNT_Z}" size="0.005" rgba="0 0 0 0"/>'
+            for i, a in enumerate(angles)
+        )
+        arm = '<spatial name="arm{0}" width="{1}" rgba="{2}"><site site="mount{0}"/><site site="tip{0}"/></spatial>'
+        tendons = "<tendon>" + "".join(arm.format(i, ARM_WIDTH, FINGER_RGBA[i]) for i in range(3)) + "</tendon>"
     return f"""
 <mujoco model="trifinger_{n_cubes}">
   <compiler angle="degree"/>
@@ -112,7 +132,9 @@ def _scene_xml(n_cubes: int, wall_segments: int = 24) -> str:
     {"".join(rim)}
     {cubes}
     {"".join(fingers)}
+    {mounts}
   </worldbody>
+  {tendons}
   <actuator>
     {"".join(actuators)}
   </actuator>
@@ -147,6 +169,7 @@ class TriFingerEnv(_GymBase):
         action_repeat: control periods of 0.04 s per step (a frame skip). A fingertip closes about
             36% of the way to its target in one period and about 83% in four, so at 4 one step's
             push moves the cube a few centimetres (a pixel or more at 32 px) instead of about one.
+        arms: draw each fingertip's arm (see the module docstring; labelled as its fingertip).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(1 / CONTROL_DT)}
@@ -163,6 +186,7 @@ class TriFingerEnv(_GymBase):
         labels: bool = True,
         render_mode: str | None = "rgb_array",
         action_repeat: int = 1,
+        arms: bool = False,
     ) -> None:
         if task not in TASKS:
             raise ValueError(f"Unknown TriFinger task {task!r}; expected one of {TASKS}.")
@@ -183,9 +207,10 @@ class TriFingerEnv(_GymBase):
         self.goal = np.asarray(goal, dtype=np.float64)
         self.with_labels = labels
         self.action_repeat = int(action_repeat)
+        self.arms = bool(arms)
         self.render_mode = render_mode
         self.n_cubes = 1 if task == "push" else 2
-        self.model = mujoco.MjModel.from_xml_string(_scene_xml(self.n_cubes))
+        self.model = mujoco.MjModel.from_xml_string(_scene_xml(self.n_cubes, arms=self.arms))
         self.data = mujoco.MjData(self.model)
         self._renderer = None  # created lazily, inside the process that renders
         m = self.model
@@ -194,6 +219,8 @@ class TriFingerEnv(_GymBase):
         self._label_of_geom = np.zeros(m.ngeom + 1, dtype=np.uint8)  # index 0 <-> geom id -1
         for label, gid in enumerate(self._finger_geoms + self._cube_geoms, start=1):
             self._label_of_geom[gid + 1] = label
+        self._label_of_tendon = np.zeros(m.ntendon + 1, dtype=np.uint8)  # an arm is its fingertip
+        self._label_of_tendon[1:] = np.arange(1, m.ntendon + 1)
         self._cube_qpos = [
             int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"cube{i}")]) for i in range(self.n_cubes)
         ]
@@ -355,6 +382,9 @@ class TriFingerEnv(_GymBase):
             r.disable_segmentation_rendering()
             geom = np.where(seg[..., 1] == int(self._mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
             labels = self._label_of_geom[geom + 1]
+            if self.arms:
+                tendon = np.where(seg[..., 1] == int(self._mujoco.mjtObj.mjOBJ_TENDON), seg[..., 0], -1)
+                labels = np.where(tendon >= 0, self._label_of_tendon[tendon + 1], labels)
         return rgb, labels
 
     def _obs(self) -> dict[str, Any]:

@@ -33,6 +33,7 @@ class EnvConfig:
     overwrite: bool = False  # collect the splits again even when present (replaces an incomplete or corrupt one)
     action_repeat: int = 1  # TriFinger only: control periods of 0.04 s per action (a frame skip; 1: the paper's)
     policy: str = "random"  # collection policy: random (the paper's) | expert:EPS (Push: scripted expert, EPS random)
+    arms: bool = False  # TriFinger only: draw each fingertip's arm from its mount (as CausalWorld shows the fingers)
 
 
 @dataclass
@@ -282,6 +283,8 @@ def check_config(cfg: Any) -> None:
             f"{cfg.env.name!r} sets its frame skip itself: leave env.action_repeat=1."
         )
 
+    if cfg.env.get("arms", False) and not cfg.env.name.startswith("trifinger"):
+        raise ValueError(f"env.arms=true draws TriFinger's arms; {cfg.env.name!r} has none: leave env.arms=false.")
     parse_policy(cfg.env.policy, cfg.env.name)
     if cfg.optim.max_steps is not None and cfg.optim.max_steps < 1:
         raise ValueError(f"optim.max_steps must be >= 1 (or null: optim.epochs decides); got {cfg.optim.max_steps}.")
@@ -378,7 +381,7 @@ def check_split(cfg: Any, split: str, metadata: dict[str, Any], path) -> None:
     copied or edited folder, or a split collected with other ``--workers``)."""
     options = collection_options(cfg)
     want = {**split_spec(cfg, split), "env": cfg["env"]["name"], "image_size": image_size(cfg),
-            "policy": options["policy"], "env_kwargs": repeat_kwargs(options["action_repeat"])}  # fmt: skip
+            "policy": options["policy"], "env_kwargs": env_kwargs(cfg)}  # fmt: skip
     workers = split_workers(cfg, split)
     if workers is not None and "workers" in metadata:  # TorchRL's workers draw their own episodes
         want["workers"] = workers
@@ -416,16 +419,18 @@ def collect_hint(cfg: Any, split: str) -> str:
 
 
 def collection_options(cfg: Any) -> dict[str, Any]:
-    """``action_repeat`` and ``policy`` of a config's env (defaults for configs from before them)."""
+    """``action_repeat``, ``policy`` and ``arms`` of a config's env (defaults for configs from
+    before them)."""
     env = cfg["env"]
-    return {"action_repeat": int(env.get("action_repeat", 1)), "policy": str(env.get("policy", "random"))}
+    return {"action_repeat": int(env.get("action_repeat", 1)), "policy": str(env.get("policy", "random")),
+            "arms": bool(env.get("arms", False))}  # fmt: skip
 
 
 def env_kwargs(cfg: Any) -> dict[str, Any]:
     """The env-constructor arguments a config's data was collected with (and its real env needs):
-    ``{"action_repeat": N}`` when N is not 1, else none."""
-
-    return repeat_kwargs(collection_options(cfg)["action_repeat"])
+    ``{"action_repeat": N}`` when N is not 1, ``{"arms": True}`` with drawn arms, else none."""
+    options = collection_options(cfg)
+    return repeat_kwargs(options["action_repeat"], options["arms"])
 
 
 def cswm_config(cfg: Any):
