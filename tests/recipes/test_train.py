@@ -401,6 +401,7 @@ def test_cswm_model_files_carry_their_own_optimisation():
         ("model.slot_init=uniform", r"model.slot_init='uniform' is not one of \('gaussian', 'learned', 'farthest'\)"),
         ("model.position_std=-1", r"SlotEncoderConfig.position_std must be >= 0"),  # replace() re-checks
         ("env.action_repeat=4", r"env.action_repeat=4 is TriFinger's"),
+        ("env.arms=true", r"env.arms=true draws TriFinger's arms; 'shapes' has none"),
         ("env.name=trifinger_push env.action_repeat=0", r"env.action_repeat must be >= 1; got 0"),
         ("env.policy=expert:0.5", r"Collection policy 'expert:0.5' is the TriFinger Push expert"),
         ("env.name=trifinger_push env.policy=greedy", r"Unknown collection policy 'greedy'"),
