@@ -145,19 +145,8 @@ def bench_parallel_prediction(cfg, batch: int, horizon: int, reps: int) -> dict:
     """Token prediction as :func:`bench_prediction`, with the parallel decoder (the same network,
     ``TransformerConfig.parallel``): one decoder pass per predicted frame."""
     cfg = dataclasses.replace(cfg, transformer=dataclasses.replace(cfg.transformer, parallel=True))
-    torch.manual_seed(0)
-    wm = make_compas_world_model(cfg, OneHot(6)).eval()
-    start = wm.encode(make_batch(cfg, batch).select("pixels")).select("slots")
-    actions = torch.eye(6)[torch.randint(0, 6, (batch, horizon))]
-    times = timed(lambda: wm.rollout(start.copy(), actions), warmup=1, reps=reps)
-    med = statistics.median(times)
-    return {
-        "batch": batch,
-        "horizon": horizon,
-        "median_s": med,
-        "times_s": times,
-        "frames_per_s": batch * horizon / med,
-    }
+    r = bench_prediction(cfg, batch, horizon, reps, compile_step=False)  # generate ignores the cache
+    return {"batch": batch, "horizon": horizon, **r["cached"]}
 
 
 def matmul_ceiling(n: int = 2048, reps: int = 7) -> dict:

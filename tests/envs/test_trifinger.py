@@ -128,8 +128,7 @@ def test_push_goal_frame_shows_the_reset_scene_with_the_cube_on_the_goal():
 def test_arms_are_drawn_and_labelled_as_their_fingertips_and_leave_the_physics_alone():
     """``arms=True``: the same actions give bit-identical simulation states (the arms are drawn
     tendons without stiffness), every fingertip's label covers several times the pixels it does
-    without (its arm), the cubes' labels lose at most what the arms hide, and every new fingertip
-    pixel was background or cube before."""
+    without (its arm), and the cubes' labels lose at most what the arms hide."""
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (4, 9))
     plain, armed = (TriFingerEnv("stack", image_size=64, arms=a) for a in (False, True))

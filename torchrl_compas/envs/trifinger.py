@@ -219,8 +219,6 @@ class TriFingerEnv(_GymBase):
         self._label_of_geom = np.zeros(m.ngeom + 1, dtype=np.uint8)  # index 0 <-> geom id -1
         for label, gid in enumerate(self._finger_geoms + self._cube_geoms, start=1):
             self._label_of_geom[gid + 1] = label
-        self._label_of_tendon = np.zeros(m.ntendon + 1, dtype=np.uint8)  # an arm is its fingertip
-        self._label_of_tendon[1:] = np.arange(1, m.ntendon + 1)
         self._cube_qpos = [
             int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"cube{i}")]) for i in range(self.n_cubes)
         ]
@@ -383,8 +381,9 @@ class TriFingerEnv(_GymBase):
             geom = np.where(seg[..., 1] == int(self._mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
             labels = self._label_of_geom[geom + 1]
             if self.arms:
-                tendon = np.where(seg[..., 1] == int(self._mujoco.mjtObj.mjOBJ_TENDON), seg[..., 0], -1)
-                labels = np.where(tendon >= 0, self._label_of_tendon[tendon + 1], labels)
+                # tendon i is fingertip i's arm, labelled as the fingertip (label i + 1)
+                arm = seg[..., 1] == int(self._mujoco.mjtObj.mjOBJ_TENDON)
+                labels = np.where(arm, seg[..., 0] + 1, labels).astype(np.uint8)
         return rgb, labels
 
     def _obs(self) -> dict[str, Any]:
