@@ -306,6 +306,36 @@ def test_changed_tokens_weight_is_a_weighted_mean_over_the_changed_tokens(cfg):
         COMPASLoss(world_model, changed_tokens_weight=float("nan"))
 
 
+def test_rare_tokens_power_weighs_each_token_by_its_codes_batch_share(cfg):
+    cfg.slots = replace(cfg.slots, init="learned")  # no slot noise: every pass sees the same slots
+    world_model = make_compas_world_model(cfg, OneHot(6)).eval()
+    td = make_batch(cfg)
+    plain = COMPASLoss(world_model)(td)
+    rare = COMPASLoss(world_model, rare_tokens_power=0.5)(td)
+    both = COMPASLoss(world_model, rare_tokens_power=0.5, changed_tokens_weight=3.0)(td)
+    tokens = world_model.tokenizer.encode(td["pixels"])
+    next_tokens = world_model.tokenizer.encode(td["next", "pixels"])
+    slots = world_model.encode(td.select("pixels").clone())["slots"]
+    logits_t, logits_next = world_model.transformer.paired_logits(slots, td["action"], tokens, next_tokens)
+    v = logits_t.shape[-1]
+    ce_t = F.cross_entropy(logits_t.reshape(-1, v).float(), tokens.reshape(-1), reduction="none")
+    ce_n = F.cross_entropy(logits_next.reshape(-1, v).float(), next_tokens.reshape(-1), reduction="none")
+    # each code's share of the 2 * B * N target tokens, by counting
+    pool = torch.cat([tokens.reshape(-1), next_tokens.reshape(-1)]).tolist()
+    share = {c: pool.count(c) / len(pool) for c in set(pool)}
+    assert len(share) > 1 and len(set(share.values())) > 1  # codes of unequal shares: the weights differ
+    w_t = torch.tensor([share[c] ** -0.5 for c in tokens.reshape(-1).tolist()])
+    w_n = torch.tensor([share[c] ** -0.5 for c in next_tokens.reshape(-1).tolist()])
+    assert torch.allclose(rare["ce_current_tokens"], (w_t * ce_t).sum() / w_t.sum(), atol=1e-5)
+    assert torch.allclose(rare["ce_next_tokens"], (w_n * ce_n).sum() / w_n.sum(), atol=1e-5)
+    assert not torch.allclose(rare["ce_next_tokens"], plain["ce_next_tokens"])
+    w_both = w_n * (1 + 2 * (next_tokens != tokens).reshape(-1).float())  # the two weights multiply
+    assert torch.allclose(both["ce_next_tokens"], (w_both * ce_n).sum() / w_both.sum(), atol=1e-5)
+    assert torch.allclose(both["ce_current_tokens"], rare["ce_current_tokens"])  # L_t has no changed weight
+    with pytest.raises(ValueError, match="rare_tokens_power must be a finite number >= 0"):
+        COMPASLoss(world_model, rare_tokens_power=-1.0)
+
+
 def test_slot_decoder_term_trains_the_slot_encoder_only(cfg):
 
     torch.manual_seed(0)

@@ -18,6 +18,17 @@ from torchrl_compas.keys import next_key
 from torchrl_compas.modules.world_model import COMPASWorldModel
 
 
+def _weighted_ce(logits: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
+    """Cross-entropy of ``logits [*, N, V]`` against ``target [*, N]``: the plain mean, or the
+    mean weighted by ``weight [*, N]``."""
+    flat = logits.reshape(-1, logits.shape[-1]).float()
+    if weight is None:
+        return F.cross_entropy(flat, target.reshape(-1))
+    per_token = F.cross_entropy(flat, target.reshape(-1), reduction="none")
+    w = weight.reshape(-1)
+    return (w * per_token).sum() / w.sum()
+
+
 class COMPASLoss(LossModule):
     """``L_rec + 0.2 L_t + 0.8 L_t+1`` (paper eq. 12) over a batch of transitions.
 
@@ -57,6 +68,15 @@ class COMPASLoss(LossModule):
     mean, so the scale of the loss is unchanged). On 2D Shapes 2 of 25 tokens change per step:
     the dynamics live in those, while the other 23 can be learnt by reconstructing frame t.
 
+    An optional reweighting of both token terms (not in the paper; off by default): with
+    ``rare_tokens_power`` p > 0, each target token of L_t and L_t+1 counts ``f ** -p`` times,
+    with ``f`` the share of the batch's target tokens (frames t and t+1 together) that carry its
+    code; the means stay weighted means. Small objects are drawn with codes of their own that the
+    background never uses, so the weight moves the loss from the background's few common codes
+    to them: on TriFinger Stack with arms (64 px, 256 tokens a frame) a cube covers 5-6 cells
+    drawn with 22-25 distinct codes, 2% of the tokens, and p = 0.5 weighs a cube's cell about 5
+    times a background cell. It multiplies ``changed_tokens_weight`` where both are on.
+
     Two optional heads, each trained on detached slots (they never change the representation):
 
     - ``loss_reward`` = ``reward_coef`` x MSE between the reward head on the slots of frame t+1
@@ -94,6 +114,8 @@ class COMPASLoss(LossModule):
         changed_tokens_weight: weight in L_t+1 of the tokens that change from frame t (1: the paper).
         foreground_weight: weight in L_rec of the pixels unlike their frame's background (1: the paper).
         slot_decoder_coef: weight of the per-slot mixture decoder's cross-entropy (0: off, the paper).
+        rare_tokens_power: exponent p of the token terms' weight ``f ** -p`` on each code's
+            batch share ``f`` (0: off, the paper).
 
     Input keys (defaults; change with :meth:`set_keys`, which the constructor first aligns with the
     world model's keys): ``pixels [*, 3, H, W]``, ``action [*, A]``, ``("next", "pixels")``. The
@@ -103,7 +125,7 @@ class COMPASLoss(LossModule):
     The coefficients are buffers that may be scheduled by plain assignment
     (``loss_fn.next_tokens_coef = 0.5``, TorchRL's ``_schedulable_buffers``); a coefficient that
     is 0 at construction switches its term off for good (its ``loss_*`` entry is absent), and so
-    does ``changed_tokens_weight`` at 1 (the plain mean).
+    does ``changed_tokens_weight`` at 1 and ``rare_tokens_power`` at 0 (the plain means).
 
     Examples:
         >>> from torchrl.data import OneHot
@@ -142,6 +164,7 @@ class COMPASLoss(LossModule):
         "changed_tokens_weight",
         "slot_decoder_coef",
         "foreground_weight",
+        "rare_tokens_power",
     )
     """The weights, in the constructor's order; each is a buffer."""
     _schedulable_buffers = frozenset(COEFFICIENTS)
@@ -159,6 +182,7 @@ class COMPASLoss(LossModule):
         changed_tokens_weight: float = 1.0,
         slot_decoder_coef: float = 0.0,
         foreground_weight: float = 1.0,
+        rare_tokens_power: float = 0.0,
     ) -> None:
         if not isinstance(world_model, COMPASWorldModel):
             raise ValueError(
@@ -167,7 +191,8 @@ class COMPASLoss(LossModule):
         super().__init__()
         self.world_model = world_model
         values = (reconstruction_coef, current_tokens_coef, next_tokens_coef, reward_coef, slot_dynamics_coef,
-                  codebook_coef, changed_tokens_weight, slot_decoder_coef, foreground_weight)  # fmt: skip
+                  codebook_coef, changed_tokens_weight, slot_decoder_coef, foreground_weight,
+                  rare_tokens_power)  # fmt: skip
         for name, value in zip(self.COEFFICIENTS, values, strict=True):
             if isinstance(value, bool) or not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0; got {value}.")
@@ -178,6 +203,7 @@ class COMPASLoss(LossModule):
         self._codebook_on = codebook_coef > 0
         self._reweighted = changed_tokens_weight != 1
         self._foreground_on = foreground_weight != 1
+        self._rare_on = rare_tokens_power > 0
         self._slot_decoder_on = slot_decoder_coef > 0
         self.slot_decoder_detached = False
         if self._slot_decoder_on and self._mixture_decoder() is None:
@@ -313,13 +339,9 @@ class COMPASLoss(LossModule):
         # Both branches, one batched pass: (slots_t, no-op) -> tokens_t; (slots_t, a_t) -> tokens_t+1.
         logits_t, logits_next = wm.transformer.paired_logits(slots, action, tokens, next_tokens)
         v = logits_t.shape[-1]
-        ce_t = F.cross_entropy(logits_t.reshape(-1, v).float(), tokens.reshape(-1))
-        if self._reweighted:  # the tokens that change carry the dynamics
-            per_token = F.cross_entropy(logits_next.reshape(-1, v).float(), next_tokens.reshape(-1), reduction="none")
-            weight = 1 + (self.changed_tokens_weight - 1) * (next_tokens != tokens).reshape(-1).float()
-            ce_next = (weight * per_token).sum() / weight.sum()
-        else:
-            ce_next = F.cross_entropy(logits_next.reshape(-1, v).float(), next_tokens.reshape(-1))
+        weight_t, weight_next = self._token_weights(tokens, next_tokens, v)
+        ce_t = _weighted_ce(logits_t, tokens, weight_t)
+        ce_next = _weighted_ce(logits_next, next_tokens, weight_next)
         with torch.no_grad():
             # max().indices rather than argmax: same result, 4x faster on bf16 CPU logits
             acc_t = (logits_t.max(dim=-1).indices == tokens).float().mean()
@@ -337,6 +359,22 @@ class COMPASLoss(LossModule):
         if self._reward_on or wm.slot_dynamics is not None:
             self._heads(out, tensordict, slots, action, next_tokens)
         return out
+
+    def _token_weights(
+        self, tokens: torch.Tensor, next_tokens: torch.Tensor, vocab: int
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """Per-token weights ``[*, N]`` of L_t and L_t+1 (None: the plain mean)."""
+        weight_t = weight_next = None
+        if self._rare_on:
+            with torch.no_grad():
+                both = torch.cat([tokens.reshape(-1), next_tokens.reshape(-1)])
+                share = torch.bincount(both, minlength=vocab).float() / both.numel()  # [V]; > 0 where used
+                code_weight = share.clamp_min(1.0 / both.numel()).pow(-self.rare_tokens_power)
+                weight_t, weight_next = code_weight[tokens], code_weight[next_tokens]
+        if self._reweighted:  # the tokens that change carry the dynamics
+            changed = 1 + (self.changed_tokens_weight - 1) * (next_tokens != tokens).float()
+            weight_next = changed if weight_next is None else weight_next * changed
+        return weight_t, weight_next
 
     def _heads(self, out: TensorDictBase, tensordict: TensorDictBase, slots, action, next_tokens) -> None:
         """The reward and slot-space dynamics terms, on detached slots."""

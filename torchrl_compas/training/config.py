@@ -86,6 +86,7 @@ class OptimConfig:
     slot_dynamics_coef: float = 1.0  # slot-space head (model.dynamics=slots)
     codebook_coef: float = 0.0  # dVAE codebook-usage term (0: off, the paper)
     changed_tokens_weight: float = 1.0  # weight in L_t+1 of the tokens that change from frame t (1: the paper)
+    rare_tokens_power: float = 0.0  # L_t and L_t+1 weigh each token by its code's batch share ** -p (0: the paper)
     foreground_weight: float = 1.0  # weight in L_rec of pixels unlike their frame's most common colour (1: the paper)
     slot_decoder_coef: float = 0.0  # per-slot mixture decoder's loss (needs model.mixture_decoder; 0: off, the paper)
     slot_decoder_warmup_steps: int = 0  # after the dVAE warm start, the mixture decoder trains alone for these steps

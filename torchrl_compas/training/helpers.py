@@ -53,6 +53,7 @@ def build_model(cfg: Any, action_spec) -> tuple[SlotWorldModel, Any, Any]:
         changed_tokens_weight=o.changed_tokens_weight,
         slot_decoder_coef=o.slot_decoder_coef,
         foreground_weight=o.foreground_weight,
+        rare_tokens_power=o.rare_tokens_power,
     )
     return world_model, loss_fn, model_cfg
 

@@ -19,6 +19,7 @@ reward_coef: null     # reward head on ("next", "reward"); null: 1 on TriFinger 
 slot_dynamics_coef: 1.0   # slot-space dynamics head (model.dynamics=slots)
 codebook_coef: 0.0    # dVAE codebook-usage term against token collapse (0: off, the paper)
 changed_tokens_weight: 1.0  # weight in L_t+1 of the tokens that change from frame t (1: the paper)
+rare_tokens_power: 0.0  # L_t and L_t+1 weigh each token by its code's share of the batch ** -p (0: off, the paper)
 foreground_weight: 1.0  # weight in L_rec of the pixels unlike their frame's most common colour (1: the paper)
 slot_decoder_coef: 0.0    # per-slot mixture decoder loss on frame t (needs model.mixture_decoder=true; 0: off, the paper)
 slot_decoder_warmup_steps: 0  # after the dVAE warm start, the mixture decoder first learns alone (on detached slots) for these steps
