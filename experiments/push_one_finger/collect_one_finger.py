@@ -16,7 +16,7 @@ import argparse
 import torch
 from tensordict.nn import TensorDictModuleBase
 
-from torchrl_compas.data.collect import collect_dataset, repeat_kwargs
+from torchrl_compas.data.collect import collect_dataset, env_options
 from torchrl_compas.envs.trifinger_expert import PushExpert, one_fingertip_subspace
 
 
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)
     name = f"{args.split}-{args.episodes}x100-seed{args.seed}-repeat4-one-finger{args.eps:g}"
     collect_dataset("trifinger_push", f"{args.root}/{name}", episodes=args.episodes, steps=100, seed=args.seed,
-                    image_size=32, workers=args.workers, env_kwargs=repeat_kwargs(4),
+                    image_size=32, workers=args.workers, env_kwargs=env_options(4),
                     policy=OneFingerMix(args.eps))  # fmt: skip
 
 

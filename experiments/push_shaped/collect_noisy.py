@@ -22,7 +22,7 @@ import argparse
 import torch
 from tensordict.nn import TensorDictModuleBase
 
-from torchrl_compas.data.collect import collect_dataset, repeat_kwargs
+from torchrl_compas.data.collect import collect_dataset, env_options
 from torchrl_compas.envs.trifinger_expert import PushExpert
 
 DEFAULT_LEAD = 0.08
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> None:
     tag = "" if args.lead is None else f"-lead{lead:g}"
     name = f"{args.split}-{args.episodes}x100-seed{args.seed}-repeat4-noisy{args.std:g}{tag}"
     collect_dataset("trifinger_push", f"{args.root}/{name}", episodes=args.episodes, steps=100, seed=args.seed,
-                    image_size=32, workers=1, env_kwargs=repeat_kwargs(4),
+                    image_size=32, workers=1, env_kwargs=env_options(4),
                     policy=NoisyExpert(args.std, lead))  # fmt: skip
 
 

@@ -45,7 +45,7 @@ from torchrl.envs.utils import step_mdp
 
 from torchrl_compas import COMPASConfig, make_compas_world_model
 from torchrl_compas.config import TokenizerConfig
-from torchrl_compas.data.collect import repeat_kwargs
+from torchrl_compas.data.collect import env_options
 from torchrl_compas.envs import COMPASEnv, make_env
 from torchrl_compas.envs.shapes import Shapes2DEnv
 from torchrl_compas.envs.trifinger import push_goal_frame
@@ -86,9 +86,9 @@ def _untrained(args) -> tuple:
 
 
 # ------------------------------------------------------------------------------ TriFinger Push
-def _repeat(args) -> dict:
+def _env_options(args) -> dict:
     """The real env's ``action_repeat`` and drawn arms: those the run's data was collected with."""
-    return repeat_kwargs(args.action_repeat, getattr(args, "arms", False))
+    return env_options(args.action_repeat, getattr(args, "arms", False))
 
 
 def _searched(args, env):
@@ -113,7 +113,7 @@ def push_gif(args, world_model, head: str, frames, size: int, out: Path) -> Path
     imagined = COMPASEnv(stepping, frames, seed=args.seed, device=args.device)
     gen = torch.Generator(device=args.device).manual_seed(args.seed)
     planner = _planner("mppi", args, _searched(args, imagined), gen)
-    real = _searched(args, make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args)))
+    real = _searched(args, make_env("trifinger_push", size, max_episode_steps=args.steps, **_env_options(args)))
     policy = planning_policy(imagined, planner, action_spec=real.action_spec)
     real.set_seed(args.seed)
     td = real.reset()
@@ -173,7 +173,7 @@ def push_main(args, world_model, frames, size: int, source: str, out: Path, data
     planners = args.planners or ["cem", "mppi", "random", "parked", "scripted"]
 
     def make_real_env(planner: bool = False):
-        env = make_env("trifinger_push", size, max_episode_steps=args.steps, **_repeat(args))
+        env = make_env("trifinger_push", size, max_episode_steps=args.steps, **_env_options(args))
         return _searched(args, env) if planner else env
 
     real_spec = make_real_env(planner=True).action_spec  # actions in the real env's dtype and bounds

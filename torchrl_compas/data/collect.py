@@ -93,7 +93,7 @@ def _episode_rows(batch: TensorDictBase, steps: int) -> list[TensorDictBase]:
     return pieces
 
 
-def repeat_kwargs(action_repeat: int, arms: bool = False) -> dict[str, Any]:
+def env_options(action_repeat: int, arms: bool = False) -> dict[str, Any]:
     """The env-constructor arguments of an action repeat and of drawn arms: ``{"action_repeat":
     N}`` when N is not 1, ``{"arms": True}`` when asked, else none (every env takes the defaults;
     only TriFinger takes others)."""
@@ -117,7 +117,7 @@ def collection_setup(
     :func:`~torchrl_compas.envs.trifinger_expert.collection_policy` on the env's action spec and
     collects in one process, where its random draws come from the seeded generator.
     """
-    kwargs = repeat_kwargs(action_repeat, arms)
+    kwargs = env_options(action_repeat, arms)
     if policy == "random":
         return {"env_kwargs": kwargs, "policy": None, "workers": workers}
     probe = make_env(env, image_size, **kwargs)

@@ -9,7 +9,7 @@ from typing import Any, get_args
 
 from torchrl_compas.baselines import CSWMConfig
 from torchrl_compas.config import DYNAMICS_KINDS, SLOT_INITS, COMPASConfig
-from torchrl_compas.data.collect import repeat_kwargs
+from torchrl_compas.data.collect import env_options
 from torchrl_compas.data.splits import collect_command, split_path, split_seed
 from torchrl_compas.envs import DEFAULT_IMAGE_SIZE, ENV_NAMES, check_image_size
 from torchrl_compas.envs.trifinger_expert import parse_policy
@@ -431,7 +431,7 @@ def env_kwargs(cfg: Any) -> dict[str, Any]:
     """The env-constructor arguments a config's data was collected with (and its real env needs):
     ``{"action_repeat": N}`` when N is not 1, ``{"arms": True}`` with drawn arms, else none."""
     options = collection_options(cfg)
-    return repeat_kwargs(options["action_repeat"], options["arms"])
+    return env_options(options["action_repeat"], options["arms"])
 
 
 def cswm_config(cfg: Any):
