@@ -6,6 +6,7 @@ variants on TriFinger Push, TriFinger Stack or Atari Pong, one command per table
     python recipes/paper_tables.py --env pong --tables-only      # the tables again, from results/ alone
     python recipes/paper_tables.py --env stack --scale paper     # the paper's settings (a GPU; see README)
     python recipes/paper_tables.py --env push --models compas --set optim.changed_tokens_weight=5 --variant w5
+    python recipes/paper_tables.py --env stack --set env.arms=false optim.rare_tokens_power=0 --variant plain
 
 For every model and seed it trains a run with ``recipes/train.py`` under RUNS/ENV/MODEL-seedS
 (``--runs``, default ``runs/paper-tables``): a finished run is skipped, an interrupted one resumed
@@ -17,6 +18,9 @@ OUT/ENV/ (``--out``, default ``results/paper-tables``): each run's ``metrics-hon
 ``table.md``: mean ± std over seeds beside the paper's numbers. An evaluation is reused while its
 run's checkpoint is unchanged. ``--set KEY=VALUE ... --variant NAME`` trains the same runs with
 extra ``recipes/train.py`` overrides as MODEL-NAME-seedS, tabled apart in ``table-NAME.md``.
+
+TriFinger is drawn as the paper shows it, each fingertip hanging from its arm (``env.arms=true``);
+the ``plain`` variant above is the bare fingertips these tables were first run on.
 
 Scales (``--scale``): ``cpu`` fits this project's 2-core CPU (at most about 45 training minutes per
 run at one thread: 64 px frames, a few hundred train episodes, step counts set from measured speeds;
@@ -81,7 +85,9 @@ PAPER: dict[str, dict[str, list[tuple[tuple[float, float], tuple[float, float]]]
 
 # COMPAS's best settings of the slot-binding work (README "Where we differ", binding on Pong and
 # TriFinger Push): the dVAE's unused codes split in its warm start, then frozen; fixed keys and
-# farthest-point starting slots; Pong random key codes, TriFinger hue keys.
+# farthest-point starting slots; Pong random key codes, TriFinger hue keys and the token terms
+# weighted towards rare codes (a cube is 2% of a frame's tokens: the plain mean spends the decoder
+# on the arena).
 _COMPAS_COMMON = [
     "model=small", "model.image_size=64", "model.num_slots=8", "model.slot_init=farthest", "model.fixed_keys=true",
     "model.key_position=0", "model.local_decoder=true", "model.dynamics=tokens", "optim.batch_size=32",
@@ -90,9 +96,12 @@ _COMPAS_COMMON = [
 ]  # fmt: skip
 _COMPAS_ENV = {
     "pong": ["optim.codebook_coef=0", "optim.foreground_weight=20"],
-    "push": ["model.appearance_keys=true", "model.appearance_hue=true"],
-    "stack": ["model.appearance_keys=true", "model.appearance_hue=true"],
+    "push": ["model.appearance_keys=true", "model.appearance_hue=true", "optim.rare_tokens_power=0.5"],
+    "stack": ["model.appearance_keys=true", "model.appearance_hue=true", "optim.rare_tokens_power=0.5"],
 }
+# TriFinger as the paper shows it: each fingertip hangs from its arm (CausalWorld renders the robot's
+# arms; a bare fingertip is one 4x4-pixel token at 64 px, too small to bind or to draw).
+_ARMS = ["env.arms=true"]
 _CSWM_CPU = ["model.image_size=64", "optim.batch_size=256", "optim.lr_schedule=constant", "optim.dvae_warmup_steps=0"]
 
 SCALES: dict[str, dict[str, Any]] = {
@@ -103,8 +112,8 @@ SCALES: dict[str, dict[str, Any]] = {
         "data": {
             "pong": ["env.train_episodes=300", "env.eval_episodes=200", "env.workers=1"],
             # TriFinger renders ~60 frames/s a process: two collector processes halve its 120k frames' ~35 min
-            "push": ["env.train_episodes=1000", "env.eval_episodes=200", "env.workers=2"],
-            "stack": ["env.train_episodes=1000", "env.eval_episodes=200", "env.workers=2"],
+            "push": ["env.train_episodes=1000", "env.eval_episodes=200", "env.workers=2", *_ARMS],
+            "stack": ["env.train_episodes=1000", "env.eval_episodes=200", "env.workers=2", *_ARMS],
         },
         "models": {
             "compas": lambda env: [*_COMPAS_COMMON, *_COMPAS_ENV[env], "optim.max_steps=1700"],
@@ -115,7 +124,7 @@ SCALES: dict[str, dict[str, Any]] = {
         "common": ["validation.every=0", "checkpoint.every=250", "threads=1"],
     },
     "paper": {
-        "data": {env: [] for env in ENVS},
+        "data": {env: [] if env == "pong" else _ARMS for env in ENVS},
         "models": {
             "compas": lambda env: ["model=paper"],
             "cswm": lambda env: [],

@@ -76,6 +76,12 @@ def test_every_run_of_a_table_shares_its_data_and_evaluates_the_paper_horizons(p
             assert "threads=1" in overrides
     assert "optim.foreground_weight=20" in pt.train_overrides("cpu", "pong", "compas", 0)  # its best binding
     assert "model.appearance_hue=true" in pt.train_overrides("cpu", "push", "compas", 0)
+    for scale in ("cpu", "paper"):  # TriFinger with its arms drawn, for every model; Pong has none
+        for env in ("push", "stack"):
+            assert all("env.arms=true" in pt.train_overrides(scale, env, m, 0) for m in pt.MODELS)
+        assert not any("env.arms=true" in pt.train_overrides(scale, "pong", m, 0) for m in pt.MODELS)
+    assert "optim.rare_tokens_power=0.5" in pt.train_overrides("cpu", "stack", "compas", 0)
+    assert not any("rare_tokens_power" in o for o in pt.train_overrides("cpu", "stack", "cswm", 0))
 
 
 def test_a_variant_has_its_own_runs_and_table(pt, tmp_path):
