@@ -88,7 +88,7 @@ def _untrained(args) -> tuple:
 # ------------------------------------------------------------------------------ TriFinger Push
 def _env_options(args) -> dict:
     """The real env's ``action_repeat`` and drawn arms: those the run's data was collected with."""
-    return env_options(args.action_repeat, getattr(args, "arms", False))
+    return env_options(args.action_repeat, args.arms)
 
 
 def _searched(args, env):
@@ -468,6 +468,7 @@ def main(argv: list[str] | None = None) -> None:
     else:
         if push:
             args.action_repeat = 1 if args.action_repeat is None else args.action_repeat
+            args.arms = False  # an untrained model has no data to match: the plain env
         world_model, size = _untrained(args)
         source = f"untrained {args.preset} model"
     if args.dynamics and "slots" in args.dynamics and world_model.slot_dynamics is None:
