@@ -58,6 +58,15 @@ def cell_labels(labels: torch.Tensor, side: int) -> torch.Tensor:
     return torch.where(best * 4 >= c * c, arg, torch.zeros_like(arg))
 
 
+def emit(result: dict, out: Path | None) -> None:
+    """Print ``result`` as JSON; with ``out``, also write it there (its folder made if needed)."""
+    text = json.dumps(result, indent=1)
+    print(text)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+
+
 def token_accuracy(pred: torch.Tensor, real: torch.Tensor, cells: torch.Tensor, start: torch.Tensor, names) -> dict:
     """Share of ``pred`` equal to ``real`` (``int64 [P, N]``) over all cells, per cell object and
     on the cells whose real token differs from the ``start`` frame's."""
@@ -172,11 +181,7 @@ def main(argv: list[str] | None = None) -> None:
             row["copy_tokens"] = token_accuracy(start_tok, t["real"], t["cells"], start_tok, names)
             row["copy_rank"] = rank(sl["target"], start_sl)
         result["horizons"][h] = row
-    text = json.dumps(result, indent=1)
-    print(text)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

@@ -14,11 +14,10 @@ forcing). Prints one JSON object; ``--out`` also writes it.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import torch
-from decode_loop import cell_labels
+from decode_loop import cell_labels, emit
 
 from torchrl_compas import keys as K
 from torchrl_compas.metrics.evaluate import draw_starts
@@ -66,10 +65,7 @@ def main(argv: list[str] | None = None) -> None:
             "mean_rare_weight": round(float(weight[m].mean()), 2),
             "teacher_forced_right": round(float(right[m].float().mean()), 3),
         }
-    text = json.dumps(out, indent=1)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    emit(out, args.out)
 
 
 if __name__ == "__main__":

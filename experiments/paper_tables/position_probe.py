@@ -1,6 +1,6 @@
 """Do a run's slots say where their object is? A linear probe from slot to object centroid.
 
-    python experiments/binding/position_probe.py RUN [--frames 0 25 50 75] [--out OUT.json]
+    python experiments/paper_tables/position_probe.py RUN [--frames 0 25 50 75] [--out OUT.json]
 
 On the run's eval split (every episode, at each of ``--frames``), each labelled object is given
 the slot whose attention mask holds most of its cells; a ridge regression (5-fold cross-validated)
@@ -14,17 +14,13 @@ decoder where to draw it.
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 
 import torch
+from decode_loop import cell_labels, emit
 
 from torchrl_compas import keys as K
 from torchrl_compas.training.runs import load_run
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "paper_tables"))
-from decode_loop import cell_labels  # noqa: E402
 
 
 def ridge_r2(x: torch.Tensor, y: torch.Tensor, lam: float = 1e-2, folds: int = 5) -> float:
@@ -67,7 +63,7 @@ def main(argv: list[str] | None = None) -> None:
             eps = episodes[torch.arange(a, min(a + 50, ds.num_episodes))]
             for t in args.frames:
                 tokens = wm.tokenizer.encode(eps[K.PIXELS][:, t])
-                slots, attn = wm.slot_encoder.encode(tokens, generator=1)  # [B, K, D], [B, K, N]
+                slots, attn = wm.slot_encoder.encode(tokens)  # [B, K, D], [B, K, N]
                 side = int(tokens.shape[-1] ** 0.5)
                 cells = cell_labels(eps["labels"][:, t], side)  # [B, N]
                 rc = grid_coordinates(side).reshape(-1, 2)  # [N, 2]
@@ -93,10 +89,7 @@ def main(argv: list[str] | None = None) -> None:
             "slot_r2": round(ridge_r2(torch.stack(f["slot"]), y), 3),
             "mask_centroid_r2": round(ridge_r2(torch.stack(f["mask"]), y), 3),
         }
-    text = json.dumps(out, indent=1)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    emit(out, args.out)
 
 
 if __name__ == "__main__":
