@@ -5,6 +5,7 @@ import shutil
 
 import pytest
 import torch
+import torchrl
 from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModule
 from torchrl.data import OneHot
@@ -175,10 +176,19 @@ def test_a_split_with_drawn_arms_is_named_and_checked_by_them(tmp_path):
         main(["--env", "shapes", "--arms", "--root", str(tmp_path), "--episodes", "1", "--steps", "2"])
 
 
-def test_two_workers(tmp_path):
-    path = collect_dataset(
-        "shapes", tmp_path / "mw", episodes=4, steps=10, seed=0, image_size=32, workers=2, progress=False
-    )
+def test_two_workers(tmp_path, monkeypatch):
+    # a training at threads=1 that collects its data first, in a process whose thread pool torchrl
+    # found at 4 (its shutdown raises the threads towards that, by the worker count)
+    monkeypatch.setattr(torchrl, "_THREAD_POOL_INIT", 4)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        path = collect_dataset(
+            "shapes", tmp_path / "mw", episodes=4, steps=10, seed=0, image_size=32, workers=2, progress=False
+        )
+        assert torch.get_num_threads() == 1  # the collector's workers do not leave their threads here
+    finally:
+        torch.set_num_threads(threads)
     ds = load_dataset(path)
     assert torch.equal(ds.data["step"], torch.arange(10).repeat(4))
     env = Shapes2DEnv(32)

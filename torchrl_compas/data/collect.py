@@ -224,6 +224,10 @@ def collect_dataset(
         per_worker = min(10, -(-episodes // workers))
         frames_per_batch = steps * workers * per_worker
         common = {"policy": policy, "frames_per_batch": frames_per_batch, "total_frames": -1}
+        # TorchRL's multi-process collector sets this process's intra-op threads itself, and on
+        # shutdown raises them by its worker count (torchrl 0.14: 1 + 2 workers -> 2 here), so a
+        # training that collects its data first would go on with threads it was not given
+        threads = torch.get_num_threads()
         if workers > 1:
             collector = MultiSyncCollector([make] * workers, cat_results="stack", **common)
         else:
@@ -270,6 +274,7 @@ def collect_dataset(
                     break
         finally:
             collector.shutdown()
+            torch.set_num_threads(threads)
             if bar is not None:
                 bar.close()
         metadata.update(
