@@ -161,6 +161,14 @@ def train_overrides(scale: str, env: str, model: str, seed: int) -> list[str]:
             "validation.ties=pessimistic", f"seed={seed}"]  # fmt: skip
 
 
+def eval_threads(overrides: list[str]) -> int | None:
+    """The intra-op threads of a run's training (its last ``threads=N``; None: torch's default),
+    which this process's own evaluation of it keeps: beside a second training, an evaluation at
+    torch's default of every core would slow both."""
+    values = [o.split("=", 1)[1] for o in overrides if o.startswith("threads=")]
+    return None if not values or values[-1] in ("null", "None") else int(values[-1])
+
+
 def _run_status(run: Path) -> str:
     """``"done"`` (training ended at its checkpoint's step: ``train.log`` says so), ``"partial"`` (a
     checkpoint to resume from), ``"claimed"`` (a folder without a checkpoint: started afresh) or
@@ -307,6 +315,8 @@ def main(argv: list[str] | None = None) -> None:
                 overrides = [*train_overrides(args.scale, args.env, model, seed), f"env.data_root={args.data_root}",
                              *args.set]  # fmt: skip
                 train(run, overrides, print)
+                if (threads := eval_threads(overrides)) is not None:
+                    torch.set_num_threads(threads)
                 evaluate_run(run, out / run.name)
     elif not out.is_dir():
         raise SystemExit(f"--tables-only: no results at {out}; run without --tables-only first.")

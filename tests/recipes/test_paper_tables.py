@@ -84,6 +84,13 @@ def test_every_run_of_a_table_shares_its_data_and_evaluates_the_paper_horizons(p
     assert not any("rare_tokens_power" in o for o in pt.train_overrides("cpu", "stack", "cswm", 0))
 
 
+def test_the_evaluation_keeps_the_trainings_threads(pt):
+    assert pt.eval_threads(pt.train_overrides("cpu", "stack", "compas", 0)) == 1
+    assert pt.eval_threads(pt.train_overrides("paper", "stack", "compas", 0)) is None  # torch's default
+    assert pt.eval_threads([*pt.train_overrides("cpu", "pong", "cswm", 0), "threads=2"]) == 2  # --set wins
+    assert pt.eval_threads(["threads=1", "threads=null"]) is None
+
+
 def test_a_variant_has_its_own_runs_and_table(pt, tmp_path):
     for run, hits in (("compas-seed0", 0.5), ("compas-w5-seed0", 0.7), ("compas-w5-seed1", 0.9)):
         (tmp_path / run).mkdir()
