@@ -1,0 +1,94 @@
+env:
+  name: trifinger_push
+  data_root: data
+  train_episodes: 1000
+  eval_episodes: 200
+  steps: 100
+  collect: true
+  workers: 2
+  data_seed: 0
+  overwrite: false
+  action_repeat: 1
+  policy: random
+  arms: true
+model:
+  preset: cswm_hard
+  image_size: 64
+  num_slots: null
+  slot_init: gaussian
+  dynamics: tokens
+  position_std: null
+  memory_norm: null
+  input_mask: null
+  parallel_decoder: null
+  key_position: null
+  local_decoder: null
+  fixed_keys: null
+  appearance_keys: null
+  appearance_hue: null
+  attention_grad: null
+  mixture_decoder: null
+  mixture_positions: null
+  encoder: null
+  embedding_dim: null
+  hidden_dim: null
+  sigma: 0.5
+  hinge: 1.0
+optim:
+  batch_size: 256
+  epochs: 100.0
+  max_steps: 270
+  dvae_lr: 0.001
+  lr: 0.0005
+  warmup_steps: 200
+  tau_start: 1.0
+  tau_end: 0.1
+  tau_steps: 800
+  grad_clip: null
+  gumbel_noise: true
+  reconstruction_coef: 1.0
+  current_tokens_coef: 0.2
+  next_tokens_coef: 0.8
+  reward_coef: null
+  slot_dynamics_coef: 1.0
+  codebook_coef: 0.01
+  changed_tokens_weight: 1.0
+  rare_tokens_power: 0.0
+  foreground_weight: 1.0
+  slot_decoder_coef: 0.0
+  slot_decoder_warmup_steps: 0
+  codebook_steps: 500
+  dvae_warmup_steps: 0
+  allow_dvae_only: false
+  freeze_dvae: false
+  split_codes_every: 0
+  split_codes_max: 4
+  split_codes_min_error: 0.01
+  lr_schedule: constant
+logger:
+  backend: csv
+  every: 10
+  project: torchrl_compas
+checkpoint:
+  every: 250
+validation:
+  every: 0
+  batches: 2
+  final_eval: true
+  horizons:
+  - 1
+  - 5
+  - 10
+  pool_size: null
+  ties: pessimistic
+  distance: hungarian
+  curve_horizons: []
+seed: 2
+device: auto
+precision: fp32
+compile: false
+threads: 1
+resume: false
+overwrite: false
+run_dir: runs/paper-tables/push/cswm_hard-seed2
+progress: true
