@@ -161,14 +161,6 @@ def train_overrides(scale: str, env: str, model: str, seed: int) -> list[str]:
             "validation.ties=pessimistic", f"seed={seed}"]  # fmt: skip
 
 
-def eval_threads(overrides: list[str]) -> int | None:
-    """The intra-op threads of a run's training (its last ``threads=N``; None: torch's default),
-    which this process's own evaluation of it keeps: beside a second training, an evaluation at
-    torch's default of every core would slow both."""
-    values = [o.split("=", 1)[1] for o in overrides if o.startswith("threads=")]
-    return None if not values or values[-1] in ("null", "None") else int(values[-1])
-
-
 def _run_status(run: Path) -> str:
     """``"done"`` (training ended at its checkpoint's step: ``train.log`` says so), ``"partial"`` (a
     checkpoint to resume from), ``"claimed"`` (a folder without a checkpoint: started afresh) or
@@ -198,10 +190,13 @@ def train(run: Path, overrides: list[str], log) -> float:
 def evaluate_run(run: Path, out: Path, *, seed: int = 0, log=print) -> dict[str, dict[str, Any]]:
     """Both protocols' results of one run, written to ``out/metrics-PROTOCOL.json``: reused while
     the run's checkpoint, the eval seed and the eval split (its name, episodes and checksums, the
-    split verified byte for byte on loading) are unchanged."""
+    split verified byte for byte on loading) are unchanged. It runs at the run's training threads
+    (``threads``; null: torch's default): beside a second training, every core would slow both."""
     identity = checkpoint_identity(run)
     saved_run = load_checkpoint(run / LATEST)
-    world_model, dataset, _ = load_run(run)
+    world_model, dataset, cfg = load_run(run)
+    if cfg.get("threads") is not None:
+        torch.set_num_threads(int(cfg["threads"]))
     data = data_record(dataset)
     results = {}
     for name, protocol in PROTOCOLS.items():
@@ -315,8 +310,6 @@ def main(argv: list[str] | None = None) -> None:
                 overrides = [*train_overrides(args.scale, args.env, model, seed), f"env.data_root={args.data_root}",
                              *args.set]  # fmt: skip
                 train(run, overrides, print)
-                if (threads := eval_threads(overrides)) is not None:
-                    torch.set_num_threads(threads)
                 evaluate_run(run, out / run.name)
     elif not out.is_dir():
         raise SystemExit(f"--tables-only: no results at {out}; run without --tables-only first.")

@@ -7,9 +7,11 @@ import importlib.util
 import json
 import os
 import sys
+import types
 from pathlib import Path
 
 import pytest
+import torch
 
 from tests import preloaded
 
@@ -84,11 +86,23 @@ def test_every_run_of_a_table_shares_its_data_and_evaluates_the_paper_horizons(p
     assert not any("rare_tokens_power" in o for o in pt.train_overrides("cpu", "stack", "cswm", 0))
 
 
-def test_the_evaluation_keeps_the_trainings_threads(pt):
-    assert pt.eval_threads(pt.train_overrides("cpu", "stack", "compas", 0)) == 1
-    assert pt.eval_threads(pt.train_overrides("paper", "stack", "compas", 0)) is None  # torch's default
-    assert pt.eval_threads([*pt.train_overrides("cpu", "pong", "cswm", 0), "threads=2"]) == 2  # --set wins
-    assert pt.eval_threads(["threads=1", "threads=null"]) is None
+@pytest.mark.parametrize("threads", [1, None])
+def test_the_evaluation_keeps_the_trainings_threads(pt, tmp_path, monkeypatch, threads):
+    """Each protocol is evaluated at the run's own ``threads`` (null: the threads as they were)."""
+    before = torch.get_num_threads()
+    seen = []
+    dataset = types.SimpleNamespace(num_episodes=200)
+    monkeypatch.setattr(pt, "checkpoint_identity", lambda run: {"step": 1})
+    monkeypatch.setattr(pt, "load_checkpoint", lambda path: {"train_seconds": 60.0})
+    monkeypatch.setattr(pt, "load_run", lambda run: (None, dataset, {"threads": threads}))
+    monkeypatch.setattr(pt, "data_record", lambda ds: {})
+    monkeypatch.setattr(pt, "evaluate", lambda *a, **k: seen.append(torch.get_num_threads()) or {})
+    torch.set_num_threads(2)
+    try:
+        pt.evaluate_run(tmp_path / "run", tmp_path / "out", log=lambda m: None)
+    finally:
+        torch.set_num_threads(before)
+    assert seen == [1 if threads == 1 else 2] * len(pt.PROTOCOLS)
 
 
 def test_a_variant_has_its_own_runs_and_table(pt, tmp_path):
